@@ -654,6 +654,20 @@ components:
         seconds_left:
           type: [number, 'null']
           description: Estimated from the rate so far; 0 once finished, null while queued.
+        recent:
+          type: array
+          description: |
+            Only in `progress` events: the evaluations reported since the
+            previous event, each as `[evaluation number (from 1), cost]`, in
+            order (at most 4096 per event; a subscriber that fell behind
+            misses some). The cost is what the optimiser saw: for a raced
+            candidate, the lower bound at which it stopped flying.
+          maxItems: 4096
+          items:
+            type: array
+            prefixItems: [{type: integer, minimum: 1}, {type: number}]
+            minItems: 2
+            maxItems: 2
 
     Job:
       type: object

@@ -4,11 +4,12 @@
 //! ```text
 //! cargo bench --bench tuning -- throughput   # evaluations/s with 1 and 2 threads
 //! cargo bench --bench tuning -- quality      # CMA-ES vs random, budget 2000, 5 seeds
-//! cargo bench --bench tuning                 # both
+//! cargo bench --bench tuning -- robust       # robust vs paper wall time; racing on vs off
+//! cargo bench --bench tuning                 # all three
 //! ```
 //!
-//! `quality` takes about ten minutes on two cores; it prints one line per
-//! run and a Markdown table of medians.
+//! `quality` takes about ten minutes on two cores, `robust` about as long;
+//! each prints one line per run and a Markdown table of medians.
 
 use std::sync::atomic::AtomicBool;
 use std::time::Instant;
@@ -19,8 +20,12 @@ use quadtune::tune::{Objective, TuneOptions, tune};
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 
+fn shipped(name: &str) -> Objective {
+    Objective::from_json(builtin(name).expect("shipped")).expect("valid")
+}
+
 fn paper() -> Objective {
-    Objective::from_json(builtin("paper").expect("shipped")).expect("valid")
+    shipped("paper")
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -121,6 +126,96 @@ fn run_quality() {
     }
 }
 
+/// One whole `tune` run (search and validation, as the CLI makes it).
+#[derive(Clone, Copy)]
+struct Timed {
+    secs: f64,
+    best: f64,
+    /// Flights flown in the search (racing flies fewer).
+    flown: usize,
+    passed: bool,
+}
+
+fn timed_run(objective: &Objective, seed: u64) -> Timed {
+    let options = TuneOptions {
+        optimizer: OptimizerKind::Cmaes,
+        budget: 600,
+        seed,
+    };
+    let t = Instant::now();
+    let out = tune(objective, &options, &mut |_| {}, &AtomicBool::new(false)).expect("tuning run");
+    let secs = t.elapsed().as_secs_f64();
+    let flown = out
+        .history
+        .iter()
+        .map(|r| r.parts.iter().filter(|p| !p.is_nan()).count())
+        .sum();
+    Timed {
+        secs,
+        best: out.best_cost,
+        flown,
+        passed: out.validation.passed,
+    }
+}
+
+/// The robust-tuning targets: `tune robust` at budget 600 within 4× the
+/// wall time of `tune paper` at 600, and racing changing the median best
+/// cost over 3 seeds by at most 5 %. The three runs of a seed run back to
+/// back, so that the machine's load falls on all of them alike.
+fn run_robust() {
+    let paper = paper();
+    let raced = shipped("robust");
+    let mut unraced = shipped("robust");
+    unraced.file.early_stop = false;
+    let names = ["`tune paper`", "`tune robust`", "`tune robust`, racing off"];
+    let mut rows: Vec<[Timed; 3]> = Vec::new();
+    for seed in [1u64, 2, 3] {
+        let row = [
+            timed_run(&paper, seed),
+            timed_run(&raced, seed),
+            timed_run(&unraced, seed),
+        ];
+        for (name, r) in names.iter().zip(row) {
+            println!(
+                "{name} seed {seed}: {:.1} s, best {:.4e}, {} flights flown, validation {}",
+                r.secs,
+                r.best,
+                r.flown,
+                if r.passed { "passed" } else { "FAILED" }
+            );
+        }
+        rows.push(row);
+    }
+    let col = |k: usize, f: fn(&Timed) -> f64| -> f64 {
+        median(&mut rows.iter().map(|r| f(&r[k])).collect::<Vec<_>>())
+    };
+    let secs = |r: &Timed| r.secs;
+    let best = |r: &Timed| r.best;
+    let flown = |r: &Timed| r.flown as f64;
+    println!(
+        "\n## Budget 600, CMA-ES, seeds 1–3 (median); robust flies {} flights per full evaluation\n",
+        raced.runs.len()
+    );
+    println!(
+        "| run | wall time | best cost | flights flown | validation passed |\n|---|---:|---:|---:|---:|"
+    );
+    for (k, name) in names.iter().enumerate() {
+        println!(
+            "| {name} | {:.1} s | {:.4e} | {:.0} | {} of 3 |",
+            col(k, secs),
+            col(k, best),
+            col(k, flown),
+            rows.iter().filter(|r| r[k].passed).count()
+        );
+    }
+    println!(
+        "\nrobust / paper wall time: {:.2}× (target ≤ 4); racing on / off: wall {:.2}×, median best cost {:+.1} % (target within ±5 %)",
+        col(1, secs) / col(0, secs),
+        col(1, secs) / col(2, secs),
+        100.0 * (col(1, best) / col(2, best) - 1.0)
+    );
+}
+
 fn main() {
     let args: Vec<String> = std::env::args()
         .skip(1)
@@ -132,5 +227,8 @@ fn main() {
     }
     if all || args.iter().any(|a| a == "quality") {
         run_quality();
+    }
+    if all || args.iter().any(|a| a == "robust") {
+        run_robust();
     }
 }

@@ -699,6 +699,50 @@ fn evaluate_answers_synchronously_and_deterministically() {
     assert_eq!(s.get_json("/v1/jobs")["jobs"], json!([]));
 }
 
+/// `serve --max-flights` caps budget × flights per evaluation: a robust
+/// submission above it is a 422 naming the budget and the draws, one at the
+/// cap is queued.
+#[test]
+fn the_flight_cap_refuses_oversized_robust_jobs() {
+    let dir = TestDir::new();
+    let s = Server::start_with(
+        &dir,
+        &Opts {
+            args: vec!["--max-flights".into(), "1600".into()],
+            ..Opts::default()
+        },
+    );
+    // robust.json flies 16 flights per evaluation.
+    let r = s.post("/v1/jobs", &json!({"objective": "robust", "budget": 101}));
+    assert_eq!(r.status(), StatusCode::UNPROCESSABLE_ENTITY);
+    let e: Value = r.json().expect("JSON");
+    assert_eq!(e["error"]["code"], "too_many_flights", "{e}");
+    assert_eq!(e["error"]["field"], "budget", "{e}");
+    let message = e["error"]["message"].as_str().unwrap_or_default();
+    assert!(
+        message.contains("101 × 16 = 1616") && message.contains("1600"),
+        "{e}"
+    );
+    assert!(message.contains("draws"), "{e}");
+    // Inline: 40 draws of one scenario at budget 50 is 2000 flights.
+    let mut inline = small_objective("drawn", false);
+    inline["scenarios"] = json!([{"name": "nominal", "duration": 2, "draws": 40,
+        "inertia_scale": [{"uniform": [0.9, 1.1]}, 1, 1]}]);
+    let r = s.post("/v1/jobs", &json!({"objective": inline, "budget": 50}));
+    assert_eq!(r.status(), StatusCode::UNPROCESSABLE_ENTITY);
+    let e: Value = r.json().expect("JSON");
+    assert_eq!(e["error"]["code"], "too_many_flights", "{e}");
+    let r = s.post("/v1/jobs", &json!({"objective": "robust", "budget": 100}));
+    assert_eq!(r.status(), StatusCode::ACCEPTED, "at the cap");
+    let job: Value = r.json().expect("JSON");
+    assert_eq!(
+        s.get_json("/v1/jobs")["jobs"].as_array().map(Vec::len),
+        Some(1)
+    );
+    let id = job["id"].as_str().expect("id");
+    s.post(&format!("/v1/jobs/{id}/cancel"), &json!({}));
+}
+
 // ------------------------------------------------------------------ SIGKILL
 
 #[test]

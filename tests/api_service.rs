@@ -634,6 +634,26 @@ async fn events_stream_progress_until_the_end() {
         .collect();
     assert!(!progress.is_empty(), "{names:?}");
     assert!(progress.windows(2).all(|w| w[0] <= w[1]), "{progress:?}");
+    // Each progress event lists the evaluations reported since the previous
+    // one (the fake reports every 10th), ending with the event's own count.
+    let mut listed = Vec::new();
+    for (_, d) in events.iter().filter(|(n, _)| n == "progress") {
+        let recent = d["recent"].as_array().expect("recent is an array");
+        let numbers: Vec<u64> = recent.iter().map(|p| p[0].as_u64().unwrap()).collect();
+        assert!(
+            recent
+                .iter()
+                .all(|p| p[1].as_f64().is_some_and(|c| c > 0.0)),
+            "{d}"
+        );
+        if let Some(&n) = numbers.last() {
+            assert_eq!(n, d["evaluations"].as_u64().unwrap(), "{d}");
+        }
+        listed.extend(numbers);
+    }
+    assert!(listed.windows(2).all(|w| w[0] < w[1]), "{listed:?}");
+    assert!(listed.iter().all(|n| n % 10 == 0 && *n <= 40), "{listed:?}");
+    assert_eq!(listed.last(), Some(&40), "{listed:?}");
     let (_, last) = events.last().unwrap();
     assert_eq!(last["status"], "succeeded");
     assert_eq!(last["id"], id.as_str());

@@ -660,7 +660,9 @@ function jobView(id) {
     const p = job.progress || {};
     const prog = h('progress', { id: 'job-progress', max: 1, value: p.fraction || 0, 'aria-label': 'progress' });
     const cancel = h('button', { type: 'button', class: 'danger', id: 'cancel' }, 'Cancel job');
-    const pts = [[], []];
+    // [evaluation, its cost, best so far]: every evaluation rides on the
+    // progress events (`recent`), so the plot is the finished job's one, live.
+    const pts = [[], [], []];
     const chartEl = h('div', { class: 'chart', id: 'live-chart', 'data-points': '0' });
     body.replaceChildren(
       h('div', { class: 'bar' }, prog),
@@ -671,16 +673,36 @@ function jobView(id) {
         ['Best cost', num(job.best_cost), 'progress-best'],
       ]),
       h('div', { class: 'toolbar' }, cancel),
-      h('h2', {}, 'Convergence (best cost so far, live)'), chartEl,
-      h('p', { class: 'muted' }, 'Every evaluation is plotted once the job has finished.'));
+      h('h2', {}, 'Convergence (live)'), chartEl,
+      h('p', { class: 'muted' }, 'Evaluations made before this page was opened are not shown until the job has finished.'));
     let u = null;
-    const addPoint = (evals, best) => {
-      if (!(best > 0) || !(evals > 0)) return;
-      if (pts[0].length && evals <= pts[0][pts[0].length - 1]) return;
-      pts[0].push(evals); pts[1].push(best);
-      if (!u) u = chart(chartEl, { xLabel: 'evaluation', yLabel: 'cost', series: [{ label: 'best so far' }], data: pts });
-      else u.setData(pts);
+    let best = Infinity;
+    const positive = (c) => (c > 0 && Number.isFinite(c) ? c : null);
+    const addPoints = (recent, evals, bestCost) => {
+      let added = false;
+      for (const [n, c] of recent || []) {
+        if (pts[0].length && n <= pts[0][pts[0].length - 1]) continue;
+        if (Number.isFinite(c) && c < best) best = c;
+        pts[0].push(n); pts[1].push(positive(c)); pts[2].push(positive(best));
+        added = true;
+      }
+      // No evaluations listed (the first event, or a re-read after lagging):
+      // still show where the best cost stands.
+      if (!added && evals > 0 && bestCost > 0 && !(pts[0].length && evals <= pts[0][pts[0].length - 1])) {
+        best = Math.min(best, bestCost);
+        pts[0].push(evals); pts[1].push(null); pts[2].push(positive(best));
+        added = true;
+      }
+      if (!added) return;
+      if (!u) {
+        u = chart(chartEl, {
+          xLabel: 'evaluation', yLabel: 'cost',
+          series: [{ label: 'every evaluation', points: true, stroke: '#6b7280' }, { label: 'best so far' }],
+          data: pts,
+        });
+      } else u.setData(pts);
       chartEl.dataset.points = String(pts[0].length);
+      chartEl.dataset.evaluations = String(pts[1].filter((c) => c !== null).length);
     };
     const show = (q) => {
       prog.value = q.fraction || 0;
@@ -688,9 +710,9 @@ function jobView(id) {
       $('#progress-rate').textContent = rate(q.evaluations_per_second);
       $('#progress-left').textContent = duration(q.seconds_left);
       $('#progress-best').textContent = num(q.best_cost);
-      addPoint(q.evaluations, q.best_cost);
+      addPoints(q.recent, q.evaluations, q.best_cost);
     };
-    addPoint(p.evaluations, job.best_cost);
+    addPoints([], p.evaluations, job.best_cost);
     cancel.addEventListener('click', async () => {
       cancel.disabled = true;
       try {

@@ -32,7 +32,7 @@ pub trait Engine: Send + Sync + 'static {
         &self,
         job: &PreparedJob,
         run_dir: &Path,
-        progress: &(dyn Fn(JobProgress) + Sync),
+        progress: &(dyn Fn(RunProgress) + Sync),
         cancel: &AtomicBool,
     ) -> Result<RunOutcome, String>;
     /// One gains set on one objective, synchronous (the caller runs it on spawn_blocking).
@@ -109,9 +109,30 @@ pub struct PreparedJob {
     pub sim_seconds_per_eval: f64,
 }
 
-/// Reported by [`Engine::run`] after every generation or evaluation batch:
-/// the same record the store keeps for a running job.
 pub use crate::store::JobProgress;
+
+/// Reported by [`Engine::run`] after every evaluation (or batch of them).
+/// The store keeps the [`JobProgress`] part; `cost` feeds the live plot of
+/// the job's event stream and is not stored.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunProgress {
+    pub evaluations: u64,
+    pub budget: u64,
+    pub best_cost: Option<f64>,
+    /// The cost of evaluation number `evaluations` (counting from 1), when
+    /// the engine reports evaluations one by one.
+    pub cost: Option<f64>,
+}
+
+impl RunProgress {
+    pub fn job_progress(&self) -> JobProgress {
+        JobProgress {
+            evaluations: self.evaluations,
+            budget: self.budget,
+            best_cost: self.best_cost.filter(|c| c.is_finite()),
+        }
+    }
+}
 
 /// How [`Engine::run`] ended, when it did not fail.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -640,11 +640,12 @@ async fn pump_events(
             _ = tx.closed() => return,
             _ = poll.tick() => true,
             ev = sub.recv() => match ev {
-                Ok(JobEvent::Progress { evaluations, budget, best_cost, elapsed_seconds }) => {
+                Ok(JobEvent::Progress { evaluations, budget, best_cost, elapsed_seconds, recent }) => {
                     let mut data = progress_json(
                         JobStatus::Running, evaluations, budget, best_cost, Some(elapsed_seconds),
                     );
                     data["id"] = Value::String(id.clone());
+                    data["recent"] = json!(recent.iter().map(|&(n, c)| json!([n, c])).collect::<Vec<_>>());
                     if tx.send(sse_event("progress", &data)).await.is_err() {
                         return;
                     }

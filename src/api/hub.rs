@@ -21,6 +21,9 @@ pub(crate) enum JobEvent {
         budget: u64,
         best_cost: Option<f64>,
         elapsed_seconds: f64,
+        /// `(evaluation number, cost)` of the evaluations reported since the
+        /// previous progress event, for a live plot of every evaluation.
+        recent: Vec<(u64, f64)>,
     },
     /// The job's status changed (it started, or was re-queued).
     Status,

@@ -101,7 +101,7 @@ use tokio::sync::{Semaphore, watch};
 
 pub use engine::{
     Engine, Export, FieldError, JobProgress, JobRequest, ObjectiveRef, ObjectiveSummary,
-    PreparedJob, RunOutcome,
+    PreparedJob, RunOutcome, RunProgress,
 };
 pub use error::ApiError;
 

@@ -6,8 +6,8 @@ use std::sync::atomic::AtomicBool;
 
 use super::artefact;
 use super::engine::{
-    Engine, Export, FieldError, JobProgress, JobRequest, ObjectiveRef, ObjectiveSummary,
-    PreparedJob, RunOutcome, UNVALIDATED_GAINS,
+    Engine, Export, FieldError, JobRequest, ObjectiveRef, ObjectiveSummary, PreparedJob,
+    RunOutcome, RunProgress, UNVALIDATED_GAINS,
 };
 use crate::control::Gains;
 use crate::export::{self, Format};
@@ -26,8 +26,9 @@ pub struct TuningEngine {
     pub max_flights: u64,
 }
 
-/// Default of `serve --max-flights`: 20 times `tune robust` at its default
-/// budget (600 × 16 flights), and above every shipped objective's default.
+/// Default of `serve --max-flights`: about 20 times `tune robust` at its
+/// default budget (600 × 16 flights), and above every shipped objective's
+/// default.
 pub const DEFAULT_MAX_FLIGHTS: u64 = 200_000;
 
 static NAMES: std::sync::LazyLock<Vec<&'static str>> =
@@ -159,7 +160,7 @@ impl Engine for TuningEngine {
         &self,
         job: &PreparedJob,
         run_dir: &Path,
-        progress: &(dyn Fn(JobProgress) + Sync),
+        progress: &(dyn Fn(RunProgress) + Sync),
         cancel: &AtomicBool,
     ) -> Result<RunOutcome, String> {
         let objective = Objective::from_value(&job.objective).map_err(|e| e.to_string())?;
@@ -175,10 +176,11 @@ impl Engine for TuningEngine {
             &objective,
             &options,
             &mut |p| {
-                progress(JobProgress {
+                progress(RunProgress {
                     evaluations: p.evaluations as u64,
                     budget: p.budget as u64,
                     best_cost: p.best_cost.is_finite().then_some(p.best_cost),
+                    cost: p.cost.is_finite().then_some(p.cost),
                 })
             },
             cancel,

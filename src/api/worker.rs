@@ -27,7 +27,7 @@ use std::time::{Duration, Instant};
 use tokio::sync::{Notify, OwnedSemaphorePermit, Semaphore};
 use tokio::task::JoinHandle;
 
-use super::engine::{PreparedJob, RunOutcome};
+use super::engine::{PreparedJob, RunOutcome, RunProgress};
 use super::hub::JobEvent;
 use super::{AppState, PROGRESS_WRITES_PER_SECOND, wait_shutdown};
 use crate::store::{Finish, JobProgress, JobRecord, JobStatus};
@@ -191,7 +191,13 @@ struct Tracker {
     last_write: Option<Instant>,
     last_publish: Option<Instant>,
     last: Option<JobProgress>,
+    /// Evaluations not yet published: `(number, cost)`.
+    recent: Vec<(u64, f64)>,
 }
+
+/// At most this many evaluations ride on one progress event; a faster
+/// engine leaves gaps in the live plot rather than growing the buffer.
+const MAX_RECENT: usize = 4096;
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|p| p.into_inner())
@@ -277,8 +283,9 @@ fn run_job(state: &AppState, job: JobRecord, handle: &RunningJob) {
         last_write: None,
         last_publish: None,
         last: None,
+        recent: Vec::new(),
     });
-    let progress = |p: JobProgress| {
+    let progress = |p: RunProgress| {
         let now = Instant::now();
         let mut t = lock(&tracker);
         let delta = p.evaluations.saturating_sub(t.last_evaluations);
@@ -292,12 +299,13 @@ fn run_job(state: &AppState, job: JobRecord, handle: &RunningJob) {
             t.last_evaluations = p.evaluations;
             t.last_report = now;
         }
-        let jp = JobProgress {
-            evaluations: p.evaluations,
-            budget: p.budget,
-            best_cost: p.best_cost.filter(|c| c.is_finite()),
-        };
+        let jp = p.job_progress();
         t.last = Some(jp);
+        if let Some(c) = p.cost.filter(|c| c.is_finite())
+            && t.recent.len() < MAX_RECENT
+        {
+            t.recent.push((p.evaluations, c));
+        }
         if t.last_write
             .is_none_or(|w| now.duration_since(w) >= write_interval)
         {
@@ -310,9 +318,12 @@ fn run_job(state: &AppState, job: JobRecord, handle: &RunningJob) {
         let publish = jp.evaluations >= jp.budget
             || t.last_publish
                 .is_none_or(|w| now.duration_since(w) >= PUBLISH_INTERVAL);
-        if publish {
+        let recent = if publish {
             t.last_publish = Some(now);
-        }
+            std::mem::take(&mut t.recent)
+        } else {
+            Vec::new()
+        };
         drop(t);
         if publish {
             state.hub.publish(
@@ -322,6 +333,7 @@ fn run_job(state: &AppState, job: JobRecord, handle: &RunningJob) {
                     budget: jp.budget,
                     best_cost: jp.best_cost,
                     elapsed_seconds: started.elapsed().as_secs_f64(),
+                    recent,
                 },
             );
         }

@@ -22,10 +22,9 @@
 //! Resampling was rejected: near a face of the box in 30 dimensions most
 //! samples would be rejected, and it biases the step lengths CSA relies on.
 
-use super::OptimError;
+use super::{OptimError, Race, RacingCost};
 use argmin::core::{
-    CostFunction, Error, KV, PopulationState, Problem, Solver, SyncAlias, TerminationReason,
-    TerminationStatus,
+    Error, KV, PopulationState, Problem, Solver, SyncAlias, TerminationReason, TerminationStatus,
 };
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
 use rand::{Rng, SeedableRng};
@@ -335,7 +334,7 @@ impl Cmaes {
 
 impl<O> Solver<O, CmaesState> for Cmaes
 where
-    O: CostFunction<Param = Vec<f64>, Output = f64> + SyncAlias,
+    O: RacingCost + SyncAlias,
 {
     fn name(&self) -> &str {
         "CMA-ES"
@@ -361,7 +360,9 @@ where
         let clip = n.sqrt() + 2.0 * n / (n + 2.0);
         let (xs, ys): (Vec<Vec<f64>>, Vec<DVector<f64>>) =
             (0..self.lambda).map(|_| self.sample(clip)).unzip();
-        let costs = problem.bulk_cost(&xs)?;
+        // Only the μ parents' costs enter the update (positive weights only).
+        let race = Race::KeepBest(self.weights.len());
+        let costs = problem.bulk_problem("cost_count", xs.len(), |p| p.race_cost(&xs, &race))?;
         // Stable sort: ties keep sampling order, so the ranking is a function
         // of the costs alone.
         let mut order: Vec<usize> = (0..self.lambda).collect();

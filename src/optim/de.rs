@@ -19,10 +19,9 @@
 //! that want to sit at the end of their range are a real case for us, so we
 //! clamp, as CMA-ES and PSO do.
 
-use super::OptimError;
+use super::{OptimError, Race, RacingCost};
 use argmin::core::{
-    CostFunction, Error, KV, PopulationState, Problem, Solver, SyncAlias, TerminationReason,
-    TerminationStatus,
+    Error, KV, PopulationState, Problem, Solver, SyncAlias, TerminationReason, TerminationStatus,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -214,7 +213,7 @@ impl DifferentialEvolution {
 
 impl<O> Solver<O, DeState> for DifferentialEvolution
 where
-    O: CostFunction<Param = Vec<f64>, Output = f64> + SyncAlias,
+    O: RacingCost + SyncAlias,
 {
     fn name(&self) -> &str {
         "Differential evolution"
@@ -250,7 +249,10 @@ where
     ) -> Result<(DeState, Option<KV>), Error> {
         let best = self.best_index();
         let trials: Vec<Vec<f64>> = (0..self.pop_size).map(|i| self.trial(i, best)).collect();
-        let costs = problem.bulk_cost(&trials)?;
+        // A trial replaces its parent when it costs at most as much.
+        let race = Race::Beat(self.costs.clone());
+        let costs =
+            problem.bulk_problem("cost_count", trials.len(), |p| p.race_cost(&trials, &race))?;
         for (i, (u, c)) in trials.into_iter().zip(costs).enumerate() {
             // `<=` lets the population drift across plateaus (Storn & Price).
             if c <= self.costs[i] {

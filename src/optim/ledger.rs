@@ -5,7 +5,7 @@
 //! indices and the best-so-far are enforced in one place rather than per
 //! solver.
 
-use super::{BoxCost, Trial};
+use super::{BoxCost, Partial, Race, Staged, Trial};
 use argmin::core::{CostFunction, Error, SendAlias, SyncAlias};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -119,6 +119,18 @@ pub(crate) struct Evaluator<'a, O: ?Sized> {
     obj: &'a O,
     ledger: &'a Ledger,
     cancel: &'a AtomicBool,
+    /// The `k`-th lowest exact cost of the last [`Race::KeepBest`] batch: the
+    /// first threshold of the next one (a generation costs about what the
+    /// one before did).
+    last_kth: Mutex<f64>,
+}
+
+/// One candidate of a raced batch, as far as it has been evaluated.
+struct Entry {
+    x: Vec<f64>,
+    cost: f64,
+    /// `None` once the cost is exact.
+    rest: Option<Partial>,
 }
 
 impl<'a, O: BoxCost + ?Sized> Evaluator<'a, O> {
@@ -127,6 +139,7 @@ impl<'a, O: BoxCost + ?Sized> Evaluator<'a, O> {
             obj,
             ledger,
             cancel,
+            last_kth: Mutex::new(f64::INFINITY),
         }
     }
 
@@ -142,31 +155,64 @@ impl<'a, O: BoxCost + ?Sized> Evaluator<'a, O> {
         cost
     }
 
-    /// Evaluates a batch in parallel (in the current rayon pool) and records
-    /// the results in input order. Only the first `remaining` candidates are
-    /// evaluated; candidates not started when `cancel` is set are skipped.
-    /// Refused and skipped candidates get [`FAILED_COST`] and are not
-    /// recorded.
+    /// Evaluates a batch exactly; see [`Self::eval_race`].
     pub(crate) fn eval_batch<P>(&self, params: &[P]) -> Vec<f64>
     where
         P: std::borrow::Borrow<Vec<f64>> + Sync,
     {
+        self.eval_race(params, &Race::Exact)
+    }
+
+    /// Evaluates a batch in parallel (in the current rayon pool), each
+    /// candidate only as far as `race` needs, and records the results in
+    /// input order. Only the first `remaining` candidates are evaluated;
+    /// candidates not started when `cancel` is set are skipped. Refused and
+    /// skipped candidates get [`FAILED_COST`] and are not recorded.
+    ///
+    /// Racing: a candidate stops once its lower bound exceeds its threshold
+    /// (`Beat`: its bound; `KeepBest(k)`: the previous batch's k-th best).
+    /// For `KeepBest`, stopped candidates that do not yet lose against `k`
+    /// exact costs of this batch are then resumed, until every stopped
+    /// candidate does: while fewer than `k` costs are exact, the stopped
+    /// ones with the lowest bounds are finished; then the rest race against
+    /// this batch's k-th best exact cost. So the `k` best costs are exact and
+    /// every reported lower bound exceeds them. Each round is a pure
+    /// function of the previous one, so the result does not depend on the
+    /// thread count.
+    pub(crate) fn eval_race<P>(&self, params: &[P], race: &Race) -> Vec<f64>
+    where
+        P: std::borrow::Borrow<Vec<f64>> + Sync,
+    {
         let allowed = params.len().min(self.ledger.remaining());
-        let results: Vec<Option<(Vec<f64>, f64)>> = params[..allowed]
+        let first_threshold = |i: usize| match race {
+            Race::Exact => f64::INFINITY,
+            Race::KeepBest(_) => *self.last_kth.lock().unwrap_or_else(|e| e.into_inner()),
+            Race::Beat(bounds) => bounds.get(i).copied().unwrap_or(f64::INFINITY),
+        };
+        let thresholds: Vec<f64> = (0..allowed).map(first_threshold).collect();
+        let mut entries: Vec<Option<Entry>> = params[..allowed]
             .par_iter()
-            .map(|p| {
+            .zip(&thresholds)
+            .map(|(p, &bound)| {
                 if self.cancel.load(Ordering::Relaxed) {
                     return None;
                 }
                 let x = to_box(p.borrow());
-                let cost = sanitize(self.obj.cost(&x));
-                Some((x, cost))
+                let staged = self.obj.cost_until(&x, bound, None);
+                Some(Entry {
+                    x,
+                    cost: sanitize(staged.cost),
+                    rest: staged.rest,
+                })
             })
             .collect();
+        if let Race::KeepBest(k) = *race {
+            self.settle(&mut entries, k.max(1));
+        }
         let mut costs = Vec::with_capacity(params.len());
-        for r in results {
-            match r {
-                Some((x, cost)) => {
+        for e in entries {
+            match e {
+                Some(Entry { x, cost, .. }) => {
                     self.ledger.record(x, cost);
                     costs.push(cost);
                 }
@@ -175,6 +221,66 @@ impl<'a, O: BoxCost + ?Sized> Evaluator<'a, O> {
         }
         costs.resize(params.len(), FAILED_COST);
         costs
+    }
+
+    /// Resumes stopped candidates until each loses against `k` exact costs.
+    fn settle(&self, entries: &mut [Option<Entry>], k: usize) {
+        loop {
+            let mut exact: Vec<f64> = entries
+                .iter()
+                .flatten()
+                .filter(|e| e.rest.is_none())
+                .map(|e| e.cost)
+                .collect();
+            exact.sort_by(f64::total_cmp);
+            let kth = exact.get(k - 1).copied().unwrap_or(f64::INFINITY);
+            // `cost` is a lower bound: the candidate loses once `k` exact
+            // costs lie strictly below it (ties could sort it in front).
+            let open: Vec<usize> = entries
+                .iter()
+                .enumerate()
+                .filter_map(|(i, e)| {
+                    let e = e.as_ref()?;
+                    let beaten = exact.partition_point(|&c| c < e.cost);
+                    (e.rest.is_some() && beaten < k).then_some(i)
+                })
+                .collect();
+            if open.is_empty() || self.cancel.load(Ordering::Relaxed) {
+                *self.last_kth.lock().unwrap_or_else(|e| e.into_inner()) = kth;
+                return;
+            }
+            // Fewer than `k` exact costs: finish the most promising stopped
+            // candidates (lowest lower bounds; ties by position) first, and
+            // race the others against them afterwards.
+            let (open, bound) = if exact.len() < k {
+                let mut open = open;
+                open.sort_by(|&a, &b| {
+                    let cost = |i: usize| entries[i].as_ref().map_or(f64::INFINITY, |e| e.cost);
+                    cost(a).total_cmp(&cost(b)).then(a.cmp(&b))
+                });
+                open.truncate(k - exact.len());
+                (open, f64::INFINITY)
+            } else {
+                (open, kth)
+            };
+            let work: Vec<(usize, Vec<f64>, Partial)> = open
+                .into_iter()
+                .filter_map(|i| {
+                    let e = entries[i].as_mut()?;
+                    Some((i, e.x.clone(), e.rest.take()?))
+                })
+                .collect();
+            let done: Vec<(usize, Staged)> = work
+                .into_par_iter()
+                .map(|(i, x, rest)| (i, self.obj.cost_until(&x, bound, Some(rest))))
+                .collect();
+            for (i, staged) in done {
+                if let Some(e) = entries[i].as_mut() {
+                    e.cost = sanitize(staged.cost);
+                    e.rest = staged.rest;
+                }
+            }
+        }
     }
 }
 
@@ -196,5 +302,11 @@ impl<O: BoxCost + ?Sized> CostFunction for Evaluator<'_, O> {
         Self: SyncAlias,
     {
         Ok(self.eval_batch(params))
+    }
+}
+
+impl<O: BoxCost + ?Sized> super::RacingCost for Evaluator<'_, O> {
+    fn race_cost(&self, xs: &[Vec<f64>], race: &Race) -> Result<Vec<f64>, Error> {
+        Ok(self.eval_race(xs, race))
     }
 }

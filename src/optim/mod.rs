@@ -68,6 +68,68 @@ pub trait BoxCost: Sync {
     /// Expected to be finite; NaN and ±∞ are tolerated (see [`FAILED_COST`]).
     /// Must be deterministic for runs to be reproducible.
     fn cost(&self, x: &[f64]) -> f64;
+
+    /// Cost of `x`, computed in stages (a robust objective's flights): the
+    /// cost may stop early once a lower bound of it exceeds `bound`, and
+    /// then returns that lower bound with the state to resume from. `resume`
+    /// is such a state of the same `x`. The default computes [`Self::cost`]
+    /// at once: an objective without stages never stops early.
+    fn cost_until(&self, x: &[f64], bound: f64, resume: Option<Partial>) -> Staged {
+        let _ = (bound, resume);
+        Staged {
+            cost: self.cost(x),
+            rest: None,
+        }
+    }
+}
+
+/// What a solver needs to know exactly about one batch of candidates; of
+/// the others it is enough to know that they lose (racing, see [`Evaluator`]).
+/// A candidate that loses is reported with a lower bound of its cost, which
+/// is still above every cost that beats it, so the solver decides exactly
+/// as it would have with every cost exact.
+///
+/// [`Evaluator`]: ledger::Evaluator
+#[derive(Debug, Clone, PartialEq)]
+pub enum Race {
+    /// Every cost exact (Nelder–Mead, PSO, SA, and every first population).
+    Exact,
+    /// The `k` lowest costs exact (CMA-ES's μ parents): any other candidate
+    /// is shown to cost more than `k` exact ones.
+    KeepBest(usize),
+    /// Candidate `i` matters only if it costs at most `bounds[i]` (DE's trial
+    /// against its parent, random search against the best so far).
+    Beat(Vec<f64>),
+}
+
+/// Where a staged evaluation stopped, to resume it from: opaque to the
+/// optimisers, owned by the [`BoxCost`] that made it.
+pub struct Partial(pub Box<dyn std::any::Any + Send>);
+
+impl fmt::Debug for Partial {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("Partial(..)")
+    }
+}
+
+/// A cost as far as a staged evaluation went.
+#[derive(Debug)]
+pub struct Staged {
+    /// The cost when `rest` is `None`; else a lower bound of it.
+    pub cost: f64,
+    /// The state to finish the evaluation from, when it stopped early.
+    pub rest: Option<Partial>,
+}
+
+/// An argmin cost function that can be raced: what our population solvers
+/// require of their problem. The default evaluates every candidate exactly;
+/// [`ledger::Evaluator`], the problem every run gives them, races.
+pub trait RacingCost: argmin::core::CostFunction<Param = Vec<f64>, Output = f64> {
+    /// Costs of `xs`, exact as far as `race` asks.
+    fn race_cost(&self, xs: &[Vec<f64>], race: &Race) -> Result<Vec<f64>, argmin::core::Error> {
+        let _ = race;
+        xs.iter().map(|x| self.cost(x)).collect()
+    }
 }
 
 crate::names::named_enum! {

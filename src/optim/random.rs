@@ -1,8 +1,8 @@
 //! Uniform random search as an argmin [`Solver`]: the baseline every other
 //! optimiser has to beat at equal budget.
 
-use super::OptimError;
-use argmin::core::{CostFunction, Error, KV, PopulationState, Problem, Solver, SyncAlias};
+use super::{OptimError, Race, RacingCost};
+use argmin::core::{Error, KV, PopulationState, Problem, Solver, SyncAlias};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -52,7 +52,7 @@ impl RandomSearch {
 
 impl<O> Solver<O, RandomState> for RandomSearch
 where
-    O: CostFunction<Param = Vec<f64>, Output = f64> + SyncAlias,
+    O: RacingCost + SyncAlias,
 {
     fn name(&self) -> &str {
         "Random search"
@@ -76,7 +76,9 @@ where
         let xs: Vec<Vec<f64>> = (0..self.batch)
             .map(|_| (0..n).map(|_| self.rng.random::<f64>()).collect())
             .collect();
-        let costs = problem.bulk_cost(&xs)?;
+        // Only a candidate better than the best so far changes the outcome.
+        let race = Race::Beat(vec![state.get_best_cost(); xs.len()]);
+        let costs = problem.bulk_problem("cost_count", xs.len(), |p| p.race_cost(&xs, &race))?;
         let mut best = 0;
         for (i, c) in costs.iter().enumerate() {
             if *c < costs[best] {

@@ -616,6 +616,7 @@ fn cmaes_runs_standalone_in_argmin() {
             Ok(x.iter().map(|v| (v - 0.3).powi(2)).sum())
         }
     }
+    impl crate::optim::RacingCost for Sphere {}
     let solver = Cmaes::new(vec![0.8; 4], 0.3, 1).unwrap_or_else(|e| panic!("{e}"));
     let res = Executor::new(Sphere, solver)
         .configure(|s| s.max_iters(300))
@@ -649,6 +650,7 @@ fn cmaes_widens_its_step_on_a_plateau_of_failures() {
             })
         }
     }
+    impl crate::optim::RacingCost for Crater {}
     for seed in 0..3 {
         let solver = Cmaes::new(vec![0.5; 3], 0.01, seed).unwrap_or_else(|e| panic!("{e}"));
         let res = Executor::new(Crater, solver)
@@ -732,4 +734,153 @@ fn report() {
             .collect();
         println!("cmaes {name}: evaluations to reach 1e-8, seeds 0..10: {firsts:?}");
     }
+}
+
+/// A cost made of `m` non-negative stages (a robust objective's flights):
+/// the sum of the stages flown so far is a lower bound of the whole.
+/// `races: false` is the same cost without stages, to compare against.
+struct Stages {
+    centres: Vec<Vec<f64>>,
+    races: bool,
+    flown: AtomicUsize,
+}
+
+impl Stages {
+    fn new(n: usize, m: usize, races: bool) -> Self {
+        let centres = (0..m)
+            .map(|j| {
+                (0..n)
+                    .map(|i| 0.2 + 0.6 * (((i + 3 * j) * 7) % (n + m)) as f64 / (n + m) as f64)
+                    .collect()
+            })
+            .collect();
+        Self {
+            centres,
+            races,
+            flown: AtomicUsize::new(0),
+        }
+    }
+
+    fn stage(&self, j: usize, x: &[f64]) -> f64 {
+        self.flown.fetch_add(1, Ordering::Relaxed);
+        let c = &self.centres[j];
+        (1.0 + j as f64) * x.iter().zip(c).map(|(a, b)| (a - b).powi(2)).sum::<f64>()
+    }
+}
+
+impl BoxCost for Stages {
+    fn dim(&self) -> usize {
+        self.centres[0].len()
+    }
+    fn cost(&self, x: &[f64]) -> f64 {
+        (0..self.centres.len()).map(|j| self.stage(j, x)).sum()
+    }
+    fn cost_until(&self, x: &[f64], bound: f64, resume: Option<Partial>) -> Staged {
+        if !self.races {
+            return Staged {
+                cost: self.cost(x),
+                rest: None,
+            };
+        }
+        let mut done: Vec<f64> = resume
+            .and_then(|p| p.0.downcast::<Vec<f64>>().ok())
+            .map(|b| *b)
+            .unwrap_or_default();
+        while done.len() < self.centres.len() {
+            done.push(self.stage(done.len(), x));
+            let partial: f64 = done.iter().sum();
+            if partial > bound && done.len() < self.centres.len() {
+                return Staged {
+                    cost: partial,
+                    rest: Some(Partial(Box::new(done))),
+                };
+            }
+        }
+        Staged {
+            cost: done.iter().sum(),
+            rest: None,
+        }
+    }
+}
+
+/// Racing stops losers early but never changes a decision: with and without
+/// it, CMA-ES (whose μ parents stay exact), DE (trial against parent) and
+/// random search (against the best so far) make the same run, while flying
+/// fewer stages; each reported cost is the true one or a lower bound of it.
+#[test]
+fn racing_changes_no_decision_and_saves_stages() {
+    for kind in [
+        OptimizerKind::Cmaes,
+        OptimizerKind::De,
+        OptimizerKind::Random,
+    ] {
+        let s = settings(kind, 400, 11, vec![0.35; 5]);
+        let exact = Stages::new(5, 8, false);
+        let raced = Stages::new(5, 8, true);
+        let (seen_exact, out_exact) = run(&exact, &s);
+        let (seen_raced, out_raced) = run(&raced, &s);
+        assert_eq!(
+            out_raced.best_x, out_exact.best_x,
+            "{kind}: a different run"
+        );
+        assert_eq!(
+            out_raced.best_cost.to_bits(),
+            out_exact.best_cost.to_bits(),
+            "{kind}"
+        );
+        assert_eq!(seen_raced.len(), seen_exact.len(), "{kind}");
+        let mut lower = 0;
+        for (r, e) in seen_raced.iter().zip(&seen_exact) {
+            assert_eq!(r.x, e.x, "{kind}: evaluation {} moved", r.index);
+            assert!(
+                r.cost <= e.cost,
+                "{kind}: {} above the true {}",
+                r.cost,
+                e.cost
+            );
+            lower += usize::from(r.cost < e.cost);
+        }
+        let (a, b) = (
+            raced.flown.load(Ordering::Relaxed),
+            exact.flown.load(Ordering::Relaxed),
+        );
+        assert!(
+            lower > 0 && a < b,
+            "{kind}: {lower} cut, {a} of {b} stages flown"
+        );
+        eprintln!(
+            "{kind}: {lower} of {} cut, {a} of {b} stages flown",
+            seen_raced.len()
+        );
+    }
+}
+
+/// CMA-ES's parents are exact in every generation: the μ lowest reported
+/// costs of each batch equal the true costs of those candidates.
+#[test]
+fn racing_keeps_every_cmaes_parent_exact() {
+    let s = settings(OptimizerKind::Cmaes, 300, 3, vec![0.6; 6]);
+    let raced = Stages::new(6, 10, true);
+    let truth = Stages::new(6, 10, false);
+    let (seen, _) = run(&raced, &s);
+    // λ = 4 + ⌊3 ln 6⌋ = 9, μ = 4; evaluation 0 is the start alone.
+    let (lambda, mu) = (9, 4);
+    let mut generations = 0;
+    for batch in seen[1..].chunks(lambda).filter(|b| b.len() == lambda) {
+        let mut order: Vec<&Trial> = batch.iter().collect();
+        order.sort_by(|a, b| a.cost.total_cmp(&b.cost));
+        for t in &order[..mu] {
+            assert_eq!(
+                t.cost.to_bits(),
+                truth.cost(&t.x).to_bits(),
+                "evaluation {}",
+                t.index
+            );
+        }
+        for t in &order[mu..] {
+            assert!(t.cost > order[mu - 1].cost || t.cost == truth.cost(&t.x));
+        }
+        generations += 1;
+    }
+    assert!(generations > 20, "{generations}");
 }

@@ -3,13 +3,13 @@
 
 use std::collections::HashMap;
 use std::sync::Mutex;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::AtomicBool;
 
 use serde::{Deserialize, Serialize};
 
-use super::objective::{Evaluation, Objective};
+use super::objective::{Evaluation, Objective, ScenarioOutcome};
 use crate::control::Gains;
-use crate::optim::{self, OptimError, OptimizerKind, Settings, Stop};
+use crate::optim::{self, OptimError, OptimizerKind, Partial, Settings, Staged, Stop};
 
 /// What to run, once the command line or the request has overridden the
 /// objective's defaults.
@@ -49,6 +49,9 @@ pub struct TuneProgress {
     pub evaluations: usize,
     pub budget: usize,
     pub best_cost: f64,
+    /// The cost of this evaluation (number `evaluations`, counting from 1),
+    /// as the optimiser saw it: a raced candidate's partial lower bound.
+    pub cost: f64,
 }
 
 /// What a run found.
@@ -82,10 +85,6 @@ type PointKey = Vec<u64>;
 /// each evaluation's per-scenario costs until the history takes them.
 struct Problem<'a> {
     objective: &'a Objective,
-    /// Bits of the best cost reported so far (the early-stopping bound).
-    /// Updated only from the ordered `on_eval` stream, so every thread count
-    /// sees the same bound.
-    incumbent: AtomicU64,
     /// Per-scenario costs by the bits of x, with a count: an optimiser may
     /// evaluate the same point twice in one generation (same x, same parts).
     parts: Mutex<HashMap<PointKey, (Vec<f64>, usize)>>,
@@ -102,6 +101,23 @@ impl Problem<'_> {
             self.objective.space.apply(&self.objective.start, x)
         }
     }
+
+    /// Keeps the flights' costs of `x` for its history row. A resumed
+    /// evaluation replaces what its first part left rather than counting
+    /// as a second evaluation.
+    fn remember(&self, x: &[f64], eval: &Evaluation, resumed: bool) {
+        let mut parts = vec![f64::NAN; self.objective.runs.len()];
+        for (p, s) in parts.iter_mut().zip(&eval.scenarios) {
+            *p = s.result.metrics.cost;
+        }
+        let key = x.iter().map(|v| v.to_bits()).collect();
+        let mut map = self.parts.lock().unwrap_or_else(|e| e.into_inner());
+        let entry = map.entry(key).or_insert((Vec::new(), 0));
+        entry.0 = parts;
+        if !resumed || entry.1 == 0 {
+            entry.1 += 1;
+        }
+    }
 }
 
 impl optim::BoxCost for Problem<'_> {
@@ -110,23 +126,31 @@ impl optim::BoxCost for Problem<'_> {
     }
 
     fn cost(&self, x: &[f64]) -> f64 {
-        let gains = self.gains_of(x);
-        let bound = f64::from_bits(self.incumbent.load(Ordering::Relaxed));
+        let eval = self.objective.evaluate(&self.gains_of(x), None);
+        self.remember(x, &eval, false);
+        eval.cost
+    }
+
+    fn cost_until(&self, x: &[f64], bound: f64, resume: Option<Partial>) -> Staged {
+        if resume.is_none() && !(self.objective.file.early_stop && bound.is_finite()) {
+            // Nothing to race: fly the flights in parallel.
+            return Staged {
+                cost: self.cost(x),
+                rest: None,
+            };
+        }
+        let resumed = resume.is_some();
+        let flown = resume
+            .and_then(|p| p.0.downcast::<Vec<ScenarioOutcome>>().ok())
+            .map(|b| *b)
+            .unwrap_or_default();
         let eval = self
             .objective
-            .evaluate(&gains, bound.is_finite().then_some(bound));
-        let mut parts = vec![f64::NAN; self.objective.runs.len()];
-        for (p, s) in parts.iter_mut().zip(&eval.scenarios) {
-            *p = s.result.metrics.cost;
-        }
-        let key = x.iter().map(|v| v.to_bits()).collect();
-        self.parts
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .entry(key)
-            .or_insert((parts, 0))
-            .1 += 1;
-        eval.cost
+            .evaluate_from(&self.gains_of(x), bound, flown);
+        self.remember(x, &eval, resumed);
+        let cost = eval.cost;
+        let rest = (!eval.complete).then(|| Partial(Box::new(eval.scenarios)));
+        Staged { cost, rest }
     }
 }
 
@@ -141,7 +165,6 @@ pub fn tune(
     let x0 = objective.space.unit_of(&objective.start);
     let problem = Problem {
         objective,
-        incumbent: AtomicU64::new(f64::INFINITY.to_bits()),
         parts: Mutex::new(HashMap::new()),
         x0: x0.clone(),
     };
@@ -182,12 +205,12 @@ pub fn tune(
         });
         if e.cost < best {
             best = e.cost;
-            problem.incumbent.store(best.to_bits(), Ordering::Relaxed);
         }
         progress(&TuneProgress {
             evaluations: e.index + 1,
             budget: options.budget,
             best_cost: best,
+            cost: e.cost,
         });
     };
     let outcome = optim::minimize(&problem, &settings, &mut on_eval, cancel)?;

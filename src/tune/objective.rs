@@ -154,8 +154,9 @@ pub struct ObjectiveFile {
     pub start: Option<serde_json::Value>,
     #[serde(default)]
     pub optimizer: OptimizerDefaults,
-    /// Stop evaluating a candidate's remaining scenarios once its partial
-    /// cost cannot beat the best so far (off by default; see the README).
+    /// Racing: stop flying a candidate's remaining flights once its partial
+    /// cost shows it loses where the optimiser looks (off by default; see
+    /// `optim::Race` and the README).
     #[serde(default)]
     pub early_stop: bool,
 }
@@ -526,87 +527,109 @@ impl Objective {
         }
     }
 
-    /// The cost of `gains` and its breakdown. With `bound` (the incumbent's
-    /// cost, used only when the objective asks for early stopping, i.e.
-    /// racing), stops once the partial cost shows the candidate cannot beat
-    /// it; in an objective with constraints, a failing flight ends the
-    /// evaluation at once.
+    /// The cost of `gains` and its breakdown: every flight, in parallel. With
+    /// `bound`, the same as [`Self::evaluate_from`] from no flights.
     pub fn evaluate(&self, gains: &Gains, bound: Option<f64>) -> Evaluation {
-        let total_weight: f64 = self.runs.iter().map(|r| r.weight).sum();
-        let bound = if self.file.early_stop { bound } else { None };
+        match bound {
+            Some(bound) => self.evaluate_from(gains, bound, Vec::new()),
+            None => {
+                // The flights are independent: fly them in parallel (combined
+                // in objective order, so the cost does not depend on the
+                // thread count).
+                use rayon::prelude::*;
+                let scenarios: Vec<ScenarioOutcome> = (0..self.runs.len())
+                    .into_par_iter()
+                    .map(|i| self.fly(i, gains))
+                    .collect();
+                let (cost, feasible) = self.score(&scenarios);
+                Evaluation {
+                    cost,
+                    scenarios,
+                    complete: true,
+                    feasible,
+                }
+            }
+        }
+    }
+
+    /// Racing: flies the flights after `flown` (this candidate's first
+    /// flights, from an evaluation that stopped) one by one, in objective
+    /// order, and stops once the partial cost, a lower bound of the full
+    /// one, exceeds `bound` (so a flight that fails a constraint, or
+    /// diverges, ends it at once whenever the bound is a feasible cost).
+    /// Without `early_stop` in the objective, every flight is flown.
+    pub fn evaluate_from(
+        &self,
+        gains: &Gains,
+        bound: f64,
+        mut flown: Vec<ScenarioOutcome>,
+    ) -> Evaluation {
+        let n = self.runs.len();
+        let race = self.file.early_stop;
         if self.file.normalise == Normalise::Start {
             self.start_costs();
         }
-        let run = |i: usize| {
-            let r = &self.runs[i];
-            let mut cfg = r.cfg.clone();
-            cfg.gains = *gains;
-            ScenarioOutcome {
-                label: r.label.clone(),
-                weight: r.weight,
-                result: simulate(&cfg, NoTrace),
-            }
-        };
-        let n = self.runs.len();
-        // The cost of the flights so far: a lower bound of the full cost.
-        let score = |outcomes: &[ScenarioOutcome]| -> (f64, bool) {
-            let failed = outcomes
-                .iter()
-                .filter(|o| self.violates(&o.result.metrics))
-                .count();
-            if failed > 0 {
-                return (INFEASIBLE * (1.0 + failed as f64 / n as f64), false);
-            }
-            let costs: Vec<(f64, f64)> = outcomes
-                .iter()
-                .enumerate()
-                .map(|(i, o)| (o.weight, self.flight_cost(i, o)))
-                .collect();
-            let c = self.combine(&costs, total_weight);
-            (
-                if self.constrained() {
-                    c.min(FEASIBLE_CAP)
-                } else {
-                    c
-                },
-                true,
-            )
-        };
-        let Some(bound) = bound else {
-            // Without a bound the flights are independent: run them in
-            // parallel (the results are combined in objective order, so the
-            // cost does not depend on the thread count).
-            use rayon::prelude::*;
-            let scenarios: Vec<ScenarioOutcome> = (0..n).into_par_iter().map(run).collect();
-            let (cost, feasible) = score(&scenarios);
-            return Evaluation {
-                cost,
-                scenarios,
-                complete: true,
-                feasible,
-            };
-        };
-        let mut scenarios = Vec::with_capacity(n);
-        for i in 0..n {
-            scenarios.push(run(i));
-            let (partial, feasible) = score(&scenarios);
-            let failed = !feasible;
-            if (partial >= bound || failed) && i + 1 < n {
+        flown.truncate(n);
+        flown.reserve(n - flown.len());
+        while flown.len() < n {
+            flown.push(self.fly(flown.len(), gains));
+            // A flight failing a constraint puts the partial cost in the
+            // infeasible band, above any bound a feasible cost set.
+            let (partial, feasible) = self.score(&flown);
+            if race && partial > bound && flown.len() < n {
                 return Evaluation {
                     cost: partial,
-                    scenarios,
+                    scenarios: flown,
                     complete: false,
                     feasible,
                 };
             }
         }
-        let (cost, feasible) = score(&scenarios);
+        let (cost, feasible) = self.score(&flown);
         Evaluation {
             cost,
-            scenarios,
+            scenarios: flown,
             complete: true,
             feasible,
         }
+    }
+
+    /// Flight `i` of the objective with `gains`.
+    fn fly(&self, i: usize, gains: &Gains) -> ScenarioOutcome {
+        let r = &self.runs[i];
+        let mut cfg = r.cfg.clone();
+        cfg.gains = *gains;
+        ScenarioOutcome {
+            label: r.label.clone(),
+            weight: r.weight,
+            result: simulate(&cfg, NoTrace),
+        }
+    }
+
+    /// The cost of the flights so far (a lower bound of the full cost: see
+    /// [`Self::combine`]) and whether all of them met the constraints.
+    fn score(&self, outcomes: &[ScenarioOutcome]) -> (f64, bool) {
+        let n = self.runs.len();
+        let total_weight: f64 = self.runs.iter().map(|r| r.weight).sum();
+        let failed = outcomes
+            .iter()
+            .filter(|o| self.violates(&o.result.metrics))
+            .count();
+        if failed > 0 {
+            return (INFEASIBLE * (1.0 + failed as f64 / n as f64), false);
+        }
+        let costs: Vec<(f64, f64)> = outcomes
+            .iter()
+            .enumerate()
+            .map(|(i, o)| (o.weight, self.flight_cost(i, o)))
+            .collect();
+        let c = self.combine(&costs, total_weight);
+        let c = if self.constrained() {
+            c.min(FEASIBLE_CAP)
+        } else {
+            c
+        };
+        (c, true)
     }
 
     /// The objective as resolved (defaults filled in), for the run directory.
@@ -833,6 +856,25 @@ mod tests {
         );
     }
 
+    /// `robust.json`'s envelope is flyable: its start, the paper's gains,
+    /// diverges on none of its flights nor on the stress set's.
+    #[test]
+    fn the_paper_gains_fly_every_robust_and_stress_flight() {
+        use rayon::prelude::*;
+        let robust = Objective::from_json(builtin("robust").unwrap()).unwrap();
+        let flights: Vec<&FlightRun> = robust.runs.iter().chain(&robust.validation).collect();
+        let diverged: Vec<String> = flights
+            .par_iter()
+            .filter(|r| simulate(&r.cfg, NoTrace).metrics.diverged)
+            .map(|r| r.label.clone())
+            .collect();
+        assert!(
+            diverged.is_empty(),
+            "the paper's gains diverge on {diverged:?}"
+        );
+        assert_eq!(flights.len(), 16 + 32);
+    }
+
     #[test]
     fn cvar_matches_a_hand_computed_example() {
         // Costs 1..=4, equal weights 1: the worst half is (4 + 3)/2.
@@ -965,6 +1007,30 @@ mod tests {
                 assert!(cut.cost >= full.cost * frac && cut.cost <= full.cost);
             }
         }
+    }
+
+    #[test]
+    fn a_resumed_evaluation_equals_a_whole_one() {
+        let mut v: serde_json::Value = serde_json::from_str(DRAWN).unwrap();
+        v["early_stop"] = true.into();
+        v["combine"] = "cvar".into();
+        v["alpha"] = 0.5.into();
+        let o = Objective::from_value(&v).unwrap();
+        let mut g = Gains::paper();
+        g.fpid.kp = [3.0, 3.0, 10.0];
+        let full = o.evaluate(&g, None);
+        let cut = o.evaluate(&g, Some(0.0));
+        assert!(!cut.complete && cut.scenarios.len() < full.scenarios.len());
+        let resumed = o.evaluate_from(&g, f64::INFINITY, cut.scenarios);
+        assert!(resumed.complete);
+        assert_eq!(resumed.cost.to_bits(), full.cost.to_bits());
+        let costs = |e: &Evaluation| -> Vec<u64> {
+            e.scenarios
+                .iter()
+                .map(|s| s.result.metrics.cost.to_bits())
+                .collect()
+        };
+        assert_eq!(costs(&resumed), costs(&full));
     }
 
     #[test]

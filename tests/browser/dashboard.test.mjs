@@ -239,14 +239,23 @@ test('a running job: progress and the live plot move within 500 ms of each event
       }
     }
   })().catch(() => {});
-  const points0 = Number(await page.getAttribute('#live-chart', 'data-points'));
+  // The plot and the counter are read in one turn of the page's event loop,
+  // so no event can land between the two.
+  const plotted = () => page.evaluate(() => ({
+    points: Number(document.querySelector('#live-chart').dataset.evaluations || 0),
+    evaluations: Number(document.querySelector('#progress-evals').textContent.split(' / ')[0]),
+  }));
+  const before = await plotted();
   await page.waitForTimeout(3000);
-  const points1 = Number(await page.getAttribute('#live-chart', 'data-points'));
+  const after = await plotted();
   const seen = await page.evaluate(() => window.__seen);
   ctl.abort();
   await reader;
   assert.ok(seen.length >= 5, 'progress shown ' + seen.length + ' times in 3 s');
-  assert.ok(points1 > points0 + 3, `the plot gained points: ${points0} → ${points1}`);
+  assert.ok(after.points > before.points + 3, `the plot gained points: ${before.points} → ${after.points}`);
+  // Every evaluation made while the page watched is a point of its own.
+  assert.equal(after.points - before.points, after.evaluations - before.evaluations,
+    `evaluations ${before.evaluations} → ${after.evaluations}, points ${before.points} → ${after.points}`);
   const lat = [];
   for (const s of sent) {
     const shown = seen.find((v) => v.text === s.text);

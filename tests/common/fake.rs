@@ -38,8 +38,8 @@ use std::time::Duration;
 use serde_json::{Value, json};
 
 use quadtune::api::engine::{
-    Engine, Export, FieldError, JobProgress, JobRequest, ObjectiveRef, ObjectiveSummary,
-    PreparedJob, RunOutcome,
+    Engine, Export, FieldError, JobRequest, ObjectiveRef, ObjectiveSummary, PreparedJob,
+    RunOutcome, RunProgress,
 };
 use quadtune::control::gains::Gains;
 use quadtune::optim::OptimizerKind;
@@ -286,7 +286,7 @@ impl Engine for FakeEngine {
         &self,
         job: &PreparedJob,
         run_dir: &Path,
-        progress: &(dyn Fn(JobProgress) + Sync),
+        progress: &(dyn Fn(RunProgress) + Sync),
         cancel: &AtomicBool,
     ) -> Result<RunOutcome, String> {
         self.runs.fetch_add(1, Ordering::SeqCst);
@@ -310,10 +310,11 @@ impl Engine for FakeEngine {
             if self.frozen.load(Ordering::SeqCst) {
                 continue;
             }
-            progress(JobProgress {
+            progress(RunProgress {
                 evaluations,
                 budget: job.budget,
                 best_cost: Some(best),
+                cost: Some(cost_after(evaluations, job.seed)),
             });
             if fail_at.is_some_and(|n| evaluations >= n) {
                 return Err(format!("fake failure after {evaluations} evaluations"));
