@@ -195,3 +195,38 @@ fn early_stop_runs_do_not_depend_on_the_thread_count() {
         .count();
     assert!(cut > 0, "no candidate was cut short");
 }
+
+/// Racing changes no decision on a real objective either: with early
+/// stopping on and off, CMA-ES, DE and random search evaluate the same
+/// points and end with the same best gains and cost; racing only makes some
+/// reported costs lower bounds (with flights left unflown).
+#[test]
+fn racing_on_and_off_make_the_same_run() {
+    let (raced, exact) = (objective(true), objective(false));
+    for kind in [
+        OptimizerKind::Cmaes,
+        OptimizerKind::De,
+        OptimizerKind::Random,
+    ] {
+        let opts = options(kind, 60, 4);
+        let (on, _) = run(&raced, &opts, None);
+        let (off, _) = run(&exact, &opts, None);
+        assert_eq!(on.best_gains, off.best_gains, "{kind}");
+        assert_eq!(on.best_cost.to_bits(), off.best_cost.to_bits(), "{kind}");
+        let points = |o: &TuneOutcome| -> Vec<Vec<u64>> {
+            o.history
+                .iter()
+                .map(|r| r.values.iter().map(|v| v.to_bits()).collect())
+                .collect()
+        };
+        assert_eq!(points(&on), points(&off), "{kind}: different points");
+        for (a, b) in on.history.iter().zip(&off.history) {
+            assert!(
+                a.cost <= b.cost,
+                "{kind}: {} above the exact {}",
+                a.cost,
+                b.cost
+            );
+        }
+    }
+}

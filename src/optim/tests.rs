@@ -884,3 +884,29 @@ fn racing_keeps_every_cmaes_parent_exact() {
     }
     assert!(generations > 20, "{generations}");
 }
+
+/// Racing resumes candidates in rounds; each round is a function of the last,
+/// so a raced run is the same at any thread count.
+#[test]
+fn raced_runs_do_not_depend_on_the_thread_count() {
+    for kind in [
+        OptimizerKind::Cmaes,
+        OptimizerKind::De,
+        OptimizerKind::Random,
+    ] {
+        let s = settings(kind, 300, 9, vec![0.4; 4]);
+        let runs: Vec<_> = [1, 3]
+            .iter()
+            .map(|&threads| {
+                let pool = rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .unwrap_or_else(|e| panic!("pool: {e}"));
+                let obj = Stages::new(4, 6, true);
+                let (seen, _) = pool.install(|| run(&obj, &s));
+                (bits(&seen), obj.flown.load(Ordering::Relaxed))
+            })
+            .collect();
+        assert_eq!(runs[0], runs[1], "{kind}");
+    }
+}

@@ -571,18 +571,30 @@ impl Objective {
         }
         flown.truncate(n);
         flown.reserve(n - flown.len());
+        // Flights fly a few at a time in parallel, so that a candidate left
+        // alone in a racing round still uses every core; the bound is
+        // checked after each flight in order, and flights past the one that
+        // stops the candidate are dropped, so what is returned does not
+        // depend on the thread count.
+        let chunk = rayon::current_num_threads().max(1);
         while flown.len() < n {
-            flown.push(self.fly(flown.len(), gains));
-            // A flight failing a constraint puts the partial cost in the
-            // infeasible band, above any bound a feasible cost set.
-            let (partial, feasible) = self.score(&flown);
-            if race && partial > bound && flown.len() < n {
-                return Evaluation {
-                    cost: partial,
-                    scenarios: flown,
-                    complete: false,
-                    feasible,
-                };
+            use rayon::prelude::*;
+            let next = flown.len()..(flown.len() + chunk).min(n);
+            let batch: Vec<ScenarioOutcome> =
+                next.into_par_iter().map(|i| self.fly(i, gains)).collect();
+            for outcome in batch {
+                flown.push(outcome);
+                // A flight failing a constraint puts the partial cost in the
+                // infeasible band, above any bound a feasible cost set.
+                let (partial, feasible) = self.score(&flown);
+                if race && partial > bound && flown.len() < n {
+                    return Evaluation {
+                        cost: partial,
+                        scenarios: flown,
+                        complete: false,
+                        feasible,
+                    };
+                }
             }
         }
         let (cost, feasible) = self.score(&flown);
