@@ -42,7 +42,13 @@ info:
     of the connection (or of the previous answer on a keep-alive
     connection), else the connection is closed without an answer; a JSON
     body must arrive whole within 5 s of the headers, else `408` and the
-    connection is closed.
+    connection is closed. A request head that is not valid HTTP/1.1 (the
+    request line, a header, `Content-Length`) is `400` `malformed_request`;
+    more than 100 headers, or a head (request line and headers) over 64 KiB
+    (checked between reads, so up to 128 KiB may pass), is `431`
+    `request_head_too_large`; a URL (path and query) over 8 KiB is `414`
+    `uri_too_long`. These answers too carry the error body, and the first
+    two close the connection.
 
     **Authentication.** When the server has a token (`--token-file` or
     `QUADTUNE_TOKEN`), every endpoint but `/healthz` and the dashboard
@@ -608,7 +614,8 @@ components:
                 objective validation failure, e.g. inverted or equal bounds,
                 with `field` naming the offending value such as
                 `objective.space[0].low[0]`), invalid_budget, invalid_gains,
-                job_not_found, queue_full, unauthorized, payload_too_large, …
+                job_not_found, queue_full, unauthorized, payload_too_large,
+                malformed_request, request_head_too_large, uri_too_long, …
             message: {type: string}
             field:
               type: [string, 'null']

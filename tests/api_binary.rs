@@ -1435,6 +1435,154 @@ fn a_body_shorter_than_its_content_length_is_408_and_closed() {
     assert_eq!(s.get_json("/v1/jobs")["jobs"], json!([]));
 }
 
+/// Sends `raw` on a new connection and reads until the server closes it.
+fn raw_exchange(addr: &str, raw: &[u8]) -> RawAnswer {
+    use std::io::Write as _;
+    let mut sock = std::net::TcpStream::connect(addr).expect("connect");
+    sock.set_read_timeout(Some(Duration::from_secs(20)))
+        .unwrap();
+    // A refused head may be answered before all of it is sent.
+    let _ = sock.write_all(raw);
+    let mut answer = Vec::new();
+    if let Err(e) = sock.read_to_end(&mut answer) {
+        panic!(
+            "no close within 20 s ({e}); got {:?}",
+            String::from_utf8_lossy(&answer)
+        );
+    }
+    parse_raw(&answer)
+}
+
+/// Heads that hyper refuses before axum sees them get the contract's JSON
+/// error, not hyper's empty body, and so does a URL over the limit.
+#[test]
+fn a_refused_request_head_gets_the_json_error_body() {
+    use quadtune::api::limits::{MAX_HEAD_BYTES, MAX_HEADERS, MAX_URL_BYTES};
+
+    let dir = TestDir::new();
+    let s = Server::start(&dir);
+    let addr = s.base.strip_prefix("http://").unwrap().to_owned();
+    let ok = "GET /v1/jobs HTTP/1.1\r\nHost: t\r\n";
+    let many: String = (0..=MAX_HEADERS)
+        .map(|i| format!("x-h{i}: 1\r\n"))
+        .collect();
+    let cases: Vec<(&str, Vec<u8>, u16, &str)> = vec![
+        (
+            "a Content-Length that is not a number",
+            b"POST /v1/jobs HTTP/1.1\r\nHost: t\r\nContent-Length: abc\r\n\r\n".to_vec(),
+            400,
+            "malformed_request",
+        ),
+        (
+            "two different Content-Lengths",
+            b"POST /v1/jobs HTTP/1.1\r\nHost: t\r\nContent-Length: 2\r\nContent-Length: 3\r\n\r\n{}"
+                .to_vec(),
+            400,
+            "malformed_request",
+        ),
+        (
+            "a malformed request line",
+            b"GE\x01T /v1/jobs HTTP/1.1\r\nHost: t\r\n\r\n".to_vec(),
+            400,
+            "malformed_request",
+        ),
+        (
+            "a header name with a space",
+            format!("{ok}Bad Header: 1\r\nConnection: close\r\n\r\n").into(),
+            400,
+            "malformed_request",
+        ),
+        (
+            "more headers than the limit",
+            format!("{ok}{many}\r\n").into(),
+            431,
+            "request_head_too_large",
+        ),
+        (
+            // hyper checks its buffer only while a head is incomplete: a
+            // head between one and two buffers may fit in the last read.
+            "a head over twice the limit",
+            format!("{ok}x-big: {}\r\n\r\n", "a".repeat(2 * MAX_HEAD_BYTES)).into(),
+            431,
+            "request_head_too_large",
+        ),
+        (
+            "a 64 KiB URL",
+            format!("GET /v1/jobs?{} HTTP/1.1\r\nHost: t\r\n\r\n", "a".repeat(64 * 1024)).into(),
+            414,
+            "uri_too_long",
+        ),
+        (
+            "a URL over the limit that hyper lets through",
+            format!(
+                "GET /v1/jobs?{} HTTP/1.1\r\nHost: t\r\nConnection: close\r\n\r\n",
+                "a".repeat(MAX_URL_BYTES)
+            )
+            .into(),
+            414,
+            "uri_too_long",
+        ),
+    ];
+    for (what, raw, status, code) in &cases {
+        let a = raw_exchange(&addr, raw);
+        assert!(
+            a.status_line.starts_with(&format!("HTTP/1.1 {status} ")),
+            "{what}: {}",
+            a.status_line
+        );
+        let has = |k: &str, v: &str| {
+            a.headers
+                .iter()
+                .any(|(hk, hv)| hk == k && hv.starts_with(v))
+        };
+        assert!(
+            has("content-type", "application/json"),
+            "{what}: {:?}",
+            a.headers
+        );
+        let e: Value = serde_json::from_slice(&a.body).unwrap_or_else(|err| {
+            panic!("{what}: body {:?}: {err}", String::from_utf8_lossy(&a.body))
+        });
+        assert_eq!(e["error"]["code"], *code, "{what}: {e}");
+        assert!(
+            e["error"]["message"]
+                .as_str()
+                .is_some_and(|m| !m.is_empty()),
+            "{what}: {e}"
+        );
+        assert!(
+            e["error"].get("field").is_some_and(Value::is_null),
+            "{what}: {e}"
+        );
+    }
+
+    // The second request of a keep-alive connection: the first answer is
+    // untouched, the refusal of the second gets the body too.
+    let raw = format!("{ok}\r\nPOST /v1/jobs HTTP/1.1\r\nHost: t\r\nContent-Length: x\r\n\r\n");
+    let mut sock = std::net::TcpStream::connect(&addr).unwrap();
+    sock.set_read_timeout(Some(Duration::from_secs(20)))
+        .unwrap();
+    std::io::Write::write_all(&mut sock, raw.as_bytes()).unwrap();
+    let mut answer = Vec::new();
+    sock.read_to_end(&mut answer)
+        .expect("closed after the refusal");
+    let text = String::from_utf8_lossy(&answer);
+    let second = text
+        .find("HTTP/1.1 400 ")
+        .unwrap_or_else(|| panic!("{text}"));
+    assert!(text.starts_with("HTTP/1.1 200 "), "{text}");
+    assert!(
+        text[..second].ends_with(r#"{"jobs":[],"next_cursor":null}"#),
+        "{text}"
+    );
+    let refusal = parse_raw(text[second..].as_bytes());
+    let e: Value = serde_json::from_slice(&refusal.body).expect("JSON");
+    assert_eq!(e["error"]["code"], "malformed_request", "{text}");
+
+    // And the server still answers.
+    assert_eq!(s.get_json("/v1/jobs")["jobs"], json!([]));
+}
+
 // ------------------------------------------------------------------ token
 
 fn assert_unauthorized(r: Response, what: &str) {

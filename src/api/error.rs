@@ -103,16 +103,22 @@ impl From<StoreError> for ApiError {
     }
 }
 
-impl IntoResponse for ApiError {
-    fn into_response(self) -> Response {
-        let body = json!({
+impl ApiError {
+    /// The contract's body: `{"error": {"code", "message", "field"}}`.
+    pub fn body(&self) -> serde_json::Value {
+        json!({
             "error": {
                 "code": self.code,
                 "message": self.message,
                 "field": self.field,
             }
-        });
-        let mut resp = (self.status, Json(body)).into_response();
+        })
+    }
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        let mut resp = (self.status, Json(self.body())).into_response();
         if self.status == StatusCode::UNAUTHORIZED {
             resp.headers_mut().insert(
                 header::WWW_AUTHENTICATE,

@@ -138,6 +138,15 @@ pub mod limits {
     /// byte a second must not hold a connection either. 1 MiB in 5 s is
     /// 200 KiB/s; real bodies are a few KiB.
     pub const BODY_READ_TIMEOUT: Duration = Duration::from_secs(5);
+    /// Most headers in one request (more: `431`).
+    pub const MAX_HEADERS: usize = 100;
+    /// hyper's read buffer for a request head (the request line and the
+    /// headers), bytes: a head that has not ended when the buffer holds this
+    /// much is `431`. It is checked between reads, so a head of up to twice
+    /// this may pass; one of at most this always does.
+    pub const MAX_HEAD_BYTES: usize = 64 * 1024;
+    /// Longest URL (path and query), bytes (longer: `414`).
+    pub const MAX_URL_BYTES: usize = 8 * 1024;
 }
 
 /// Database progress writes per running job and second, at most.

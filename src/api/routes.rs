@@ -223,8 +223,27 @@ pub(crate) fn router(state: Arc<AppState>) -> Router {
         .layer(middleware::from_fn_with_state(state.clone(), authenticate))
         .layer(DefaultBodyLimit::max(limits::MAX_BODY_BYTES))
         .layer(middleware::from_fn(catch_panic))
+        .layer(middleware::from_fn(limit_url))
         .layer(middleware::from_fn(trace_request))
         .with_state(state)
+}
+
+/// A URL over [`limits::MAX_URL_BYTES`] is `414`, whatever its route: hyper
+/// lets through any URL that fits in its head buffer.
+async fn limit_url(req: axum::extract::Request, next: middleware::Next) -> Response {
+    let len = req.uri().path_and_query().map_or(0, |p| p.as_str().len());
+    if len > limits::MAX_URL_BYTES {
+        return ApiError::new(
+            StatusCode::URI_TOO_LONG,
+            "uri_too_long",
+            format!(
+                "the URL is {len} bytes long; at most {} are allowed",
+                limits::MAX_URL_BYTES
+            ),
+        )
+        .into_response();
+    }
+    next.run(req).await
 }
 
 /// One span per request, so that whatever is logged while answering it
