@@ -166,6 +166,27 @@ paths:
         '400': {$ref: '#/components/responses/BadRequest'}
         '401': {$ref: '#/components/responses/Unauthorized'}
         '404': {$ref: '#/components/responses/NotFound'}
+    delete:
+      operationId: deleteJob
+      tags: [jobs]
+      summary: Delete a finished job, its row and its files.
+      description: |
+        A succeeded, failed or cancelled job is deleted with everything it
+        kept (result, history, plots, exports); its Idempotency-Key may be
+        used again. Deleting is idempotent in effect: a second DELETE finds
+        no job and answers `404` `job_not_found`, as for an id that never
+        existed. A queued or running job is `409` `job_not_finished`: cancel
+        it first. `serve --retain` and `--max-disk` delete finished jobs the
+        same way.
+      parameters:
+        - $ref: '#/components/parameters/JobId'
+      responses:
+        '204':
+          description: Deleted.
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '404': {$ref: '#/components/responses/NotFound'}
+        '409': {$ref: '#/components/responses/Conflict'}
 
   /v1/jobs/{id}/events:
     get:

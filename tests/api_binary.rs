@@ -1853,3 +1853,118 @@ fn the_json_log_has_a_span_per_job() {
         "{err:?}"
     );
 }
+
+// ------------------------------------------------------------------ retention
+
+fn delete(s: &Server, id: &str) -> Response {
+    s.req(reqwest::Method::DELETE, &format!("/v1/jobs/{id}"))
+        .send()
+        .unwrap_or_else(|e| panic!("DELETE {id}: {e}"))
+}
+
+fn error_code(r: Response) -> (u16, String) {
+    let status = r.status().as_u16();
+    let e: Value = r.json().expect("a JSON error");
+    (
+        status,
+        e["error"]["code"].as_str().unwrap_or_default().to_owned(),
+    )
+}
+
+fn jobs_opts(extra: &[&str]) -> Opts {
+    let mut args = vec!["--jobs".to_owned(), "1".to_owned()];
+    args.extend(extra.iter().map(|a| a.to_string()));
+    Opts {
+        args,
+        ..Opts::default()
+    }
+}
+
+/// `DELETE /v1/jobs/{id}` takes a finished job's row and files, once (then
+/// 404), and refuses queued and running ones; `--retain` deletes finished
+/// jobs at start and periodically, never queued or running ones.
+#[test]
+fn finished_jobs_are_deleted_on_request_and_by_retention() {
+    let dir = TestDir::new();
+    let s = Server::start_with(&dir, &jobs_opts(&[]));
+    let done = s.submit(&job_body("done", budget(10, 40), 1));
+    s.wait_status(&done, "succeeded");
+    let run_dir = dir.data().join("jobs").join(&done);
+    assert!(run_dir.join("history.csv").is_file());
+
+    let blocker = occupy_the_slot(&s);
+    let queued = s.submit(&job_body("queued", budget(10, 40), 2));
+    assert_eq!(
+        error_code(delete(&s, &blocker)),
+        (409, "job_not_finished".into())
+    );
+    assert_eq!(
+        error_code(delete(&s, &queued)),
+        (409, "job_not_finished".into())
+    );
+    assert_eq!(status_of(&s.job(&queued)), "queued");
+
+    let r = delete(&s, &done);
+    assert_eq!(r.status(), StatusCode::NO_CONTENT, "{:?}", r.text());
+    assert!(!run_dir.exists(), "its run directory is gone");
+    assert_eq!(
+        error_code(s.get(&format!("/v1/jobs/{done}"))),
+        (404, "job_not_found".into())
+    );
+    // A second DELETE: the job is gone, and it says so.
+    assert_eq!(error_code(delete(&s, &done)), (404, "job_not_found".into()));
+    let listed = s.get_json("/v1/jobs");
+    assert!(!listed.to_string().contains(&done), "{listed}");
+
+    // Retention at start: the finished ones (the blocker, cancelled, and
+    // the queued job, which ran after it) go; the job running at the crash
+    // stays, and runs again.
+    release_the_slot(&s, &blocker);
+    s.wait_status(&queued, "succeeded");
+    let blocker2 = occupy_the_slot(&s);
+    let mut s = s;
+    s.child.kill9();
+    drop(s);
+    std::thread::sleep(Duration::from_millis(1100));
+    let s = Server::start_with(&dir, &jobs_opts(&["--retain", "1s", "--sweep-every", "1s"]));
+    for gone in [&blocker, &queued] {
+        let r = s.get(&format!("/v1/jobs/{gone}"));
+        assert_eq!(error_code(r), (404, "job_not_found".into()));
+        assert!(!dir.data().join("jobs").join(gone).exists());
+    }
+    let j = s.job(&blocker2);
+    assert!(matches!(status_of(&j), "queued" | "running"), "{j}");
+
+    // Periodically: once cancelled (finished), the blocker goes within a
+    // few sweeps.
+    release_the_slot(&s, &blocker2);
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while s.get(&format!("/v1/jobs/{blocker2}")).status() != StatusCode::NOT_FOUND {
+        assert!(
+            Instant::now() < deadline,
+            "retention never deleted {blocker2}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    assert!(s.stderr().contains("retention: deleted"), "{}", s.stderr());
+}
+
+#[test]
+fn bad_retention_flags_name_the_flag_and_the_form() {
+    let dir = TestDir::new();
+    for (args, flag, form) in [
+        (["--retain", "soon"], "--retain", "30d"),
+        (["--retain", "0s"], "--retain", "at least 1s"),
+        (["--max-disk", "lots"], "--max-disk", "500MB"),
+        (["--max-disk", "0"], "--max-disk", "at least 1 byte"),
+    ] {
+        let (status, out, err) = refused_start(&dir, &args, None);
+        assert_eq!(status.code(), Some(2), "{args:?}: {status:?}, {err:?}");
+        assert_eq!(out, "", "it must not listen");
+        assert_eq!(err.lines().count(), 1, "one line: {err:?}");
+        assert!(
+            err.contains(flag) && err.contains(form),
+            "{args:?}: {err:?}"
+        );
+    }
+}

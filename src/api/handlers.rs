@@ -27,7 +27,8 @@ use super::views::{is_identifier, is_job_id, job_json, new_job_id, progress_json
 use super::{AppState, limits, wait_shutdown};
 use crate::export::{Format, UnknownFormat};
 use crate::store::{
-    CancelOutcome, Created, JobRecord, JobStatus, JobStore, ListQuery, NewJob, StoreError,
+    CancelOutcome, Created, DeleteOutcome, JobRecord, JobStatus, JobStore, ListQuery, NewJob,
+    StoreError,
 };
 
 type AppStateRef = State<Arc<AppState>>;
@@ -348,6 +349,33 @@ pub(crate) async fn cancel_job(
         CancelOutcome::AlreadyFinished(job) => Err(ApiError::conflict(
             "job_finished",
             format!("job {id} already {}; it cannot be cancelled", job.status),
+        )),
+    }
+}
+
+/// `DELETE /v1/jobs/{id}`: a finished job's row and files go. Deleting is
+/// idempotent in effect; a second DELETE finds no job and says so (404).
+pub(crate) async fn delete_job(
+    State(state): AppStateRef,
+    ApiPath(id): ApiPath<String>,
+    _q: NoQueryParams,
+) -> Result<Response, ApiError> {
+    check_job_id(&id)?;
+    let key = id.clone();
+    let jobs_dir = state.data_dir.join("jobs");
+    match db(&state, move |s| {
+        super::retention::delete_job(s, &jobs_dir, &key)
+    })
+    .await?
+    {
+        DeleteOutcome::NotFound => Err(ApiError::job_not_found(&id)),
+        DeleteOutcome::Deleted(_) => Ok(StatusCode::NO_CONTENT.into_response()),
+        DeleteOutcome::NotFinished(job) => Err(ApiError::conflict(
+            "job_not_finished",
+            format!(
+                "job {id} is {}; only a finished job can be deleted (cancel it first)",
+                job.status
+            ),
         )),
     }
 }

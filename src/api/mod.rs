@@ -82,6 +82,7 @@ mod handlers;
 mod http;
 mod hub;
 mod prometheus;
+pub mod retention;
 pub mod routes;
 mod time;
 pub mod tuning;
@@ -182,7 +183,14 @@ pub struct ServeConfig {
     /// was interrupted by a crash every time fails; at least 1
     /// (`--max-attempts`).
     pub max_attempts: u32,
+    /// What is kept of finished jobs (`--retain`, `--max-disk`).
+    pub retention: retention::Retention,
+    /// How often retention sweeps (it also sweeps at start).
+    pub sweep_every: Duration,
 }
+
+/// Default time between two retention sweeps.
+pub const SWEEP_EVERY: Duration = Duration::from_secs(60);
 
 impl Default for ServeConfig {
     fn default() -> Self {
@@ -195,6 +203,8 @@ impl Default for ServeConfig {
             header_read_timeout: limits::HEADER_READ_TIMEOUT,
             body_read_timeout: limits::BODY_READ_TIMEOUT,
             max_attempts: limits::DEFAULT_MAX_ATTEMPTS,
+            retention: retention::Retention::default(),
+            sweep_every: SWEEP_EVERY,
         }
     }
 }
@@ -409,7 +419,26 @@ pub async fn serve_with_store(
         tracing::warn!("job {id} failed: interrupted on each of its {max_attempts} attempts");
     }
 
+    // Retention: once before the first request, then every `sweep_every`,
+    // each sweep on a blocking thread.
+    let policy = config.retention;
+    sweep_once(store.clone(), jobs_dir.clone(), policy).await;
+
     let (stop_tx, stop_rx) = watch::channel(false);
+    let sweeper = (!policy.keeps_everything()).then(|| {
+        let (store, jobs_dir, every) = (store.clone(), jobs_dir.clone(), config.sweep_every);
+        let mut stop = stop_rx.clone();
+        tokio::spawn(async move {
+            let mut tick = tokio::time::interval_at(tokio::time::Instant::now() + every, every);
+            tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+            loop {
+                tokio::select! {
+                    _ = tick.tick() => sweep_once(store.clone(), jobs_dir.clone(), policy).await,
+                    _ = wait_shutdown(&mut stop) => break,
+                }
+            }
+        })
+    });
     let signal_task = tokio::spawn(async move {
         shutdown.await;
         let _ = stop_tx.send(true);
@@ -441,6 +470,32 @@ pub async fn serve_with_store(
     )
     .await;
     worker::stop(&state, dispatcher, WORKER_GRACE).await;
+    if let Some(sweeper) = sweeper {
+        let _ = sweeper.await;
+    }
     signal_task.abort();
     Ok(())
+}
+
+/// One retention sweep on a blocking thread; what it did goes to the log.
+async fn sweep_once(store: Arc<dyn JobStore>, jobs_dir: PathBuf, policy: retention::Retention) {
+    if policy.keeps_everything() {
+        return;
+    }
+    let now = crate::store::now_ms();
+    let done = tokio::task::spawn_blocking(move || {
+        retention::sweep(store.as_ref(), &jobs_dir, &policy, now)
+    })
+    .await;
+    match done {
+        Ok(Ok(swept)) if !swept.deleted.is_empty() || swept.orphans > 0 => tracing::info!(
+            "retention: deleted {} finished job(s) ({} bytes) and {} orphaned run director(ies)",
+            swept.deleted.len(),
+            swept.bytes,
+            swept.orphans
+        ),
+        Ok(Ok(_)) => {}
+        Ok(Err(e)) => tracing::warn!("retention sweep: {e}"),
+        Err(e) => tracing::warn!("retention sweep: {e}"),
+    }
 }

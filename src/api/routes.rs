@@ -30,6 +30,7 @@ use super::{AppState, dashboard, handlers, limits};
 pub enum Method {
     Get,
     Post,
+    Delete,
 }
 
 impl Method {
@@ -38,6 +39,7 @@ impl Method {
         match self {
             Method::Get => "get",
             Method::Post => "post",
+            Method::Delete => "delete",
         }
     }
 
@@ -45,6 +47,7 @@ impl Method {
         match self {
             Method::Get => MethodFilter::GET,
             Method::Post => MethodFilter::POST,
+            Method::Delete => MethodFilter::DELETE,
         }
     }
 }
@@ -55,6 +58,7 @@ pub enum Operation {
     SubmitJob,
     ListJobs,
     GetJob,
+    DeleteJob,
     JobEvents,
     CancelJob,
     JobResult,
@@ -99,7 +103,7 @@ const fn route(
     }
 }
 
-use Method::{Get, Post};
+use Method::{Delete, Get, Post};
 use Operation as Op;
 
 /// Every route the service serves.
@@ -107,6 +111,7 @@ pub const ROUTES: &[Route] = &[
     route(Post, "/v1/jobs", Op::SubmitJob, "submitJob", true),
     route(Get, "/v1/jobs", Op::ListJobs, "listJobs", true),
     route(Get, "/v1/jobs/{id}", Op::GetJob, "getJob", true),
+    route(Delete, "/v1/jobs/{id}", Op::DeleteJob, "deleteJob", true),
     route(
         Get,
         "/v1/jobs/{id}/events",
@@ -196,6 +201,7 @@ fn method_router(r: &Route) -> MethodRouter<Arc<AppState>> {
         Op::SubmitJob => on(f, handlers::submit_job),
         Op::ListJobs => on(f, handlers::list_jobs),
         Op::GetJob => on(f, handlers::get_job),
+        Op::DeleteJob => on(f, handlers::delete_job),
         Op::JobEvents => on(f, handlers::job_events),
         Op::CancelJob => on(f, handlers::cancel_job),
         Op::JobResult => on(f, handlers::job_result),

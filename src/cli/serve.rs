@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use super::{CliError, CliResult, named, usage};
+use crate::api::retention::Retention;
 use crate::api::tuning::TuningEngine;
 use crate::api::{
     Engine, ServeConfig, check_bind, limits, load_token, serve, shutdown_signal, token_file_warning,
@@ -38,6 +39,17 @@ pub struct ServeArgs {
     /// larger job is refused with 422 naming the budget and the scenarios.
     #[arg(long, value_name = "N", default_value_t = crate::api::tuning::DEFAULT_MAX_FLIGHTS)]
     max_flights: u64,
+    /// Delete finished jobs this long after they finished (30d, 12h, 90min);
+    /// queued and running jobs are never deleted. Default: keep them.
+    #[arg(long, value_name = "DURATION", value_parser = parse_duration)]
+    retain: Option<std::time::Duration>,
+    /// Delete finished jobs, the one that finished first first, while the
+    /// run directories hold more than this (500MB, 20GiB, bytes).
+    #[arg(long, value_name = "SIZE", value_parser = parse_size)]
+    max_disk: Option<u64>,
+    /// Time between two retention sweeps (there is one at start too).
+    #[arg(long, value_name = "DURATION", value_parser = parse_duration, default_value = "60s")]
+    sweep_every: std::time::Duration,
     /// Directory of extra objective files served by name.
     #[arg(long, default_value = "objectives")]
     objectives: PathBuf,
@@ -112,6 +124,11 @@ pub fn run_serve(args: ServeArgs) -> CliResult {
         token,
         queue_limit: args.max_queue,
         max_attempts: args.max_attempts,
+        retention: Retention {
+            retain: args.retain,
+            max_disk: args.max_disk,
+        },
+        sweep_every: args.sweep_every,
         ..ServeConfig::default()
     };
     let engine: Arc<dyn Engine> = Arc::new(TuningEngine {
@@ -139,4 +156,69 @@ pub fn run_serve(args: ServeArgs) -> CliResult {
             .await
             .map_err(super::CliError::Failed)
     })
+}
+
+/// `--retain`, `--sweep-every`: a duration of at least a second.
+fn parse_duration(s: &str) -> Result<std::time::Duration, String> {
+    const FORM: &str = "a duration such as 30d, 12h, 90min or 45s, at least 1s";
+    match humantime::parse_duration(s.trim()) {
+        Ok(d) if d >= std::time::Duration::from_secs(1) => Ok(d),
+        _ => Err(FORM.to_owned()),
+    }
+}
+
+/// `--max-disk`: bytes, or a number with a unit (kB, MB, GB, TB powers of
+/// 1000; KiB, MiB, GiB, TiB powers of 1024), at least 1 byte.
+fn parse_size(s: &str) -> Result<u64, String> {
+    const FORM: &str = "a size such as 500MB, 20GiB or 1000000 (bytes), at least 1 byte";
+    let s = s.trim();
+    let split = s
+        .find(|c: char| !(c.is_ascii_digit() || c == '.'))
+        .unwrap_or(s.len());
+    let (number, unit) = s.split_at(split);
+    let unit: u64 = match unit.trim().to_ascii_lowercase().as_str() {
+        "" | "b" => 1,
+        "k" | "kb" => 1000,
+        "m" | "mb" => 1000_u64.pow(2),
+        "g" | "gb" => 1000_u64.pow(3),
+        "t" | "tb" => 1000_u64.pow(4),
+        "kib" => 1 << 10,
+        "mib" => 1 << 20,
+        "gib" => 1 << 30,
+        "tib" => 1 << 40,
+        _ => return Err(FORM.to_owned()),
+    };
+    let n: f64 = number.parse().map_err(|_| FORM.to_owned())?;
+    let bytes = n * unit as f64;
+    if !(1.0..=u64::MAX as f64).contains(&bytes) {
+        return Err(FORM.to_owned());
+    }
+    Ok(bytes as u64)
+}
+
+#[cfg(test)]
+mod retention_flag_tests {
+    use super::*;
+
+    #[test]
+    fn sizes_and_durations() {
+        assert_eq!(parse_size("1000000"), Ok(1_000_000));
+        assert_eq!(parse_size("500MB"), Ok(500_000_000));
+        assert_eq!(parse_size("1.5 GiB"), Ok(1_610_612_736));
+        assert_eq!(parse_size("2kib"), Ok(2048));
+        for bad in ["", "0", "-1", "10 parsecs", "MB", "1e3", "0.1"] {
+            assert!(parse_size(bad).is_err(), "{bad}");
+        }
+        assert_eq!(
+            parse_duration("12h"),
+            Ok(std::time::Duration::from_secs(43_200))
+        );
+        assert_eq!(
+            parse_duration("30d"),
+            Ok(std::time::Duration::from_secs(2_592_000))
+        );
+        for bad in ["", "0s", "500ms", "soon", "12"] {
+            assert!(parse_duration(bad).is_err(), "{bad}");
+        }
+    }
 }

@@ -202,6 +202,25 @@ pub enum CancelOutcome {
     AlreadyFinished(JobRecord),
 }
 
+/// What [`JobStore::delete`] did.
+#[derive(Debug, Clone, PartialEq)]
+pub enum DeleteOutcome {
+    /// No such job (never was, or already deleted).
+    NotFound,
+    /// It was finished; its row is gone (its run directory is the caller's).
+    Deleted(JobRecord),
+    /// It is queued or running: kept.
+    NotFinished(JobRecord),
+}
+
+/// A finished job, as retention sees it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FinishedJob {
+    pub id: String,
+    /// Unix milliseconds.
+    pub finished_at: i64,
+}
+
 /// What [`JobStore::requeue_running`] did at startup.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Recovery {
@@ -278,6 +297,11 @@ pub trait JobStore: Send + Sync + 'static {
     /// checkpoint, every attempt starts from the first evaluation.)
     fn requeue_running(&self, max_attempts: u32) -> Result<Recovery, StoreError>;
     fn cancel(&self, id: &str) -> Result<CancelOutcome, StoreError>;
+    /// Remove a finished (succeeded, failed or cancelled) job's row; a
+    /// queued or running one is kept.
+    fn delete(&self, id: &str) -> Result<DeleteOutcome, StoreError>;
+    /// Every finished job, the one that finished first first.
+    fn finished(&self) -> Result<Vec<FinishedJob>, StoreError>;
     /// Number of jobs in each status (every status present, zeros included).
     fn counts(&self) -> Result<Vec<(JobStatus, u64)>, StoreError>;
     /// Cheap liveness check of the backend.

@@ -22,8 +22,8 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 use rusqlite::{Connection, OptionalExtension, Row, TransactionBehavior, params};
 
 use super::{
-    CancelOutcome, Created, Finish, JobPage, JobProgress, JobRecord, JobStatus, JobStore,
-    ListQuery, NewJob, Recovery, StoreError,
+    CancelOutcome, Created, DeleteOutcome, Finish, FinishedJob, JobPage, JobProgress, JobRecord,
+    JobStatus, JobStore, ListQuery, NewJob, Recovery, StoreError,
 };
 
 /// One schema migration, embedded from `migrations/`.
@@ -479,6 +479,38 @@ impl JobStore for SqliteStore {
         Ok(outcome(job))
     }
 
+    fn delete(&self, id: &str) -> Result<DeleteOutcome, StoreError> {
+        let mut conn = lock(&self.writer);
+        let tx = conn.transaction_with_behavior(TransactionBehavior::Immediate)?;
+        let Some(job) = get_job(&tx, id)? else {
+            return Ok(DeleteOutcome::NotFound);
+        };
+        if !job.status.is_terminal() {
+            return Ok(DeleteOutcome::NotFinished(job));
+        }
+        tx.execute("DELETE FROM jobs WHERE id = ?1", params![id])?;
+        tx.commit()?;
+        Ok(DeleteOutcome::Deleted(job))
+    }
+
+    fn finished(&self) -> Result<Vec<FinishedJob>, StoreError> {
+        let conn = lock(&self.reader);
+        let mut stmt = conn.prepare_cached(
+            "SELECT id, COALESCE(finished_at, updated_at) AS f FROM jobs
+             WHERE status IN ('succeeded', 'failed', 'cancelled')
+             ORDER BY f, seq",
+        )?;
+        let rows = stmt
+            .query_map([], |r| {
+                Ok(FinishedJob {
+                    id: r.get(0)?,
+                    finished_at: r.get(1)?,
+                })
+            })?
+            .collect::<Result<_, _>>()?;
+        Ok(rows)
+    }
+
     fn counts(&self) -> Result<Vec<(JobStatus, u64)>, StoreError> {
         let conn = lock(&self.reader);
         let mut stmt = conn.prepare_cached("SELECT status, COUNT(*) FROM jobs GROUP BY status")?;
@@ -670,6 +702,43 @@ mod tests {
         assert_eq!(store.claim_next().unwrap().unwrap().id, "b");
         assert_eq!(store.claim_next().unwrap().unwrap().id, "c");
         assert!(store.claim_next().unwrap().is_none());
+    }
+
+    #[test]
+    fn delete_takes_finished_jobs_only_and_finished_lists_oldest_first() {
+        let (_dir, store) = open();
+        for id in ["a", "b", "c"] {
+            created(store.create(new_job(id, Some(id)), None).unwrap());
+        }
+        let a = store.claim_next().unwrap().unwrap();
+        let b = store.claim_next().unwrap().unwrap();
+        store
+            .finish(&b.id, b.attempt, Finish::Failed { error: "x".into() }, None)
+            .unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(5));
+        store
+            .finish(&a.id, a.attempt, Finish::Failed { error: "y".into() }, None)
+            .unwrap();
+        let order: Vec<String> = store
+            .finished()
+            .unwrap()
+            .into_iter()
+            .map(|f| f.id)
+            .collect();
+        assert_eq!(order, ["b", "a"]);
+        assert!(
+            matches!(store.delete("c").unwrap(), DeleteOutcome::NotFinished(j) if j.status == JobStatus::Queued)
+        );
+        assert!(matches!(store.delete("b").unwrap(), DeleteOutcome::Deleted(j) if j.id == "b"));
+        assert_eq!(store.delete("b").unwrap(), DeleteOutcome::NotFound);
+        assert!(store.get("b").unwrap().is_none());
+        // Its idempotency key is free again; the others are untouched.
+        assert!(matches!(
+            store.create(new_job("b2", Some("b")), None).unwrap(),
+            Created::New(_)
+        ));
+        assert_eq!(store.finished().unwrap().len(), 1);
+        assert!(store.get("c").unwrap().is_some());
     }
 
     #[test]
