@@ -74,6 +74,23 @@ macro_rules! named_enum {
 }
 pub(crate) use named_enum;
 
+/// A message is one line even when it quotes the input (an unknown key
+/// holding a newline, say): control characters are written as escapes.
+pub fn one_line(s: String) -> String {
+    if !s.chars().any(char::is_control) {
+        return s;
+    }
+    s.chars()
+        .map(|c| {
+            if c.is_control() {
+                c.escape_default().to_string()
+            } else {
+                c.to_string()
+            }
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::Named;

@@ -105,6 +105,7 @@ pub fn check(target: &str, status: u16, body: &str) {
     }
 }
 
+#[allow(dead_code)] // http_body does not use it
 /// `bytes` as a query string: the characters of a query's syntax kept, the
 /// rest percent-encoded, so that what arrives is the parser's problem.
 pub fn query(bytes: &[u8]) -> String {

@@ -13,11 +13,12 @@ fuzz_target!(|data: &[u8]| {
     match Objective::from_json(text) {
         Ok(o) => {
             assert!(o.sim_seconds().is_finite(), "accepted: infinite sim time");
-            let total: f64 = o.runs.iter().map(|(_, w)| w).sum();
+            let total: f64 = o.runs.iter().map(|r| r.weight).sum();
             assert!(
                 total.is_finite() && total > 0.0,
                 "accepted: weight sum {total}"
             );
+            assert!(o.validation.iter().all(|r| r.weight.is_finite() && r.weight > 0.0));
             let budget = o.file.optimizer.budget as f64;
             assert!((o.sim_seconds() * budget).is_finite());
             // What the run directory writes must serialise and read back.

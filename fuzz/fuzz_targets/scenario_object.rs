@@ -18,7 +18,7 @@ fuzz_target!(|data: &[u8]| {
     match Objective::from_value(&objective) {
         Ok(o) => {
             assert!(o.sim_seconds().is_finite() && o.sim_seconds() > 0.0);
-            assert!(o.runs.iter().all(|(_, w)| w.is_finite() && *w > 0.0));
+            assert!(o.runs.iter().all(|r| r.weight.is_finite() && r.weight > 0.0));
         }
         Err(e) => {
             assert!(e.field.starts_with("scenarios"), "{e}");

@@ -220,7 +220,19 @@ impl Gains {
         Self::from_value_owned(&mut value.clone())
     }
 
+    /// What an error quotes of the input may hold a newline: still one line.
+    fn one_line(e: GainsError) -> GainsError {
+        GainsError {
+            field: crate::names::one_line(e.field),
+            message: crate::names::one_line(e.message),
+        }
+    }
+
     fn from_value_owned(value: &mut serde_json::Value) -> Result<Self, GainsError> {
+        Self::from_value_checked(value).map_err(Self::one_line)
+    }
+
+    fn from_value_checked(value: &mut serde_json::Value) -> Result<Self, GainsError> {
         // serde would read a struct from an array too, positionally.
         let Some(obj) = value.as_object_mut() else {
             return Err(GainsError {
@@ -365,6 +377,16 @@ fn strip_position(message: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The error quotes an unknown key; one holding a newline stays one line.
+    #[test]
+    fn an_unknown_key_with_a_newline_is_one_line() {
+        let e = Gains::from_json("{\"fpid\\n\": {}}").unwrap_err();
+        assert!(e.message.contains("unknown field"), "{e}");
+        assert!(!e.to_string().contains('\n'), "{e}");
+        let e = Gains::from_json("{\"fpid\": {\"k\\rp\": [1, 1, 1]}}").unwrap_err();
+        assert!(!e.to_string().contains('\r'), "{e}");
+    }
 
     #[test]
     fn empty_object_is_the_paper() {

@@ -179,8 +179,8 @@ pub struct ObjectiveError {
 
 fn oerr(field: impl Into<String>, message: impl Into<String>) -> ObjectiveError {
     ObjectiveError {
-        field: field.into(),
-        message: message.into(),
+        field: crate::names::one_line(field.into()),
+        message: crate::names::one_line(message.into()),
     }
 }
 
@@ -692,6 +692,18 @@ mod tests {
         let kept = o.evaluate(&Gains::paper(), Some(1.0));
         assert!(kept.complete);
         assert_eq!(kept.cost, full.cost);
+    }
+
+    /// Found by the `objective_file` fuzz target: an unknown key with a
+    /// newline in it made a two-line message.
+    #[test]
+    fn a_message_quoting_a_key_with_a_newline_is_one_line() {
+        let text = r#"{"name": "x", "scenarios": [{"name": "gusty", "dur\nation": 4}],
+                       "space": [{"path": "attitude.eps", "low": 0.001, "high": 0.5}]}"#;
+        let e = Objective::from_json(text).unwrap_err();
+        assert!(e.message.contains("unknown field"), "{e}");
+        assert!(e.message.contains("dur\\nation"), "{e}");
+        assert!(!e.to_string().contains('\n'), "{e}");
     }
 
     #[test]
