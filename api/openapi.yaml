@@ -211,9 +211,16 @@ paths:
             `progress`); comment lines (`:`) keep the connection alive.
           content:
             text/event-stream:
+              # One event, as a server-sent events parser reads it (what
+              # OpenAPI 3.2 calls the item schema of a stream).
               schema:
-                type: string
-                description: 'Server-sent events: `event: <name>` and `data: <JSON>` lines, events separated by a blank line.'
+                type: object
+                required: [event, data]
+                properties:
+                  event: {type: string, enum: [status, progress, end]}
+                  data:
+                    type: string
+                    description: One JSON object, on one line (a Job, or a Progress with `id`).
               example: |
                 event: status
                 data: {"id": "5f0c…", "status": "running", …}
@@ -286,9 +293,12 @@ paths:
           description: |
             An export format, spelt as `quadtune export --format` takes it:
             json, toml, yaml, c, rust, matlab, markdown or csv, in any case,
-            or a file extension (`h`, `rs`, `m`, `md`, `yml`). Anything else
+            or a file extension (`h`, `rs`, `m`, `md`, `yml`), spaces around
+            it ignored. Anything else
             is `400 unknown_format` (an empty value too).
-          schema: {type: string, minLength: 1}
+          schema:
+            type: string
+            pattern: '^\s*([jJ][sS][oO][nN]|[tT][oO][mM][lL]|[yY][aA][mM][lL]|[yY][mM][lL]|[cC]|[hH]|[rR][uU][sS][tT]|[rR][sS]|[mM][aA][tT][lL][aA][bB]|[mM]|[mM][aA][rR][kK][dD][oO][wW][nN]|[mM][dD]|[cC][sS][vV])\s*$'
         - name: allow_unvalidated
           in: query
           required: false
