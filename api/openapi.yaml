@@ -42,7 +42,13 @@ info:
     of the connection (or of the previous answer on a keep-alive
     connection), else the connection is closed without an answer; a JSON
     body must arrive whole within 5 s of the headers, else `408` and the
-    connection is closed.
+    connection is closed. A request head that is not valid HTTP/1.1 (the
+    request line, a header, `Content-Length`) is `400` `malformed_request`;
+    more than 100 headers, or a head (request line and headers) over 64 KiB
+    (checked between reads, so up to 128 KiB may pass), is `431`
+    `request_head_too_large`; a URL (path and query) over 8 KiB is `414`
+    `uri_too_long`. These answers too carry the error body, and the first
+    two close the connection.
 
     **Authentication.** When the server has a token (`--token-file` or
     `QUADTUNE_TOKEN`), every endpoint but `/healthz` and the dashboard
@@ -160,6 +166,27 @@ paths:
         '400': {$ref: '#/components/responses/BadRequest'}
         '401': {$ref: '#/components/responses/Unauthorized'}
         '404': {$ref: '#/components/responses/NotFound'}
+    delete:
+      operationId: deleteJob
+      tags: [jobs]
+      summary: Delete a finished job, its row and its files.
+      description: |
+        A succeeded, failed or cancelled job is deleted with everything it
+        kept (result, history, plots, exports); its Idempotency-Key may be
+        used again. Deleting is idempotent in effect: a second DELETE finds
+        no job and answers `404` `job_not_found`, as for an id that never
+        existed. A queued or running job is `409` `job_not_finished`: cancel
+        it first. `serve --retain` and `--max-disk` delete finished jobs the
+        same way.
+      parameters:
+        - $ref: '#/components/parameters/JobId'
+      responses:
+        '204':
+          description: Deleted.
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '404': {$ref: '#/components/responses/NotFound'}
+        '409': {$ref: '#/components/responses/Conflict'}
 
   /v1/jobs/{id}/events:
     get:
@@ -184,9 +211,16 @@ paths:
             `progress`); comment lines (`:`) keep the connection alive.
           content:
             text/event-stream:
+              # One event, as a server-sent events parser reads it (what
+              # OpenAPI 3.2 calls the item schema of a stream).
               schema:
-                type: string
-                description: 'Server-sent events: `event: <name>` and `data: <JSON>` lines, events separated by a blank line.'
+                type: object
+                required: [event, data]
+                properties:
+                  event: {type: string, enum: [status, progress, end]}
+                  data:
+                    type: string
+                    description: One JSON object, on one line (a Job, or a Progress with `id`).
               example: |
                 event: status
                 data: {"id": "5f0c…", "status": "running", …}
@@ -259,9 +293,12 @@ paths:
           description: |
             An export format, spelt as `quadtune export --format` takes it:
             json, toml, yaml, c, rust, matlab, markdown or csv, in any case,
-            or a file extension (`h`, `rs`, `m`, `md`, `yml`). Anything else
+            or a file extension (`h`, `rs`, `m`, `md`, `yml`), spaces around
+            it ignored. Anything else
             is `400 unknown_format` (an empty value too).
-          schema: {type: string, minLength: 1}
+          schema:
+            type: string
+            pattern: '^\s*([jJ][sS][oO][nN]|[tT][oO][mM][lL]|[yY][aA][mM][lL]|[yY][mM][lL]|[cC]|[hH]|[rR][uU][sS][tT]|[rR][sS]|[mM][aA][tT][lL][aA][bB]|[mM]|[mM][aA][rR][kK][dD][oO][wW][nN]|[mM][dD]|[cC][sS][vV])\s*$'
         - name: allow_unvalidated
           in: query
           required: false
@@ -608,7 +645,8 @@ components:
                 objective validation failure, e.g. inverted or equal bounds,
                 with `field` naming the offending value such as
                 `objective.space[0].low[0]`), invalid_budget, invalid_gains,
-                job_not_found, queue_full, unauthorized, payload_too_large, …
+                job_not_found, queue_full, unauthorized, payload_too_large,
+                malformed_request, request_head_too_large, uri_too_long, …
             message: {type: string}
             field:
               type: [string, 'null']

@@ -30,6 +30,7 @@ use super::{AppState, dashboard, handlers, limits};
 pub enum Method {
     Get,
     Post,
+    Delete,
 }
 
 impl Method {
@@ -38,6 +39,7 @@ impl Method {
         match self {
             Method::Get => "get",
             Method::Post => "post",
+            Method::Delete => "delete",
         }
     }
 
@@ -45,6 +47,7 @@ impl Method {
         match self {
             Method::Get => MethodFilter::GET,
             Method::Post => MethodFilter::POST,
+            Method::Delete => MethodFilter::DELETE,
         }
     }
 }
@@ -55,6 +58,7 @@ pub enum Operation {
     SubmitJob,
     ListJobs,
     GetJob,
+    DeleteJob,
     JobEvents,
     CancelJob,
     JobResult,
@@ -99,7 +103,7 @@ const fn route(
     }
 }
 
-use Method::{Get, Post};
+use Method::{Delete, Get, Post};
 use Operation as Op;
 
 /// Every route the service serves.
@@ -107,6 +111,7 @@ pub const ROUTES: &[Route] = &[
     route(Post, "/v1/jobs", Op::SubmitJob, "submitJob", true),
     route(Get, "/v1/jobs", Op::ListJobs, "listJobs", true),
     route(Get, "/v1/jobs/{id}", Op::GetJob, "getJob", true),
+    route(Delete, "/v1/jobs/{id}", Op::DeleteJob, "deleteJob", true),
     route(
         Get,
         "/v1/jobs/{id}/events",
@@ -196,6 +201,7 @@ fn method_router(r: &Route) -> MethodRouter<Arc<AppState>> {
         Op::SubmitJob => on(f, handlers::submit_job),
         Op::ListJobs => on(f, handlers::list_jobs),
         Op::GetJob => on(f, handlers::get_job),
+        Op::DeleteJob => on(f, handlers::delete_job),
         Op::JobEvents => on(f, handlers::job_events),
         Op::CancelJob => on(f, handlers::cancel_job),
         Op::JobResult => on(f, handlers::job_result),
@@ -223,8 +229,27 @@ pub(crate) fn router(state: Arc<AppState>) -> Router {
         .layer(middleware::from_fn_with_state(state.clone(), authenticate))
         .layer(DefaultBodyLimit::max(limits::MAX_BODY_BYTES))
         .layer(middleware::from_fn(catch_panic))
+        .layer(middleware::from_fn(limit_url))
         .layer(middleware::from_fn(trace_request))
         .with_state(state)
+}
+
+/// A URL over [`limits::MAX_URL_BYTES`] is `414`, whatever its route: hyper
+/// lets through any URL that fits in its head buffer.
+async fn limit_url(req: axum::extract::Request, next: middleware::Next) -> Response {
+    let len = req.uri().path_and_query().map_or(0, |p| p.as_str().len());
+    if len > limits::MAX_URL_BYTES {
+        return ApiError::new(
+            StatusCode::URI_TOO_LONG,
+            "uri_too_long",
+            format!(
+                "the URL is {len} bytes long; at most {} are allowed",
+                limits::MAX_URL_BYTES
+            ),
+        )
+        .into_response();
+    }
+    next.run(req).await
 }
 
 /// One span per request, so that whatever is logged while answering it
