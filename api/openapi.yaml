@@ -633,7 +633,7 @@ components:
         objective: {$ref: '#/components/schemas/ObjectiveRef'}
         optimizer:
           type: [string, 'null']
-          description: "Overrides the objective's optimiser: cmaes, nelder-mead, pso, sa, de or random."
+          description: "Overrides the objective's optimiser: cmaes, nelder-mead, pso, sa, de, random, nsga2 or sms-emoa (an objective with several objectives takes nsga2, sms-emoa or random)."
         budget:
           type: [integer, 'null']
           minimum: 1

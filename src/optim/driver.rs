@@ -11,7 +11,8 @@
 
 use super::cmaes::{Cmaes, CmaesState};
 use super::de::{DeState, DifferentialEvolution};
-use super::ledger::{Evaluator, Ledger};
+use super::ledger::{Evaluator, Ledger, MultiEvaluator, Score};
+use super::pareto::{BoxCosts, Costs, Emoa, EmoaState, MultiOutcome, Survival, Variation};
 use super::random::{RandomSearch, RandomState};
 use super::{BoxCost, OptimError, OptimizerKind, Outcome, Settings, Stop, Trial, wrapped};
 use argmin::core::{
@@ -25,16 +26,16 @@ use std::sync::atomic::{AtomicBool, Ordering};
 const BUDGET_TEXT: &str = "evaluation budget exhausted";
 
 /// A solver with the budget and cancel checks and the callback around it.
-struct Guarded<'g, S> {
+struct Guarded<'g, S, C = f64> {
     inner: S,
-    ledger: &'g Ledger,
+    ledger: &'g Ledger<C>,
     cancel: &'g AtomicBool,
-    on_eval: &'g mut dyn FnMut(&Trial),
+    on_eval: &'g mut dyn FnMut(&Trial<C>),
     iterations: u64,
     stop: Option<Stop>,
 }
 
-impl<S> Guarded<'_, S> {
+impl<S, C: Score> Guarded<'_, S, C> {
     fn flush(&mut self) {
         for e in self.ledger.drain() {
             (self.on_eval)(&e);
@@ -42,10 +43,11 @@ impl<S> Guarded<'_, S> {
     }
 }
 
-impl<O, I, S> Solver<O, I> for Guarded<'_, S>
+impl<O, I, S, C> Solver<O, I> for Guarded<'_, S, C>
 where
     S: Solver<O, I>,
     I: State,
+    C: Score,
 {
     fn name(&self) -> &str {
         self.inner.name()
@@ -111,14 +113,14 @@ fn solver_error(kind: OptimizerKind) -> impl Fn(Error) -> OptimError {
 }
 
 /// Runs `solver` on `problem` from `state` in argmin's `Executor`.
-fn execute<P, S, I>(
+fn execute<P, S, I, C: Score>(
     kind: OptimizerKind,
     problem: P,
     solver: S,
     state: I,
-    ledger: &Ledger,
+    ledger: &Ledger<C>,
     cancel: &AtomicBool,
-    on_eval: &mut dyn FnMut(&Trial),
+    on_eval: &mut dyn FnMut(&Trial<C>),
 ) -> Result<Stop, OptimError>
 where
     S: Solver<P, I>,
@@ -196,6 +198,11 @@ pub(crate) fn run<O: BoxCost + ?Sized>(
             let state = PopulationState::new().population(swarm);
             execute(kind, eval, solver, state, &ledger, cancel, on_eval)
         }
+        OptimizerKind::Nsga2 | OptimizerKind::SmsEmoa => {
+            // One objective as a front of one: the ledger above stays
+            // empty, and the best is the least cost the run reported.
+            return run_single_as_multi(obj, settings, on_eval, cancel);
+        }
         OptimizerKind::Sa => {
             let c0 = eval.eval_one(&x0);
             let (problem, solver) = wrapped::simulated_annealing(eval, c0, budget, seed)?;
@@ -216,5 +223,102 @@ pub(crate) fn run<O: BoxCost + ?Sized>(
         best_index: best.index,
         evaluations: ledger.used(),
         stop,
+    })
+}
+
+/// The evolutionary solver of a kind that has one.
+fn emoa(kind: OptimizerKind, x0: Vec<f64>, budget: usize, seed: u64) -> Result<Emoa, OptimError> {
+    let (variation, survival) = match kind {
+        OptimizerKind::SmsEmoa => (Variation::Genetic, Survival::Hypervolume),
+        OptimizerKind::Random => (Variation::Uniform, Survival::Crowding),
+        _ => (Variation::Genetic, Survival::Crowding),
+    };
+    Emoa::new(x0, Emoa::default_size(budget), variation, survival, seed)
+}
+
+/// Runs a multi-objective solver; `settings` is already validated.
+pub(crate) fn run_multi<O: BoxCosts + ?Sized>(
+    obj: &O,
+    settings: &Settings,
+    on_eval: &mut dyn FnMut(&Trial<Costs>),
+    cancel: &AtomicBool,
+) -> Result<MultiOutcome, OptimError> {
+    let ledger: Ledger<Costs> = Ledger::new(settings.budget);
+    let eval = MultiEvaluator::new(obj, &ledger, cancel);
+    let solver = emoa(
+        settings.kind,
+        settings.x0.clone(),
+        settings.budget,
+        settings.seed,
+    )?;
+    let mut all: Vec<Costs> = Vec::new();
+    let mut record = |t: &Trial<Costs>| {
+        all.push(t.cost.clone());
+        on_eval(t);
+    };
+    let stop = execute(
+        settings.kind,
+        eval,
+        solver,
+        EmoaState::new(),
+        &ledger,
+        cancel,
+        &mut record,
+    );
+    for e in ledger.drain() {
+        record(&e);
+    }
+    let stop = stop?;
+    Ok(MultiOutcome {
+        front: super::pareto::front::non_dominated(&all),
+        evaluations: ledger.used(),
+        stop,
+    })
+}
+
+/// A single cost as a problem of one objective, always feasible.
+struct OneObjective<'a, O: ?Sized>(&'a O);
+
+impl<O: BoxCost + ?Sized> BoxCosts for OneObjective<'_, O> {
+    fn dim(&self) -> usize {
+        self.0.dim()
+    }
+    fn objectives(&self) -> usize {
+        1
+    }
+    fn costs(&self, x: &[f64]) -> Costs {
+        Costs {
+            values: vec![self.0.cost(x)],
+            violation: 0.0,
+        }
+    }
+}
+
+fn run_single_as_multi<O: BoxCost + ?Sized>(
+    obj: &O,
+    settings: &Settings,
+    on_eval: &mut dyn FnMut(&Trial),
+    cancel: &AtomicBool,
+) -> Result<Outcome, OptimError> {
+    let mut best: Option<Trial> = None;
+    let mut forward = |t: &Trial<Costs>| {
+        let t = Trial {
+            index: t.index,
+            x: t.x.clone(),
+            cost: t.cost.values[0],
+        };
+        if best.as_ref().is_none_or(|b| t.cost < b.cost) {
+            best = Some(t.clone());
+        }
+        on_eval(&t);
+    };
+    let multi = run_multi(&OneObjective(obj), settings, &mut forward, cancel)?;
+    let best = best.ok_or(OptimError::NoEvaluation)?;
+    Ok(Outcome {
+        best_x: best.x,
+        best_cost: best.cost,
+        best_index: best.index,
+        evaluations: multi.evaluations,
+        stop: multi.stop,
     })
 }

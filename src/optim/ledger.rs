@@ -5,6 +5,7 @@
 //! indices and the best-so-far are enforced in one place rather than per
 //! solver.
 
+use super::pareto::{BoxCosts, Costs};
 use super::{BoxCost, Trial};
 use argmin::core::{CostFunction, Error, SendAlias, SyncAlias};
 use rayon::prelude::*;
@@ -40,15 +41,47 @@ pub(crate) fn to_box(x: &[f64]) -> Vec<f64> {
         .collect()
 }
 
-#[derive(Debug, Default)]
-struct Book {
+/// What one evaluation yields, as the ledger keeps it: a cost (`f64`) or a
+/// vector of costs with a constraint violation ([`Costs`]).
+pub(crate) trait Score: Clone + Send + Sync {
+    /// Does this strictly beat `other`, for the best so far? Ties keep the
+    /// earliest evaluation.
+    fn beats(&self, other: &Self) -> bool;
+}
+
+impl Score for f64 {
+    fn beats(&self, other: &Self) -> bool {
+        self < other
+    }
+}
+
+impl Score for Costs {
+    /// Only the least violation: a front has no single best point (the
+    /// front itself is computed from the whole sequence).
+    fn beats(&self, other: &Self) -> bool {
+        self.violation < other.violation
+    }
+}
+
+#[derive(Debug)]
+struct Book<C> {
     /// Evaluations made so far (the next index).
     used: usize,
     /// Evaluations not yet handed to `on_eval`.
-    pending: Vec<Trial>,
+    pending: Vec<Trial<C>>,
     /// Best evaluation so far: strictly lower cost wins, so ties keep the
     /// earliest index.
-    best: Option<Trial>,
+    best: Option<Trial<C>>,
+}
+
+impl<C> Default for Book<C> {
+    fn default() -> Self {
+        Self {
+            used: 0,
+            pending: Vec::new(),
+            best: None,
+        }
+    }
 }
 
 /// Counts evaluations against the budget, numbers them, keeps the best one
@@ -58,12 +91,12 @@ struct Book {
 /// parallel but recorded afterwards, in order); the mutex only makes the
 /// ledger `Sync` so that the cost function holding it can go through rayon.
 #[derive(Debug)]
-pub(crate) struct Ledger {
+pub(crate) struct Ledger<C = f64> {
     budget: usize,
-    book: Mutex<Book>,
+    book: Mutex<Book<C>>,
 }
 
-impl Ledger {
+impl<C: Score> Ledger<C> {
     pub(crate) fn new(budget: usize) -> Self {
         Self {
             budget,
@@ -71,7 +104,7 @@ impl Ledger {
         }
     }
 
-    fn book(&self) -> MutexGuard<'_, Book> {
+    fn book(&self) -> MutexGuard<'_, Book<C>> {
         // A poisoned lock means a panic elsewhere while it was held; the book
         // itself is always consistent between statements, so keep using it.
         self.book.lock().unwrap_or_else(|e| e.into_inner())
@@ -89,7 +122,7 @@ impl Ledger {
         self.budget.saturating_sub(self.used())
     }
 
-    fn record(&self, x: Vec<f64>, cost: f64) {
+    fn record(&self, x: Vec<f64>, cost: C) {
         let mut book = self.book();
         let eval = Trial {
             index: book.used,
@@ -97,18 +130,18 @@ impl Ledger {
             cost,
         };
         book.used += 1;
-        if book.best.as_ref().is_none_or(|b| eval.cost < b.cost) {
+        if book.best.as_ref().is_none_or(|b| eval.cost.beats(&b.cost)) {
             book.best = Some(eval.clone());
         }
         book.pending.push(eval);
     }
 
     /// Takes the evaluations not yet reported, in index order.
-    pub(crate) fn drain(&self) -> Vec<Trial> {
+    pub(crate) fn drain(&self) -> Vec<Trial<C>> {
         std::mem::take(&mut self.book().pending)
     }
 
-    pub(crate) fn best(&self) -> Option<Trial> {
+    pub(crate) fn best(&self) -> Option<Trial<C>> {
         self.book().best.clone()
     }
 }
@@ -151,30 +184,125 @@ impl<'a, O: BoxCost + ?Sized> Evaluator<'a, O> {
     where
         P: std::borrow::Borrow<Vec<f64>> + Sync,
     {
-        let allowed = params.len().min(self.ledger.remaining());
-        let results: Vec<Option<(Vec<f64>, f64)>> = params[..allowed]
-            .par_iter()
-            .map(|p| {
-                if self.cancel.load(Ordering::Relaxed) {
-                    return None;
-                }
-                let x = to_box(p.borrow());
-                let cost = sanitize(self.obj.cost(&x));
-                Some((x, cost))
-            })
-            .collect();
-        let mut costs = Vec::with_capacity(params.len());
-        for r in results {
-            match r {
-                Some((x, cost)) => {
-                    self.ledger.record(x, cost);
-                    costs.push(cost);
-                }
-                None => costs.push(super::FAILED_COST),
+        batch(self.ledger, self.cancel, params, FAILED_COST, |x| {
+            sanitize(self.obj.cost(x))
+        })
+    }
+}
+
+/// Evaluates a batch in parallel (in the current rayon pool) and records the
+/// results in input order: the one batch mechanism of every optimiser. Only
+/// the first `remaining` candidates are evaluated; candidates not started
+/// when `cancel` is set are skipped. Refused and skipped candidates get
+/// `refused` and are not recorded.
+fn batch<C: Score, P>(
+    ledger: &Ledger<C>,
+    cancel: &AtomicBool,
+    params: &[P],
+    refused: C,
+    eval: impl Fn(&[f64]) -> C + Sync,
+) -> Vec<C>
+where
+    P: std::borrow::Borrow<Vec<f64>> + Sync,
+{
+    let allowed = params.len().min(ledger.remaining());
+    let results: Vec<Option<(Vec<f64>, C)>> = params[..allowed]
+        .par_iter()
+        .map(|p| {
+            if cancel.load(Ordering::Relaxed) {
+                return None;
             }
+            let x = to_box(p.borrow());
+            let cost = eval(&x);
+            Some((x, cost))
+        })
+        .collect();
+    let mut costs = Vec::with_capacity(params.len());
+    for r in results {
+        match r {
+            Some((x, cost)) => {
+                ledger.record(x, cost.clone());
+                costs.push(cost);
+            }
+            None => costs.push(refused.clone()),
         }
-        costs.resize(params.len(), FAILED_COST);
-        costs
+    }
+    costs.resize(params.len(), refused);
+    costs
+}
+
+/// Sanitises a multi-objective evaluation like [`sanitize`] does a cost: a
+/// non-finite objective becomes [`FAILED_COST`]; a violation is at least 0,
+/// and NaN is [`FAILED_COST`].
+pub(crate) fn sanitize_costs(c: Costs) -> Costs {
+    Costs {
+        values: c.values.into_iter().map(sanitize).collect(),
+        violation: if c.violation.is_nan() {
+            FAILED_COST
+        } else {
+            sanitize(c.violation).max(0.0)
+        },
+    }
+}
+
+/// A multi-objective problem as an argmin `CostFunction` on `Vec<f64>`
+/// with output [`Costs`], through the same ledger and batch mechanism.
+pub(crate) struct MultiEvaluator<'a, O: ?Sized> {
+    obj: &'a O,
+    ledger: &'a Ledger<Costs>,
+    cancel: &'a AtomicBool,
+}
+
+impl<'a, O: BoxCosts + ?Sized> MultiEvaluator<'a, O> {
+    pub(crate) fn new(obj: &'a O, ledger: &'a Ledger<Costs>, cancel: &'a AtomicBool) -> Self {
+        Self {
+            obj,
+            ledger,
+            cancel,
+        }
+    }
+
+    /// What a refused or skipped candidate is told: worst in everything.
+    fn refused(&self) -> Costs {
+        Costs {
+            values: vec![FAILED_COST; self.obj.objectives()],
+            violation: FAILED_COST,
+        }
+    }
+
+    pub(crate) fn eval_batch<P>(&self, params: &[P]) -> Vec<Costs>
+    where
+        P: std::borrow::Borrow<Vec<f64>> + Sync,
+    {
+        batch(self.ledger, self.cancel, params, self.refused(), |x| {
+            sanitize_costs(self.obj.costs(x))
+        })
+    }
+}
+
+impl<O: BoxCosts + ?Sized> CostFunction for MultiEvaluator<'_, O> {
+    type Param = Vec<f64>;
+    type Output = Costs;
+
+    /// One point now, unless the budget is spent; not subject to
+    /// cancellation, so that `x0` is always evaluated.
+    fn cost(&self, param: &Vec<f64>) -> Result<Costs, Error> {
+        if self.ledger.remaining() == 0 {
+            return Ok(self.refused());
+        }
+        let x = to_box(param);
+        let costs = sanitize_costs(self.obj.costs(&x));
+        self.ledger.record(x, costs.clone());
+        Ok(costs)
+    }
+
+    fn bulk_cost<P>(&self, params: &[P]) -> Result<Vec<Costs>, Error>
+    where
+        P: std::borrow::Borrow<Vec<f64>> + SyncAlias,
+        Costs: SendAlias,
+        Self: SyncAlias,
+    {
+        Ok(self.eval_batch(params))
     }
 }
 

@@ -43,6 +43,7 @@ pub mod cmaes;
 pub mod de;
 mod driver;
 mod ledger;
+pub mod pareto;
 pub mod random;
 mod wrapped;
 
@@ -91,6 +92,11 @@ crate::names::named_enum! {
         De = "de",
         /// Uniform random search, the baseline ([`RandomSearch`]).
         Random = "random",
+        /// NSGA-II ([`pareto::Emoa`]): the default for several objectives;
+        /// with one objective, an elitist genetic algorithm.
+        Nsga2 = "nsga2",
+        /// SMS-EMOA, (μ + λ) with hypervolume survival ([`pareto::Emoa`]).
+        SmsEmoa = "sms-emoa",
     }
 }
 
@@ -117,15 +123,17 @@ pub struct Settings {
     pub x0: Vec<f64>,
 }
 
-/// One cost evaluation, as reported to the `on_eval` callback.
+/// One cost evaluation, as reported to the `on_eval` callback: a cost
+/// (`f64`), or for multi-objective runs the objectives and the constraint
+/// violation ([`pareto::Costs`]).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Trial {
+pub struct Trial<C = f64> {
     /// 0, 1, 2, … in the order of the run; 0 is `x0`.
     pub index: usize,
     /// The point evaluated, in `[0, 1]^n`.
     pub x: Vec<f64>,
     /// Its cost, sanitised (see [`FAILED_COST`]).
-    pub cost: f64,
+    pub cost: C,
 }
 
 /// Why a run stopped.
@@ -238,7 +246,12 @@ pub fn minimize<O: BoxCost + ?Sized>(
     on_eval: &mut dyn FnMut(&Trial),
     cancel: &AtomicBool,
 ) -> Result<Outcome, OptimError> {
-    let n = obj.dim();
+    check_settings(obj.dim(), settings)?;
+    driver::run(obj, settings, on_eval, cancel)
+}
+
+/// The checks every run makes before its first evaluation.
+pub(crate) fn check_settings(n: usize, settings: &Settings) -> Result<(), OptimError> {
     if n == 0 {
         return Err(OptimError::ZeroDimension);
     }
@@ -259,5 +272,5 @@ pub fn minimize<O: BoxCost + ?Sized>(
     if settings.budget == 0 {
         return Err(OptimError::ZeroBudget);
     }
-    driver::run(obj, settings, on_eval, cancel)
+    Ok(())
 }

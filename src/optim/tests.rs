@@ -153,7 +153,19 @@ fn check_invariants(s: &Settings, seen: &[Trial], out: &Outcome) {
 #[test]
 fn kind_names_round_trip() {
     let names: Vec<&str> = OptimizerKind::ALL.iter().map(|k| k.name()).collect();
-    assert_eq!(names, ["cmaes", "nelder-mead", "pso", "sa", "de", "random"]);
+    assert_eq!(
+        names,
+        [
+            "cmaes",
+            "nelder-mead",
+            "pso",
+            "sa",
+            "de",
+            "random",
+            "nsga2",
+            "sms-emoa"
+        ]
+    );
     for k in OptimizerKind::ALL {
         assert_eq!(k.to_string().parse::<OptimizerKind>().ok(), Some(k));
         let json = serde_json::to_string(&k).unwrap_or_default();

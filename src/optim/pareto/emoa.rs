@@ -1,0 +1,403 @@
+//! Evolutionary multi-objective optimisation as one argmin [`Solver`] with
+//! two parameters: how offspring are made ([`Variation`]) and which of
+//! parents and offspring survive ([`Survival`]).
+//!
+//! * NSGA-II (Deb, Pratap, Agarwal & Meyarivan 2002): binary tournaments on
+//!   (rank, crowding), simulated binary crossover and polynomial mutation in
+//!   the unit box, survival by non-dominated rank then crowding distance.
+//! * SMS-EMOA (Beume, Naujoks & Emmerich 2007), in its (μ + λ) form with
+//!   λ = μ so that a generation is evaluated in parallel: the same variation,
+//!   and survival by rank, the last front cut down by removing its least
+//!   hypervolume contributor one at a time.
+//! * Random search: uniform offspring, the baseline. (Survival does not
+//!   matter for it; the run's front is built from every evaluation.)
+//!
+//! Every random number is drawn on the calling thread, before the
+//! generation is evaluated; ties in every ranking are broken by index.
+
+use argmin::core::{CostFunction, Error, KV, PopulationState, Problem, Solver, SyncAlias};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::Costs;
+use super::front::{contributions, crowding_distance, non_dominated_sort};
+use crate::optim::OptimError;
+
+/// The state the solver runs on: argmin's population state; the
+/// individual is the first member of the population's first front.
+pub type EmoaState = PopulationState<Vec<f64>, f64>;
+
+/// How offspring are made.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Variation {
+    /// Tournament, SBX and polynomial mutation.
+    Genetic,
+    /// Uniform in the box (random search).
+    Uniform,
+}
+
+/// Who survives into the next generation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Survival {
+    /// NSGA-II: rank, then crowding distance.
+    Crowding,
+    /// SMS-EMOA: rank, then hypervolume contribution.
+    Hypervolume,
+}
+
+/// Distribution index of simulated binary crossover (Deb & Agrawal 1995;
+/// pymoo's and Deb's default).
+pub const ETA_CROSSOVER: f64 = 15.0;
+/// Distribution index of polynomial mutation.
+pub const ETA_MUTATION: f64 = 20.0;
+/// Probability that a pair of parents is crossed.
+pub const P_CROSSOVER: f64 = 0.9;
+
+/// The solver.
+#[derive(Clone, Debug)]
+pub struct Emoa {
+    x0: Vec<f64>,
+    size: usize,
+    variation: Variation,
+    survival: Survival,
+    rng: ChaCha8Rng,
+    population: Vec<(Vec<f64>, Costs)>,
+    /// Rank and crowding of each member, for the tournaments.
+    rank: Vec<usize>,
+    crowding: Vec<f64>,
+}
+
+impl Emoa {
+    /// Default population: 100 (the size the bookkeeping is measured at),
+    /// fewer for small budgets so that there are at least 4 generations;
+    /// even, and at least 8.
+    pub fn default_size(budget: usize) -> usize {
+        let s = (budget / 5).clamp(8, 100);
+        s + s % 2
+    }
+
+    /// A solver starting from `x0` (member 0 of the first population; the
+    /// others uniform in the box).
+    ///
+    /// # Errors
+    ///
+    /// Empty `x0` or a population smaller than 4.
+    pub fn new(
+        x0: Vec<f64>,
+        size: usize,
+        variation: Variation,
+        survival: Survival,
+        seed: u64,
+    ) -> Result<Self, OptimError> {
+        if x0.is_empty() {
+            return Err(OptimError::InvalidParameter("emoa: empty x0".into()));
+        }
+        if size < 4 {
+            return Err(OptimError::InvalidParameter(
+                "emoa: the population needs at least 4 members".into(),
+            ));
+        }
+        Ok(Self {
+            x0,
+            size,
+            variation,
+            survival,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            population: Vec::new(),
+            rank: Vec::new(),
+            crowding: Vec::new(),
+        })
+    }
+
+    fn uniform(&mut self) -> Vec<f64> {
+        (0..self.x0.len())
+            .map(|_| self.rng.random::<f64>())
+            .collect()
+    }
+
+    /// Binary tournament: lower rank wins, then larger crowding, then the
+    /// first drawn.
+    fn tournament(&mut self) -> usize {
+        let n = self.population.len();
+        let (a, b) = (self.rng.random_range(0..n), self.rng.random_range(0..n));
+        let better = |i: usize, j: usize| {
+            self.rank[i] < self.rank[j]
+                || (self.rank[i] == self.rank[j] && self.crowding[i] > self.crowding[j])
+        };
+        if better(b, a) { b } else { a }
+    }
+
+    /// Simulated binary crossover of two parents in `[0, 1]^n`, the bounded
+    /// form of Deb & Agrawal (as in NSGA-II's reference code): each
+    /// coordinate is crossed with probability ½.
+    fn sbx(&mut self, p1: &[f64], p2: &[f64]) -> (Vec<f64>, Vec<f64>) {
+        let (mut c1, mut c2) = (p1.to_vec(), p2.to_vec());
+        if self.rng.random::<f64>() > P_CROSSOVER {
+            return (c1, c2);
+        }
+        let eta = ETA_CROSSOVER;
+        for i in 0..p1.len() {
+            if self.rng.random::<f64>() > 0.5 || (p1[i] - p2[i]).abs() < 1e-14 {
+                continue;
+            }
+            let (y1, y2) = (p1[i].min(p2[i]), p1[i].max(p2[i]));
+            let u = self.rng.random::<f64>();
+            let spread = |beta: f64| {
+                let alpha = 2.0 - beta.powf(-(eta + 1.0));
+                if u <= 1.0 / alpha {
+                    (u * alpha).powf(1.0 / (eta + 1.0))
+                } else {
+                    (1.0 / (2.0 - u * alpha)).powf(1.0 / (eta + 1.0))
+                }
+            };
+            let d = y2 - y1;
+            let bq1 = spread(1.0 + 2.0 * y1 / d);
+            let bq2 = spread(1.0 + 2.0 * (1.0 - y2) / d);
+            let a = (0.5 * ((y1 + y2) - bq1 * d)).clamp(0.0, 1.0);
+            let b = (0.5 * ((y1 + y2) + bq2 * d)).clamp(0.0, 1.0);
+            if self.rng.random::<f64>() < 0.5 {
+                (c1[i], c2[i]) = (b, a);
+            } else {
+                (c1[i], c2[i]) = (a, b);
+            }
+        }
+        (c1, c2)
+    }
+
+    /// Polynomial mutation (Deb's bounded form), each coordinate with
+    /// probability 1/n.
+    fn mutate(&mut self, x: &mut [f64]) {
+        let n = x.len() as f64;
+        let eta = ETA_MUTATION;
+        for v in x.iter_mut() {
+            if self.rng.random::<f64>() >= 1.0 / n {
+                continue;
+            }
+            let y = *v;
+            let u = self.rng.random::<f64>();
+            let dq = if u < 0.5 {
+                let b = 2.0 * u + (1.0 - 2.0 * u) * (1.0 - y).powf(eta + 1.0);
+                b.powf(1.0 / (eta + 1.0)) - 1.0
+            } else {
+                let b = 2.0 * (1.0 - u) + 2.0 * (u - 0.5) * y.powf(eta + 1.0);
+                1.0 - b.powf(1.0 / (eta + 1.0))
+            };
+            *v = (y + dq).clamp(0.0, 1.0);
+        }
+    }
+
+    fn offspring(&mut self) -> Vec<Vec<f64>> {
+        let mut kids = Vec::with_capacity(self.size);
+        while kids.len() < self.size {
+            match self.variation {
+                Variation::Uniform => kids.push(self.uniform()),
+                Variation::Genetic => {
+                    let (a, b) = (self.tournament(), self.tournament());
+                    let (pa, pb) = (self.population[a].0.clone(), self.population[b].0.clone());
+                    let (mut c1, mut c2) = self.sbx(&pa, &pb);
+                    self.mutate(&mut c1);
+                    self.mutate(&mut c2);
+                    kids.push(c1);
+                    if kids.len() < self.size {
+                        kids.push(c2);
+                    }
+                }
+            }
+        }
+        kids
+    }
+
+    /// Keeps `size` of `pool`, sets the ranks and crowding for the next
+    /// tournaments.
+    fn survive(&mut self, pool: Vec<(Vec<f64>, Costs)>) {
+        let costs: Vec<Costs> = pool.iter().map(|(_, c)| c.clone()).collect();
+        let fronts = non_dominated_sort(&costs);
+        let mut keep: Vec<(usize, usize, f64)> = Vec::with_capacity(self.size); // (index, rank, crowding)
+        for (rank, front) in fronts.iter().enumerate() {
+            let room = self.size - keep.len();
+            if room == 0 {
+                break;
+            }
+            let crowd = crowding_distance(&costs, front);
+            if front.len() <= room {
+                keep.extend(front.iter().zip(&crowd).map(|(&i, &d)| (i, rank, d)));
+                continue;
+            }
+            let chosen: Vec<usize> = match self.survival {
+                Survival::Crowding => {
+                    let mut order: Vec<usize> = (0..front.len()).collect();
+                    order.sort_by(|&a, &b| crowd[b].total_cmp(&crowd[a]).then(a.cmp(&b)));
+                    order.truncate(room);
+                    order.sort_unstable();
+                    order
+                }
+                Survival::Hypervolume => least_contributors_removed(&costs, front, room),
+            };
+            keep.extend(chosen.into_iter().map(|k| (front[k], rank, crowd[k])));
+        }
+        let mut pool: Vec<Option<(Vec<f64>, Costs)>> = pool.into_iter().map(Some).collect();
+        self.population = Vec::with_capacity(keep.len());
+        self.rank = Vec::with_capacity(keep.len());
+        self.crowding = Vec::with_capacity(keep.len());
+        for (i, rank, d) in keep {
+            if let Some(m) = pool[i].take() {
+                self.population.push(m);
+                self.rank.push(rank);
+                self.crowding.push(d);
+            }
+        }
+    }
+
+    fn state_of(&self, state: EmoaState) -> EmoaState {
+        match self.population.first() {
+            Some((x, _)) => state.individual(x.clone()),
+            None => state,
+        }
+    }
+}
+
+/// Which members of `front` (positions into it, increasing) remain after
+/// removing the least hypervolume contributor until `room` are left. The
+/// objectives are normalised to the front's range, with the reference 10 %
+/// beyond its worst point, so that every objective weighs alike. An
+/// infeasible front is cut by position (its members tie on violation).
+fn least_contributors_removed(costs: &[Costs], front: &[usize], room: usize) -> Vec<usize> {
+    let mut alive: Vec<usize> = (0..front.len()).collect();
+    if !costs[front[0]].feasible() {
+        alive.truncate(room);
+        return alive;
+    }
+    let m = costs[front[0]].values.len();
+    let (mut lo, mut hi) = (vec![f64::INFINITY; m], vec![f64::NEG_INFINITY; m]);
+    for &i in front {
+        for k in 0..m {
+            lo[k] = lo[k].min(costs[i].values[k]);
+            hi[k] = hi[k].max(costs[i].values[k]);
+        }
+    }
+    let scaled: Vec<Vec<f64>> = front
+        .iter()
+        .map(|&i| {
+            (0..m)
+                .map(|k| {
+                    let r = hi[k] - lo[k];
+                    if r > 0.0 {
+                        (costs[i].values[k] - lo[k]) / r
+                    } else {
+                        0.0
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    let reference = vec![1.1; m];
+    while alive.len() > room {
+        let points: Vec<&[f64]> = alive.iter().map(|&k| scaled[k].as_slice()).collect();
+        let contrib = contributions(&points, &reference);
+        let mut worst = 0;
+        for (j, c) in contrib.iter().enumerate() {
+            if *c < contrib[worst] {
+                worst = j;
+            }
+        }
+        alive.remove(worst);
+    }
+    alive
+}
+
+impl<O> Solver<O, EmoaState> for Emoa
+where
+    O: CostFunction<Param = Vec<f64>, Output = Costs> + SyncAlias,
+{
+    fn name(&self) -> &str {
+        match (self.variation, self.survival) {
+            (Variation::Uniform, _) => "Random search (multi-objective)",
+            (Variation::Genetic, Survival::Crowding) => "NSGA-II",
+            (Variation::Genetic, Survival::Hypervolume) => "SMS-EMOA",
+        }
+    }
+
+    fn init(
+        &mut self,
+        problem: &mut Problem<O>,
+        state: EmoaState,
+    ) -> Result<(EmoaState, Option<KV>), Error> {
+        // x0 alone first: it is evaluated even when the run is cancelled
+        // before it starts.
+        let first = problem.cost(&self.x0)?;
+        let mut xs = Vec::with_capacity(self.size - 1);
+        while xs.len() + 1 < self.size {
+            xs.push(self.uniform());
+        }
+        let costs = problem.bulk_cost(&xs)?;
+        let mut pool = vec![(self.x0.clone(), first)];
+        pool.extend(xs.into_iter().zip(costs));
+        self.survive(pool);
+        Ok((self.state_of(state), None))
+    }
+
+    fn next_iter(
+        &mut self,
+        problem: &mut Problem<O>,
+        state: EmoaState,
+    ) -> Result<(EmoaState, Option<KV>), Error> {
+        let kids = self.offspring();
+        let costs = problem.bulk_cost(&kids)?;
+        let mut pool = std::mem::take(&mut self.population);
+        pool.extend(kids.into_iter().zip(costs));
+        self.survive(pool);
+        Ok((self.state_of(state), None))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn variation_stays_in_the_box_and_is_seeded() {
+        let mut e = Emoa::new(vec![0.5; 4], 8, Variation::Genetic, Survival::Crowding, 1).unwrap();
+        let mut again = e.clone();
+        for _ in 0..500 {
+            let (p1, p2) = (e.uniform(), e.uniform());
+            let (mut a, mut b) = e.sbx(&p1, &p2);
+            e.mutate(&mut a);
+            e.mutate(&mut b);
+            assert!(a.iter().chain(&b).all(|v| (0.0..=1.0).contains(v)));
+            let (q1, q2) = (again.uniform(), again.uniform());
+            let (mut c, mut d) = again.sbx(&q1, &q2);
+            again.mutate(&mut c);
+            again.mutate(&mut d);
+            assert_eq!((a, b), (c, d));
+        }
+    }
+
+    #[test]
+    fn sbx_children_average_to_their_parents_when_unclamped() {
+        // SBX is symmetric about the parents' mean (before clamping).
+        let mut e = Emoa::new(vec![0.5; 1], 8, Variation::Genetic, Survival::Crowding, 2).unwrap();
+        for _ in 0..200 {
+            let (a, b) = e.sbx(&[0.45], &[0.55]);
+            if (0.0 < a[0] && a[0] < 1.0) && (0.0 < b[0] && b[0] < 1.0) {
+                assert!((a[0] + b[0] - 1.0).abs() < 1e-12, "{a:?} {b:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn hypervolume_survival_drops_the_crowded_middle() {
+        // Five points on a line front; keeping four must drop one of the
+        // two nearly coincident ones (the smallest contribution).
+        let costs: Vec<Costs> = [[0.0, 4.0], [1.0, 3.0], [1.01, 2.99], [3.0, 1.0], [4.0, 0.0]]
+            .iter()
+            .map(|v| Costs {
+                values: v.to_vec(),
+                violation: 0.0,
+            })
+            .collect();
+        let kept = least_contributors_removed(&costs, &[0, 1, 2, 3, 4], 4);
+        assert_eq!(kept.len(), 4);
+        assert!(kept.contains(&0) && kept.contains(&3) && kept.contains(&4));
+        assert!(!(kept.contains(&1) && kept.contains(&2)));
+    }
+}
