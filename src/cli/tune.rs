@@ -157,7 +157,10 @@ pub fn run_tune(args: TuneArgs) -> CliResult {
         &options,
         &mut |p| {
             bar.set_position(p.evaluations as u64);
-            bar.set_message(format!("{:.5e}", p.best_cost));
+            bar.set_message(match p.hypervolume {
+                Some(hv) => format!("{:.5e}  hypervolume {hv:.5e}", p.best_cost),
+                None => format!("{:.5e}", p.best_cost),
+            });
         },
         &CANCEL,
     )
@@ -193,7 +196,31 @@ fn summary_text(s: &Summary) -> String {
          (export to firmware needs --allow-unvalidated)\n"
             .to_string()
     };
-    format!("{}validation {}\n{warning}", summary_head(s), v.line())
+    let front = match &s.front {
+        None => String::new(),
+        Some(f) => format!(
+            "front:         {} points, hypervolume {:.6e} against {:?} ({}); best.json is the knee {}\n\
+             pick another:  quadtune pick {} --min {} --where \"{}<=VALUE\"\n",
+            f.points,
+            f.hypervolume,
+            f.reference,
+            f.reference_source.join(", "),
+            f.metrics
+                .iter()
+                .zip(&f.knee)
+                .map(|(m, v)| format!("{m}={v:.4e}"))
+                .collect::<Vec<_>>()
+                .join(" "),
+            s.run_dir.display(),
+            f.metrics[0],
+            f.metrics.get(1).unwrap_or(&f.metrics[0]),
+        ),
+    };
+    format!(
+        "{}{front}validation {}\n{warning}",
+        summary_head(s),
+        v.line()
+    )
 }
 
 fn summary_head(s: &Summary) -> String {

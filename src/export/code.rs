@@ -80,6 +80,7 @@ pub(crate) fn c(gains: &Gains, p: &Provenance) -> String {
         ("QUADTUNE_VERSION", Some(&p.quadtune_version)),
         ("CREATED", p.created.as_ref()),
         ("VALIDATION", p.validation.as_ref()),
+        ("PICK", p.pick.as_ref()),
     ];
     for (key, v) in strings {
         if let Some(v) = v {
@@ -255,6 +256,12 @@ pub(crate) fn rust(gains: &Gains, p: &Provenance) -> String {
             "VALIDATION",
             "Option<&str>",
             rust_option(p.validation.as_deref().map(s)),
+        ),
+        (
+            "The point picked from a trade-off run's front, and its objectives.",
+            "PICK",
+            "Option<&str>",
+            rust_option(p.pick.as_deref().map(s)),
         ),
     ];
     for (doc, name, ty, value) in consts {

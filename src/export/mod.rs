@@ -87,6 +87,10 @@ pub struct Provenance {
     /// `FAILED`; `None` for gains no run validated.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub validation: Option<String>,
+    /// For gains picked from a trade-off run's front: the rule and the
+    /// point's objectives, one line.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pick: Option<String>,
 }
 
 impl Provenance {
@@ -103,6 +107,7 @@ impl Provenance {
             quadtune_version: env!("CARGO_PKG_VERSION").to_string(),
             created: None,
             validation: None,
+            pick: None,
         }
     }
 
@@ -132,6 +137,7 @@ impl Provenance {
             ("quadtune_version", self.quadtune_version.clone()),
             ("created", opt(self.created.clone())),
             ("validation", opt(self.validation.clone())),
+            ("pick", opt(self.pick.clone())),
         ]
     }
 }

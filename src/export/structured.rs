@@ -91,6 +91,7 @@ impl Flavor {
             ("quadtune_version", Some(s(&p.quadtune_version))),
             ("created", p.created.as_deref().map(s)),
             ("validation", p.validation.as_deref().map(s)),
+            ("pick", p.pick.as_deref().map(s)),
         ];
         out.extend(optional.into_iter().filter_map(|(k, v)| Some((k, v?))));
         out

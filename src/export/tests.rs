@@ -85,6 +85,7 @@ fn plain_provenance() -> Provenance {
         quadtune_version: "9.8.7-prov".into(),
         created: Some("2025-01-02T03:04:05Z".into()),
         validation: Some("passed on 32 stress flights: tuned mean 1.0e-2".into()),
+        pick: Some("knee of 31 front points: ise_pos=1e-1, tv_att=3e2".into()),
     }
 }
 
@@ -102,6 +103,7 @@ fn hostile_provenance() -> Provenance {
         quadtune_version: "0.1.0\\".into(),
         created: Some("*/".into()),
         validation: Some("FAILED */ \n# x".into()),
+        pick: Some("*/ #define X \"'".into()),
     }
 }
 

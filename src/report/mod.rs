@@ -19,7 +19,18 @@ use std::path::PathBuf;
 use crate::sim::sink::StepRecord;
 
 pub use csv::write_trace_csv;
-pub use plot::{MAX_POINTS_PER_LINE, plot_convergence, plot_run};
+pub use plot::{MAX_POINTS_PER_LINE, plot_convergence, plot_fronts, plot_hypervolume, plot_run};
+
+/// One front to draw: the first two objectives of its points.
+#[derive(Debug, Clone, Copy)]
+pub struct Front<'a> {
+    pub label: &'a str,
+    pub points: &'a [(f64, f64)],
+    /// The start gains' objectives.
+    pub start: Option<(f64, f64)>,
+    /// Points to ring: those a pick rule names.
+    pub marked: &'a [(f64, f64)],
+}
 
 /// One run to draw: its legend label and its trace.
 #[derive(Debug, Clone, Copy)]

@@ -14,7 +14,7 @@ use plotters::coord::ranged1d::{AsRangedCoord, ValueFormatter};
 use plotters::prelude::*;
 use plotters::style::{FontStyle, register_font};
 
-use super::{ReportError, Series};
+use super::{Front, ReportError, Series};
 use crate::sim::sink::StepRecord;
 
 /// Most points drawn for one line of a figure. A 40 s run at 1 kHz has
@@ -1146,6 +1146,145 @@ where
         .label("best so far")
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], line));
     draw_legend(&mut chart)
+}
+
+// ---------------------------------------------------------------------------
+// Pareto fronts
+
+/// A log axis range around positive values: half a decade of margin, a
+/// decade when flat, within `[1/LIMIT, LIMIT]`.
+fn log_range(values: impl IntoIterator<Item = f64>) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
+    for v in values {
+        if v.is_finite() && v > 0.0 {
+            lo = lo.min(v);
+            hi = hi.max(v);
+        }
+    }
+    if hi <= 0.0 || !lo.is_finite() {
+        return (0.1, 10.0);
+    }
+    let lo = lo.max(hi * 10f64.powi(-LOG_DECADES)).max(1.0 / LIMIT);
+    let hi = hi.min(LIMIT);
+    if hi > lo * 1.0001 {
+        (lo / 10f64.sqrt(), hi * 10f64.sqrt())
+    } else {
+        (lo / 10.0, hi * 10.0)
+    }
+}
+
+/// Writes fronts to `path` on log-log axes (`x` and `y` are the first two
+/// objectives): each front's points joined in order of `x`, its start
+/// gains as a cross, its marked points (those a pick rule names) as
+/// larger rings. Points with a non-positive coordinate cannot be drawn on
+/// log axes and are left out.
+pub fn plot_fronts(
+    path: &Path,
+    title: &str,
+    axes: (&str, &str),
+    fronts: &[Front<'_>],
+) -> Result<(), ReportError> {
+    let positive = |p: &(f64, f64)| p.0 > 0.0 && p.1 > 0.0 && p.0.is_finite() && p.1.is_finite();
+    let every = || {
+        fronts.iter().flat_map(|f| {
+            f.points
+                .iter()
+                .chain(f.start.iter())
+                .copied()
+                .filter(positive)
+        })
+    };
+    let (x0, x1) = log_range(every().map(|p| p.0));
+    let (y0, y1) = log_range(every().map(|p| p.1));
+    render(path, (1100, 850), |root| {
+        let area = titled(root, title)?;
+        let mut chart = ChartBuilder::on(&area)
+            .margin(20)
+            .x_label_area_size(55)
+            .y_label_area_size(95)
+            .build_cartesian_2d((x0..x1).log_scale(), (y0..y1).log_scale())?;
+        let decades = |v: &f64| format!("{v:e}");
+        chart
+            .configure_mesh()
+            .x_desc(format!("{} (log scale)", axes.0))
+            .y_desc(format!("{} (log scale)", axes.1))
+            .label_style((FONT_FAMILY, 16))
+            .axis_desc_style((FONT_FAMILY, 18))
+            .light_line_style(BLACK.mix(0.05))
+            .x_label_formatter(&decades)
+            .y_label_formatter(&decades)
+            .draw()?;
+        for (i, f) in fronts.iter().enumerate() {
+            let c = colour(i);
+            let mut pts: Vec<(f64, f64)> = f.points.iter().copied().filter(positive).collect();
+            pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+            chart.draw_series(LineSeries::new(pts.iter().copied(), c.mix(0.5)))?;
+            chart
+                .draw_series(pts.iter().map(|&p| Circle::new(p, 4, c.filled())))?
+                .label(f.label.to_string())
+                .legend(move |(x, y)| Circle::new((x + 12, y), 4, c.filled()));
+            let marked: Vec<(f64, f64)> = f.marked.iter().copied().filter(positive).collect();
+            if !marked.is_empty() {
+                chart
+                    .draw_series(
+                        marked
+                            .iter()
+                            .map(|&p| Circle::new(p, 9, ShapeStyle::from(&c).stroke_width(2))),
+                    )?
+                    .label(format!("{}: pickable (knee, extremes)", f.label))
+                    .legend(move |(x, y)| {
+                        Circle::new((x + 12, y), 7, ShapeStyle::from(&c).stroke_width(2))
+                    });
+            }
+            if let Some(s) = f.start.filter(positive) {
+                let dark = darker(c);
+                chart
+                    .draw_series(std::iter::once(Cross::new(
+                        s,
+                        9,
+                        ShapeStyle::from(&dark).stroke_width(3),
+                    )))?
+                    .label(format!("{}: start gains", f.label))
+                    .legend(move |(x, y)| {
+                        Cross::new((x + 12, y), 7, ShapeStyle::from(&dark).stroke_width(3))
+                    });
+            }
+        }
+        draw_legend(&mut chart)
+    })
+}
+
+/// Writes the hypervolume after each evaluation to `path`.
+pub fn plot_hypervolume(path: &Path, title: &str, values: &[f64]) -> Result<(), ReportError> {
+    let pts: Vec<(f64, f64)> = values
+        .iter()
+        .enumerate()
+        .filter_map(|(i, &v)| finite2(i as f64, v))
+        .collect();
+    let (x0, x1) = axis_range((0..values.len().max(1)).map(|i| i as f64));
+    let (y0, y1) = axis_range(pts.iter().map(|p| p.1).chain([0.0]));
+    render(path, SINGLE, |root| {
+        let area = titled(root, title)?;
+        let mut chart = ChartBuilder::on(&area)
+            .margin(15)
+            .x_label_area_size(50)
+            .y_label_area_size(90)
+            .build_cartesian_2d(x0..x1, y0..y1)?;
+        let whole = |v: &f64| format!("{v:.0}");
+        let labels = tick_labels(y0, y1);
+        chart
+            .configure_mesh()
+            .x_desc("evaluation")
+            .y_desc("hypervolume of the front")
+            .label_style((FONT_FAMILY, 16))
+            .axis_desc_style((FONT_FAMILY, 18))
+            .light_line_style(BLACK.mix(0.05))
+            .x_label_formatter(&whole)
+            .y_label_formatter(&labels)
+            .draw()?;
+        chart.draw_series(LineSeries::new(pts.iter().copied(), stroke(colour(0))))?;
+        Ok(())
+    })
 }
 
 #[cfg(test)]

@@ -7,8 +7,10 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 use serde::{Deserialize, Serialize};
 
-use super::objective::{Evaluation, Objective};
+use super::objective::{Evaluation, Objective, REFERENCE_FACTOR};
+use super::pareto::{Pareto, ParetoPoint, knee};
 use crate::control::Gains;
+use crate::optim::pareto::{Costs, front::Archive};
 use crate::optim::{self, OptimError, OptimizerKind, Settings, Stop};
 
 /// What to run, once the command line or the request has overridden the
@@ -25,7 +27,7 @@ impl TuneOptions {
     pub fn defaults_of(objective: &Objective) -> Self {
         let d = &objective.file.optimizer;
         Self {
-            optimizer: d.name,
+            optimizer: objective.default_optimizer(),
             budget: d.budget,
             seed: d.seed,
         }
@@ -41,6 +43,12 @@ pub struct HistoryRow {
     pub parts: Vec<f64>,
     /// The searched gains' values, in search-space order.
     pub values: Vec<f64>,
+    /// A trade-off run's objectives of this evaluation (empty otherwise).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub objectives: Vec<f64>,
+    /// A trade-off run's hypervolume of the front after this evaluation.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hypervolume: Option<f64>,
 }
 
 /// Reported after every evaluation.
@@ -48,7 +56,11 @@ pub struct HistoryRow {
 pub struct TuneProgress {
     pub evaluations: usize,
     pub budget: usize,
+    /// A trade-off run's knee has no cost of its own while running: there
+    /// this is the least scalar cost seen so far.
     pub best_cost: f64,
+    /// A trade-off run's hypervolume so far.
+    pub hypervolume: Option<f64>,
 }
 
 /// What a run found.
@@ -65,14 +77,21 @@ pub struct TuneOutcome {
     /// Full evaluations (every scenario, no early stop) of the start and the best.
     pub baseline: Evaluation,
     pub best: Evaluation,
-    /// Start and tuned gains on the held-out validation set.
+    /// Start and tuned gains on the held-out validation set. In a
+    /// trade-off run the tuned gains are the knee's.
     pub validation: super::validation::Validation,
+    /// A trade-off run's front; its knee is `best_gains`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pareto: Option<Pareto>,
 }
 
 #[derive(Debug, thiserror::Error)]
 pub enum TuneError {
     #[error(transparent)]
     Optim(#[from] OptimError),
+    /// The reference point cannot be derived from the start gains.
+    #[error("{field}: {message}")]
+    Reference { field: String, message: String },
 }
 
 /// A point of the unit box by the bits of its coordinates.
@@ -89,6 +108,9 @@ struct Problem<'a> {
     /// Per-scenario costs by the bits of x, with a count: an optimiser may
     /// evaluate the same point twice in one generation (same x, same parts).
     parts: Mutex<HashMap<PointKey, (Vec<f64>, usize)>>,
+    /// A trade-off run's evaluations by the bits of x, likewise, until the
+    /// ordered stream takes them.
+    evaluations: Mutex<HashMap<PointKey, (Evaluation, usize)>>,
     /// The start in the unit box, and the start itself: the unit-box round
     /// trip of a log scale is not exact, so evaluation 0 uses the gains as given.
     x0: Vec<f64>,
@@ -130,9 +152,85 @@ impl optim::BoxCost for Problem<'_> {
     }
 }
 
-/// Runs the optimiser on the objective. `progress` is called after every
-/// evaluation, in order; `cancel` stops the run cleanly with the best so far.
-pub fn tune(
+/// Takes one use of `key` out of a per-point map with counts.
+fn take<T: Clone>(map: &Mutex<HashMap<PointKey, (T, usize)>>, key: &PointKey) -> Option<T> {
+    let mut map = map.lock().unwrap_or_else(|p| p.into_inner());
+    match map.get_mut(key) {
+        Some((v, count)) if *count > 1 => {
+            *count -= 1;
+            Some(v.clone())
+        }
+        Some(_) => map.remove(key).map(|(v, _)| v),
+        None => None,
+    }
+}
+
+impl crate::optim::pareto::BoxCosts for Problem<'_> {
+    fn dim(&self) -> usize {
+        self.objective.space.len()
+    }
+
+    fn objectives(&self) -> usize {
+        self.objective.file.objectives.len()
+    }
+
+    fn costs(&self, x: &[f64]) -> Costs {
+        let (eval, costs) = self.objective.evaluate_multi(&self.gains_of(x));
+        let key = x.iter().map(|v| v.to_bits()).collect();
+        self.evaluations
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .entry(key)
+            .or_insert((eval, 0))
+            .1 += 1;
+        costs
+    }
+}
+
+impl Problem<'_> {
+    fn values_of(&self, gains: &Gains) -> Vec<f64> {
+        self.objective
+            .space
+            .dims
+            .iter()
+            .map(|d| gains.get(d.path.section, d.path.name).expect("schema path")[d.axis])
+            .collect()
+    }
+}
+
+/// The reference point: the objective's coordinates where given, else
+/// [`REFERENCE_FACTOR`] times the start's.
+fn reference(objective: &Objective, start: &Costs) -> Result<(Vec<f64>, Vec<String>), TuneError> {
+    let mut point = Vec::new();
+    let mut source = Vec::new();
+    for (k, spec) in objective.file.objectives.iter().enumerate() {
+        if let Some(r) = spec.reference {
+            point.push(r);
+            source.push("objective".to_string());
+            continue;
+        }
+        let v = start.values[k];
+        if !(start.feasible() && v.is_finite() && v > 0.0) {
+            return Err(TuneError::Reference {
+                field: format!("objectives[{k}].reference"),
+                message: format!(
+                    "the start gains {} so the reference point cannot be derived from them; give it",
+                    if start.feasible() {
+                        format!("have {} = {v}", spec.metric)
+                    } else {
+                        "fail on some flight (diverge or break a constraint),".to_string()
+                    }
+                ),
+            });
+        }
+        point.push(REFERENCE_FACTOR * v);
+        source.push("start".to_string());
+    }
+    Ok((point, source))
+}
+
+/// A trade-off run: the front of the objective's objectives.
+fn tune_multi(
     objective: &Objective,
     options: &TuneOptions,
     progress: &mut dyn FnMut(&TuneProgress),
@@ -143,6 +241,117 @@ pub fn tune(
         objective,
         incumbent: AtomicU64::new(f64::INFINITY.to_bits()),
         parts: Mutex::new(HashMap::new()),
+        evaluations: Mutex::new(HashMap::new()),
+        x0: x0.clone(),
+    };
+    let (baseline, start_costs) = objective.evaluate_multi(&objective.start);
+    let (reference, reference_source) = reference(objective, &start_costs)?;
+    let settings = Settings {
+        kind: options.optimizer,
+        budget: options.budget,
+        seed: options.seed,
+        x0,
+    };
+    let mut history = Vec::with_capacity(options.budget.min(100_000));
+    let mut archive = Archive::new(reference.clone());
+    let mut joined: HashMap<usize, ParetoPoint> = HashMap::new();
+    let mut best = f64::INFINITY;
+    let mut on_eval = |t: &optim::Trial<Costs>| {
+        let key: PointKey = t.x.iter().map(|v| v.to_bits()).collect();
+        let gains = problem.gains_of(&t.x);
+        let eval = take(&problem.evaluations, &key);
+        let parts = match &eval {
+            Some(e) => e.scenarios.iter().map(|s| s.result.metrics.cost).collect(),
+            None => vec![f64::NAN; objective.runs.len()],
+        };
+        let cost = eval.as_ref().map_or(optim::FAILED_COST, |e| e.cost);
+        if let Some(e) = eval
+            && archive.offer(t.index, &t.cost)
+        {
+            joined.insert(
+                t.index,
+                ParetoPoint {
+                    evaluation: t.index,
+                    gains,
+                    objectives: t.cost.values.clone(),
+                    scenarios: e.scenarios,
+                },
+            );
+        }
+        history.push(HistoryRow {
+            index: t.index,
+            cost,
+            parts,
+            values: problem.values_of(&gains),
+            objectives: t.cost.values.clone(),
+            hypervolume: Some(archive.hypervolume()),
+        });
+        best = best.min(cost);
+        progress(&TuneProgress {
+            evaluations: t.index + 1,
+            budget: options.budget,
+            best_cost: best,
+            hypervolume: Some(archive.hypervolume()),
+        });
+    };
+    let outcome = optim::pareto::minimize_multi(&problem, &settings, &mut on_eval, cancel)?;
+    let points: Vec<ParetoPoint> = outcome
+        .front
+        .iter()
+        .filter_map(|i| joined.remove(i))
+        .collect();
+    let objectives: Vec<&[f64]> = points.iter().map(|p| p.objectives.as_slice()).collect();
+    let knee_at = knee(&objectives);
+    let best_gains = knee_at.map_or(objective.start, |k| points[k].gains);
+    let best = if knee_at.is_some() {
+        objective.evaluate(&best_gains, None)
+    } else {
+        baseline.clone()
+    };
+    let validation = super::validation::validate(objective, &objective.start, &best_gains);
+    let pareto = Pareto {
+        objective: objective.name().to_string(),
+        controller: objective.file.controller.to_string(),
+        metrics: objective.file.objectives.iter().map(|o| o.metric).collect(),
+        hypervolume: archive.hypervolume(),
+        reference,
+        reference_source,
+        start: start_costs.values,
+        knee: knee_at.unwrap_or(0),
+        points,
+    };
+    Ok(TuneOutcome {
+        options: options.clone(),
+        best_gains,
+        best_cost: best.cost,
+        baseline_cost: baseline.cost,
+        evaluations: outcome.evaluations,
+        stop: outcome.stop,
+        history,
+        baseline,
+        best,
+        validation,
+        pareto: Some(pareto),
+    })
+}
+
+/// Runs the optimiser on the objective. `progress` is called after every
+/// evaluation, in order; `cancel` stops the run cleanly with the best so far.
+pub fn tune(
+    objective: &Objective,
+    options: &TuneOptions,
+    progress: &mut dyn FnMut(&TuneProgress),
+    cancel: &AtomicBool,
+) -> Result<TuneOutcome, TuneError> {
+    if objective.is_multi() {
+        return tune_multi(objective, options, progress, cancel);
+    }
+    let x0 = objective.space.unit_of(&objective.start);
+    let problem = Problem {
+        objective,
+        incumbent: AtomicU64::new(f64::INFINITY.to_bits()),
+        parts: Mutex::new(HashMap::new()),
+        evaluations: Mutex::new(HashMap::new()),
         x0: x0.clone(),
     };
     let settings = Settings {
@@ -156,29 +365,16 @@ pub fn tune(
     let mut best = f64::INFINITY;
     let mut on_eval = |e: &optim::Trial| {
         let key: Vec<u64> = e.x.iter().map(|v| v.to_bits()).collect();
-        let parts = {
-            let mut map = problem.parts.lock().unwrap_or_else(|p| p.into_inner());
-            match map.get_mut(&key) {
-                Some((parts, count)) if *count > 1 => {
-                    *count -= 1;
-                    parts.clone()
-                }
-                Some(_) => map.remove(&key).map(|(parts, _)| parts).unwrap_or_default(),
-                None => vec![f64::NAN; objective.runs.len()],
-            }
-        };
+        let parts =
+            take(&problem.parts, &key).unwrap_or_else(|| vec![f64::NAN; objective.runs.len()]);
         let gains = problem.gains_of(&e.x);
-        let values = objective
-            .space
-            .dims
-            .iter()
-            .map(|d| gains.get(d.path.section, d.path.name).expect("schema path")[d.axis])
-            .collect();
         history.push(HistoryRow {
             index: e.index,
             cost: e.cost,
             parts,
-            values,
+            values: problem.values_of(&gains),
+            objectives: Vec::new(),
+            hypervolume: None,
         });
         if e.cost < best {
             best = e.cost;
@@ -188,6 +384,7 @@ pub fn tune(
             evaluations: e.index + 1,
             budget: options.budget,
             best_cost: best,
+            hypervolume: None,
         });
     };
     let outcome = optim::minimize(&problem, &settings, &mut on_eval, cancel)?;
@@ -209,5 +406,6 @@ pub fn tune(
         baseline,
         best,
         validation,
+        pareto: None,
     })
 }

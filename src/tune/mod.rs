@@ -4,6 +4,7 @@
 pub mod draws;
 pub mod engine;
 pub mod objective;
+pub mod pareto;
 pub mod rundir;
 pub mod space;
 pub mod validation;

@@ -24,6 +24,80 @@ pub enum Combine {
     Cvar,
 }
 
+crate::names::named_enum! {
+    /// A run metric an objective of a trade-off run minimises.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+    #[serde(rename_all = "snake_case")]
+    pub enum Metric {
+        /// ISE of position, m²·s.
+        IsePos = "ise_pos",
+        /// ISE of attitude, rad²·s.
+        IseAtt = "ise_att",
+        /// Total variation of the attitude inputs (chattering), rad/s².
+        TvAtt = "tv_att",
+        /// Total variation of the thrust input, m/s².
+        TvThr = "tv_thr",
+        /// Largest position error on any axis, m.
+        MaxPos = "max_pos",
+        /// IAE of position, summed over x, y, z, m·s.
+        IaePos = "iae_pos",
+        /// IAE of attitude, summed over φ, θ, ψ, rad·s.
+        IaeAtt = "iae_att",
+    }
+}
+
+impl Metric {
+    /// The metric's value in one flight's metrics.
+    pub fn of(self, m: &crate::metrics::RunMetrics) -> f64 {
+        match self {
+            Metric::IsePos => m.ise_pos,
+            Metric::IseAtt => m.ise_att,
+            Metric::TvAtt => m.tv_att,
+            Metric::TvThr => m.tv_thr,
+            Metric::MaxPos => m.max.x.max(m.max.y).max(m.max.z),
+            Metric::IaePos => m.iae.x + m.iae.y + m.iae.z,
+            Metric::IaeAtt => m.iae.phi + m.iae.theta + m.iae.psi,
+        }
+    }
+}
+
+impl std::str::FromStr for Metric {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        use crate::names::Named as _;
+        Metric::from_name(s).ok_or_else(|| {
+            format!(
+                "unknown metric '{s}'; expected one of {}",
+                Metric::name_list()
+            )
+        })
+    }
+}
+
+/// One objective of a trade-off run: a run metric, combined over the
+/// objective's flights.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObjectiveSpec {
+    pub metric: Metric,
+    /// How the flights' values combine; default the file's `combine`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub combine: Option<Combine>,
+    /// The CVaR share, with `"combine": "cvar"`; default the file's `alpha`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub alpha: Option<f64>,
+    /// This objective's coordinate of the hypervolume's reference point;
+    /// default [`REFERENCE_FACTOR`] times the start gains' value.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reference: Option<f64>,
+}
+
+/// A reference coordinate derived from the start gains is this many times
+/// their value: the hypervolume then counts every point at most twice as
+/// bad as the start in any objective.
+pub const REFERENCE_FACTOR: f64 = 2.0;
+
 /// What each flight's cost is divided by before the costs combine.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -89,7 +163,9 @@ pub const STRESS_SET: &str = include_str!("../../objectives/stress.json");
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct OptimizerDefaults {
-    pub name: OptimizerKind,
+    /// Default cmaes, or nsga2 for an objective with `objectives`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub name: Option<OptimizerKind>,
     #[serde(deserialize_with = "super::whole::usize")]
     pub budget: usize,
     #[serde(deserialize_with = "super::whole::u64")]
@@ -99,7 +175,7 @@ pub struct OptimizerDefaults {
 impl Default for OptimizerDefaults {
     fn default() -> Self {
         Self {
-            name: OptimizerKind::Cmaes,
+            name: None,
             budget: 2000,
             seed: 0,
         }
@@ -148,6 +224,10 @@ pub struct ObjectiveFile {
     pub validation: Option<ValidationSpec>,
     #[serde(default)]
     pub cost: CostWeights,
+    /// Two or three objectives for a trade-off (Pareto) run instead of one
+    /// cost; empty for a single-cost run.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub objectives: Vec<ObjectiveSpec>,
     pub space: Vec<ParameterSpec>,
     /// The starting point as a (partial) gains file; default the paper's gains.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -199,11 +279,16 @@ pub(crate) fn json_kind(v: &serde_json::Value) -> &'static str {
 
 /// The objectives shipped in `objectives/`, embedded so that the binary
 /// finds them from any directory.
-pub const BUILTIN: [(&str, &str); 4] = [
+pub const BUILTIN: [(&str, &str); 6] = [
     ("paper", include_str!("../../objectives/paper.json")),
     ("realistic", include_str!("../../objectives/realistic.json")),
     ("asmc", include_str!("../../objectives/asmc.json")),
     ("robust", include_str!("../../objectives/robust.json")),
+    ("pareto", include_str!("../../objectives/pareto.json")),
+    (
+        "pareto-asmc",
+        include_str!("../../objectives/pareto-asmc.json"),
+    ),
 ];
 
 /// The text of a shipped objective.
@@ -395,6 +480,7 @@ impl Objective {
                 }
             }
         }
+        Self::check_objectives(&file)?;
         for r in &mut runs {
             r.cfg.gains = start;
         }
@@ -415,6 +501,153 @@ impl Objective {
             validation,
             start_costs: std::sync::OnceLock::new(),
         })
+    }
+
+    /// The `objectives` section and what it rules out.
+    fn check_objectives(file: &ObjectiveFile) -> Result<(), ObjectiveError> {
+        let n = file.objectives.len();
+        if n == 0 {
+            if let Some(kind) = file.optimizer.name
+                && matches!(kind, OptimizerKind::SmsEmoa)
+            {
+                return Err(oerr(
+                    "optimizer.name",
+                    "sms-emoa needs \"objectives\" (two or three)",
+                ));
+            }
+            return Ok(());
+        }
+        if !(2..=3).contains(&n) {
+            return Err(oerr(
+                "objectives",
+                format!("lists {n}; give 2 or 3 (or leave it out for a single cost)"),
+            ));
+        }
+        for (i, o) in file.objectives.iter().enumerate() {
+            let field = |f: &str| format!("objectives[{i}].{f}");
+            if file.objectives[..i].iter().any(|p| p == o) {
+                return Err(oerr(field("metric"), "repeats an earlier objective"));
+            }
+            let combine = o.combine.unwrap_or(file.combine);
+            let alpha = o.alpha.or(file.alpha);
+            match (combine, alpha) {
+                (Combine::Cvar, Some(a)) if a > 0.0 && a <= 1.0 => {}
+                (Combine::Cvar, Some(a)) => {
+                    return Err(oerr(field("alpha"), format!("is {a}, must be in (0, 1]")));
+                }
+                (Combine::Cvar, None) => {
+                    return Err(oerr(
+                        field("alpha"),
+                        "is missing: \"combine\": \"cvar\" needs the share alpha in (0, 1]",
+                    ));
+                }
+                (_, _) if o.alpha.is_some() => {
+                    return Err(oerr(
+                        field("alpha"),
+                        "is only used with \"combine\": \"cvar\"",
+                    ));
+                }
+                _ => {}
+            }
+            if let Some(r) = o.reference
+                && !(r.is_finite() && r > 0.0 && r <= 1e12)
+            {
+                return Err(oerr(
+                    field("reference"),
+                    format!("is {r}, must be a number > 0 and at most 1e12"),
+                ));
+            }
+        }
+        if file.early_stop {
+            return Err(oerr(
+                "early_stop",
+                "racing compares one cost; it cannot be used with \"objectives\"",
+            ));
+        }
+        if file.normalise != Normalise::None {
+            return Err(oerr(
+                "normalise",
+                "applies to the single cost; it cannot be used with \"objectives\"",
+            ));
+        }
+        if let Some(kind) = file.optimizer.name
+            && !crate::optim::pareto::MULTI_KINDS.contains(&kind)
+        {
+            return Err(oerr(
+                "optimizer.name",
+                format!(
+                    "{kind} optimises one cost; with \"objectives\" use nsga2, sms-emoa or random"
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Is this a trade-off (multi-objective) objective?
+    pub fn is_multi(&self) -> bool {
+        !self.file.objectives.is_empty()
+    }
+
+    /// The optimiser a run uses unless told otherwise.
+    pub fn default_optimizer(&self) -> OptimizerKind {
+        self.file.optimizer.name.unwrap_or(if self.is_multi() {
+            OptimizerKind::Nsga2
+        } else {
+            OptimizerKind::Cmaes
+        })
+    }
+
+    /// The objectives' names, as `ise_pos` or `ise_pos (max)` when its
+    /// combination is not the mean.
+    pub fn objective_labels(&self) -> Vec<String> {
+        self.file
+            .objectives
+            .iter()
+            .map(|o| o.metric.name().to_string())
+            .collect()
+    }
+
+    /// The trade-off evaluation of `gains`: the full evaluation (every
+    /// flight, in parallel) and its objectives and violation. A flight that
+    /// diverges, or breaks a limit of `constraints`, makes the candidate
+    /// infeasible; the violation is the mean over flights of
+    /// `1 + (1 − t_f/T)` for each failing flight, so that of two infeasible
+    /// candidates the one failing fewer flights, and later, ranks first.
+    pub fn evaluate_multi(&self, gains: &Gains) -> (Evaluation, crate::optim::pareto::Costs) {
+        let eval = self.evaluate(gains, None);
+        let total_weight: f64 = self.runs.iter().map(|r| r.weight).sum();
+        let n = eval.scenarios.len().max(1) as f64;
+        let violation = eval
+            .scenarios
+            .iter()
+            .filter(|o| o.result.metrics.diverged || self.violates(&o.result.metrics))
+            .map(|o| {
+                let m = &o.result.metrics;
+                let duration = self
+                    .runs
+                    .iter()
+                    .find(|r| r.label == o.label)
+                    .map_or(m.t_f.max(f64::MIN_POSITIVE), |r| r.cfg.duration);
+                1.0 + (1.0 - m.t_f / duration).clamp(0.0, 1.0)
+            })
+            .sum::<f64>()
+            / n;
+        let values = self
+            .file
+            .objectives
+            .iter()
+            .map(|o| {
+                let costs: Vec<(f64, f64)> = eval
+                    .scenarios
+                    .iter()
+                    .map(|s| (s.weight, o.metric.of(&s.result.metrics)))
+                    .collect();
+                let kind = o.combine.unwrap_or(self.file.combine);
+                let alpha = o.alpha.or(self.file.alpha).unwrap_or(1.0);
+                combine_with(kind, alpha, &costs, total_weight)
+            })
+            .collect();
+        (eval, crate::optim::pareto::Costs { values, violation })
     }
 
     /// The flights of a list of scenario entries, with this objective's
@@ -516,14 +749,12 @@ impl Objective {
     /// (every combination is non-decreasing in each flight's cost, and
     /// costs are >= 0).
     fn combine(&self, costs: &[(f64, f64)], total_weight: f64) -> f64 {
-        match self.file.combine {
-            Combine::Mean => costs.iter().map(|(w, c)| w * c).sum::<f64>() / total_weight,
-            Combine::Max => costs
-                .iter()
-                .map(|(_, c)| *c)
-                .fold(f64::NEG_INFINITY, f64::max),
-            Combine::Cvar => cvar(costs, total_weight, self.file.alpha.unwrap_or(1.0)),
-        }
+        combine_with(
+            self.file.combine,
+            self.file.alpha.unwrap_or(1.0),
+            costs,
+            total_weight,
+        )
     }
 
     /// The cost of `gains` and its breakdown. With `bound` (the incumbent's
@@ -617,6 +848,18 @@ impl Objective {
     }
 }
 
+/// Combines weighted values `(weight, value)` of flights by `kind`.
+fn combine_with(kind: Combine, alpha: f64, costs: &[(f64, f64)], total_weight: f64) -> f64 {
+    match kind {
+        Combine::Mean => costs.iter().map(|(w, c)| w * c).sum::<f64>() / total_weight,
+        Combine::Max => costs
+            .iter()
+            .map(|(_, c)| *c)
+            .fold(f64::NEG_INFINITY, f64::max),
+        Combine::Cvar => cvar(costs, total_weight, alpha),
+    }
+}
+
 /// `CVaR_α` of weighted costs: the mean of the worst `α` share of the total
 /// weight `total`, the flight on the boundary counted with the part of its
 /// weight that fits. Weight missing from `costs` (flights not yet flown)
@@ -657,7 +900,7 @@ mod tests {
         assert_eq!(o.file.controller, ControllerKind::Iasmc);
         assert_eq!(o.file.combine, Combine::Mean);
         assert_eq!(o.file.cost.w_tv, 2e-5);
-        assert_eq!(o.file.optimizer.name, OptimizerKind::Cmaes);
+        assert_eq!(o.default_optimizer(), OptimizerKind::Cmaes);
         assert_eq!(o.start, Gains::paper());
         assert_eq!(o.sim_seconds(), 4.0);
         assert_eq!(o.labels(), vec!["nominal", "gusty"]);

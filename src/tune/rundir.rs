@@ -11,6 +11,12 @@
 //! convergence.png  cost of every evaluation and best so far
 //! plots/<scenario>/*.png  the paper's figures, start vs tuned
 //! ```
+//!
+//! A trade-off run adds `pareto.json` (every point of the front: gains,
+//! objectives, each flight's metrics; the reference point and where it came
+//! from; the knee), `pareto.csv`, `pareto.png` (the front, log-log) and
+//! `hypervolume.png`; its `history.csv` has the objectives and the
+//! hypervolume after each evaluation, and `best.json` holds the knee.
 
 use std::fmt::Write as _;
 use std::io::Write as _;
@@ -20,6 +26,7 @@ use serde::{Deserialize, Serialize};
 
 use super::engine::TuneOutcome;
 use super::objective::{Evaluation, Objective};
+use super::pareto::Pareto;
 use super::validation::Validation;
 use crate::control::Gains;
 use crate::export::{self, Format, Provenance};
@@ -58,6 +65,23 @@ pub struct Summary {
     pub quadtune_version: String,
     /// Start and tuned gains on flights the optimiser never saw.
     pub validation: Validation,
+    /// A trade-off run's front in brief; `best.json` is its knee.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub front: Option<FrontSummary>,
+}
+
+/// A trade-off run's front, in `summary.json` and `--json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FrontSummary {
+    pub metrics: Vec<String>,
+    pub points: usize,
+    pub hypervolume: f64,
+    pub reference: Vec<f64>,
+    pub reference_source: Vec<String>,
+    /// The knee's objectives (empty for an empty front).
+    pub knee: Vec<f64>,
+    /// The start's objectives.
+    pub start: Vec<f64>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -132,6 +156,11 @@ pub fn provenance(objective: &Objective, outcome: &TuneOutcome) -> Provenance {
         quadtune_version: env!("CARGO_PKG_VERSION").to_string(),
         created: None,
         validation: Some(outcome.validation.line()),
+        pick: outcome
+            .pareto
+            .as_ref()
+            .filter(|p| !p.points.is_empty())
+            .map(|p| p.point_line(p.knee, &super::pareto::Pick::Knee)),
     }
 }
 
@@ -151,6 +180,19 @@ pub fn summary(objective: &Objective, outcome: &TuneOutcome, dir: &Path) -> Summ
         run_dir: dir.to_path_buf(),
         quadtune_version: env!("CARGO_PKG_VERSION").to_string(),
         validation: outcome.validation.clone(),
+        front: outcome.pareto.as_ref().map(|p| FrontSummary {
+            metrics: p.metric_names().iter().map(|m| m.to_string()).collect(),
+            points: p.points.len(),
+            hypervolume: p.hypervolume,
+            reference: p.reference.clone(),
+            reference_source: p.reference_source.clone(),
+            knee: p
+                .points
+                .get(p.knee)
+                .map(|k| k.objectives.clone())
+                .unwrap_or_default(),
+            start: p.start.clone(),
+        }),
     }
 }
 
@@ -225,8 +267,31 @@ pub fn write_run_dir_with(
     });
     let json = serde_json::to_string_pretty(&result).expect("json");
     write(&dir.join("result.json"), &format!("{json}\n"))?;
+    if let Some(p) = &outcome.pareto {
+        let json = serde_json::to_string_pretty(p).expect("json");
+        write(&dir.join("pareto.json"), &format!("{json}\n"))?;
+        write(&dir.join("pareto.csv"), &pareto_csv(objective, p))?;
+    }
     if plots == Plots::Skip {
         return Ok(summary);
+    }
+    if let Some(p) = &outcome.pareto {
+        write_front_plot(&dir.join("pareto.png"), p, objective.name())?;
+        let hv: Vec<f64> = outcome
+            .history
+            .iter()
+            .map(|r| r.hypervolume.unwrap_or(f64::NAN))
+            .collect();
+        report::plot_hypervolume(
+            &dir.join("hypervolume.png"),
+            &format!(
+                "{} / {}: hypervolume against {:?}",
+                objective.name(),
+                outcome.options.optimizer,
+                p.reference
+            ),
+            &hv,
+        )?;
     }
     let costs: Vec<f64> = outcome.history.iter().map(|r| r.cost).collect();
     report::plot_convergence(
@@ -243,6 +308,78 @@ pub fn write_run_dir_with(
     Ok(summary)
 }
 
+/// The points a pick rule names without parameters: the knee and each
+/// objective's least value.
+pub fn pickable(p: &Pareto) -> Vec<usize> {
+    use super::pareto::Pick;
+    let mut marked = vec![p.knee];
+    for m in &p.metrics {
+        let rule = Pick::Min {
+            metric: *m,
+            conditions: Vec::new(),
+        };
+        if let Ok(i) = p.pick(&rule)
+            && !marked.contains(&i)
+        {
+            marked.push(i);
+        }
+    }
+    marked
+}
+
+/// `pareto.png`: one front, its start and its pickable points.
+pub fn write_front_plot(path: &Path, p: &Pareto, title: &str) -> Result<(), RunDirError> {
+    let xy = |v: &[f64]| (v[0], v.get(1).copied().unwrap_or(1.0));
+    let points: Vec<(f64, f64)> = p.points.iter().map(|q| xy(&q.objectives)).collect();
+    let marked: Vec<(f64, f64)> = if p.points.is_empty() {
+        Vec::new()
+    } else {
+        pickable(p).iter().map(|&i| points[i]).collect()
+    };
+    let names = p.metric_names();
+    let label = format!("{} ({} points)", p.controller, p.points.len());
+    report::plot_fronts(
+        path,
+        &format!("{title}: Pareto front"),
+        (names[0], names.get(1).copied().unwrap_or("")),
+        &[report::Front {
+            label: &label,
+            points: &points,
+            start: Some(xy(&p.start)),
+            marked: &marked,
+        }],
+    )?;
+    Ok(())
+}
+
+/// `pareto.csv`: one row per front point: position, evaluation, the
+/// objectives, the searched gains.
+fn pareto_csv(objective: &Objective, p: &Pareto) -> String {
+    let mut out = String::from("point,evaluation");
+    for m in p.metric_names() {
+        write!(out, ",{m}").expect("string");
+    }
+    for d in &objective.space.dims {
+        write!(out, ",{}", d.label()).expect("string");
+    }
+    out.push('\n');
+    for (i, q) in p.points.iter().enumerate() {
+        write!(out, "{i},{}", q.evaluation).expect("string");
+        for v in &q.objectives {
+            write!(out, ",{v:?}").expect("string");
+        }
+        for d in &objective.space.dims {
+            let v = q
+                .gains
+                .get(d.path.section, d.path.name)
+                .expect("schema path")[d.axis];
+            write!(out, ",{v:?}").expect("string");
+        }
+        out.push('\n');
+    }
+    out
+}
+
 fn write_history(
     path: &Path,
     objective: &Objective,
@@ -257,10 +394,23 @@ fn write_history(
     for d in &objective.space.dims {
         write!(header, ",{}", d.label()).expect("string");
     }
+    for m in objective.objective_labels() {
+        write!(header, ",{m}").expect("string");
+    }
+    if objective.is_multi() {
+        header.push_str(",hypervolume");
+    }
     writeln!(w, "{header}").map_err(io(path))?;
     for row in &outcome.history {
         let mut line = format!("{},{:?}", row.index, row.cost);
-        for v in row.parts.iter().chain(&row.values) {
+        let hv = row.hypervolume.iter();
+        for v in row
+            .parts
+            .iter()
+            .chain(&row.values)
+            .chain(&row.objectives)
+            .chain(hv)
+        {
             if v.is_nan() {
                 line.push(',');
             } else {
