@@ -118,6 +118,10 @@ enum Command {
     Evaluate(tune::EvaluateArgs),
     /// Tuned gains for other builds: C, Rust, MATLAB, JSON, TOML, YAML, ...
     Export(tune::ExportArgs),
+    /// A gains file from a point of a trade-off run's front.
+    Pick(tune::PickArgs),
+    /// Overlay the fronts of trade-off runs; how much of each the others dominate.
+    Fronts(tune::FrontsArgs),
     /// The HTTP service: queue tuning jobs, watch them, fetch results.
     Serve(serve::ServeArgs),
 }
@@ -146,6 +150,8 @@ pub fn main() -> ExitCode {
         Command::Tune(args) => tune::run_tune(args),
         Command::Evaluate(args) => tune::run_evaluate(args),
         Command::Export(args) => tune::run_export(args),
+        Command::Pick(args) => tune::run_pick(args),
+        Command::Fronts(args) => tune::run_fronts(args),
         Command::Serve(args) => serve::run_serve(args),
     };
     // Not eprintln!: it panics when stderr is a closed pipe too.

@@ -15,6 +15,7 @@ use crate::control::Gains;
 use crate::export::{self, Format, Provenance};
 use crate::optim::OptimizerKind;
 use crate::tune::objective::{builtin, is_identifier};
+use crate::tune::pareto::Pick;
 use crate::tune::rundir::{self, Summary};
 use crate::tune::{Objective, TuneOptions, tune};
 
@@ -74,6 +75,35 @@ pub struct ExportArgs {
     /// validation failed.
     #[arg(long)]
     allow_unvalidated: bool,
+    /// From a trade-off run: the point to export, `knee`, `index:N` or
+    /// `min:METRIC` (default: best.json, the knee).
+    #[arg(long)]
+    pick: Option<String>,
+    /// With `--pick min:METRIC`: only points with METRIC<=VALUE (repeatable).
+    #[arg(long = "where", requires = "pick")]
+    conditions: Vec<String>,
+}
+
+#[derive(Args)]
+#[command(group(clap::ArgGroup::new("rule").required(true).args(["knee", "min", "index"])))]
+pub struct PickArgs {
+    /// The run directory of a trade-off run (it has pareto.json).
+    run: PathBuf,
+    /// The knee: the point nearest the ideal corner on log axes scaled to the front.
+    #[arg(long)]
+    knee: bool,
+    /// The point with the least value of this metric (ise_pos, tv_att, ...).
+    #[arg(long)]
+    min: Option<String>,
+    /// With --min: only points with METRIC<=VALUE (repeatable).
+    #[arg(long = "where", requires = "min")]
+    conditions: Vec<String>,
+    /// The point at this position of pareto.json (and pareto.csv).
+    #[arg(long)]
+    index: Option<usize>,
+    /// Write the gains file here instead of stdout.
+    #[arg(long)]
+    out: Option<PathBuf>,
 }
 
 /// Loads an objective from a path, or by name from the shipped set.
@@ -286,9 +316,94 @@ pub fn answer_line(objective: &Objective, n: usize, line: &str) -> serde_json::V
     }
 }
 
+/// Picks a point of a run's front, or says in one line why not.
+fn picked(run: &Path, rule: &Pick) -> CliResult<(Gains, Provenance)> {
+    let (gains, provenance, _) = rundir::pick_from_run(run, rule).map_err(|e| match e {
+        rundir::PickRunError::Pick(p) => usage(p.to_string()),
+        other => usage(other.to_string()),
+    })?;
+    Ok((gains, provenance))
+}
+
+pub fn run_pick(args: PickArgs) -> CliResult {
+    let parse = |e: crate::tune::pareto::PickError| usage(e.to_string());
+    let rule = if args.knee {
+        Pick::Knee
+    } else if let Some(i) = args.index {
+        Pick::Index(i)
+    } else {
+        let metric = args.min.as_deref().unwrap_or_default();
+        let metric = metric
+            .parse()
+            .map_err(|e: String| usage(format!("--min {metric}: {e}")))?;
+        let conditions = args
+            .conditions
+            .iter()
+            .map(|c| crate::tune::pareto::parse_condition(c))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(parse)?;
+        Pick::Min { metric, conditions }
+    };
+    let (gains, provenance) = picked(&args.run, &rule)?;
+    eprintln!(
+        "picked {}\nvalidation {}",
+        provenance.pick.as_deref().unwrap_or_default(),
+        provenance.validation.as_deref().unwrap_or_default()
+    );
+    if provenance.failed_validation() {
+        eprintln!("warning: the picked gains did not pass validation: do not fly them");
+    }
+    let text = export::export(&gains, &provenance, Format::Json);
+    match &args.out {
+        Some(path) => std::fs::write(path, text).map_err(|e| out_error(path, e)),
+        None => emit(&text),
+    }
+}
+
+#[derive(Args)]
+pub struct FrontsArgs {
+    /// Run directories of trade-off runs with the same objectives.
+    #[arg(required = true, num_args = 1..)]
+    runs: Vec<PathBuf>,
+    /// The overlay figure (PNG).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Print the comparison as JSON instead of a Markdown table.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run_fronts(args: FrontsArgs) -> CliResult {
+    let mut fronts = Vec::new();
+    for run in &args.runs {
+        let front = rundir::read_front(run).map_err(|e| usage(e.to_string()))?;
+        let name = run
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| run.display().to_string());
+        fronts.push((name, front));
+    }
+    let comparison = crate::tune::pareto::compare(&fronts).map_err(|e| usage(e.to_string()))?;
+    if let Some(out) = &args.out {
+        rundir::write_fronts_plot(out, &fronts, &comparison)
+            .map_err(|e| usage(format!("--out {}: {e}", out.display())))?;
+    }
+    if args.json {
+        emit_line(&serde_json::to_string_pretty(&comparison).map_err(anyhow::Error::from)?)
+    } else {
+        emit(&comparison.markdown())
+    }
+}
+
 pub fn run_export(args: ExportArgs) -> CliResult {
     let format = args.format;
-    let (gains, provenance) = read_source(&args.source)?;
+    let (gains, provenance) = match &args.pick {
+        None => read_source(&args.source)?,
+        Some(rule) => {
+            let rule = Pick::parse(rule, &args.conditions).map_err(|e| usage(e.to_string()))?;
+            picked(&args.source, &rule)?
+        }
+    };
     if provenance.failed_validation() {
         eprintln!(
             "warning: {}: these gains did not pass their run's validation ({})",

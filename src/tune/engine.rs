@@ -295,11 +295,17 @@ fn tune_multi(
         });
     };
     let outcome = optim::pareto::minimize_multi(&problem, &settings, &mut on_eval, cancel)?;
-    let points: Vec<ParetoPoint> = outcome
+    // Along the first objective, so that positions read along the front.
+    let mut points: Vec<ParetoPoint> = outcome
         .front
         .iter()
         .filter_map(|i| joined.remove(i))
         .collect();
+    points.sort_by(|a, b| {
+        a.objectives[0]
+            .total_cmp(&b.objectives[0])
+            .then(a.evaluation.cmp(&b.evaluation))
+    });
     let objectives: Vec<&[f64]> = points.iter().map(|p| p.objectives.as_slice()).collect();
     let knee_at = knee(&objectives);
     let best_gains = knee_at.map_or(objective.start, |k| points[k].gains);

@@ -43,7 +43,7 @@ pub struct Pareto {
     pub hypervolume: f64,
     /// Position of the knee in `points`.
     pub knee: usize,
-    /// Non-dominated points, by evaluation index.
+    /// Non-dominated points, by increasing first objective.
     pub points: Vec<ParetoPoint>,
 }
 
@@ -255,6 +255,134 @@ impl Pareto {
     /// The metrics' names.
     pub fn metric_names(&self) -> Vec<&'static str> {
         self.metrics.iter().map(|m| m.name()).collect()
+    }
+}
+
+/// How fronts compare: each one's hypervolume against a common reference
+/// point, and which share of each front the others dominate.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Comparison {
+    pub metrics: Vec<Metric>,
+    /// The component-wise largest of the runs' reference points.
+    pub reference: Vec<f64>,
+    pub fronts: Vec<FrontComparison>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FrontComparison {
+    pub label: String,
+    pub controller: String,
+    pub points: usize,
+    pub hypervolume: f64,
+    /// `dominated_by[j]`: the share of this front's points that some point
+    /// of front `j` dominates (0 for itself).
+    pub dominated_by: Vec<f64>,
+}
+
+/// Why fronts cannot be compared.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{label}: {message}")]
+pub struct CompareError {
+    pub label: String,
+    pub message: String,
+}
+
+/// Compares `fronts` (with their labels): they must share their metrics.
+pub fn compare(fronts: &[(String, Pareto)]) -> Result<Comparison, CompareError> {
+    use crate::optim::pareto::front::{dominates, hypervolume};
+    let Some((_, first)) = fronts.first() else {
+        return Err(CompareError {
+            label: "fronts".into(),
+            message: "no run given".into(),
+        });
+    };
+    for (label, f) in fronts {
+        if f.metrics != first.metrics {
+            return Err(CompareError {
+                label: label.clone(),
+                message: format!(
+                    "its objectives are {:?}, the first run's are {:?}: fronts of different objectives do not compare",
+                    f.metric_names(),
+                    first.metric_names()
+                ),
+            });
+        }
+    }
+    let m = first.metrics.len();
+    let reference: Vec<f64> = (0..m)
+        .map(|k| {
+            fronts
+                .iter()
+                .map(|(_, f)| f.reference[k])
+                .fold(f64::NEG_INFINITY, f64::max)
+        })
+        .collect();
+    let rows = fronts
+        .iter()
+        .enumerate()
+        .map(|(i, (label, f))| {
+            let points: Vec<&[f64]> = f.points.iter().map(|p| p.objectives.as_slice()).collect();
+            let dominated_by = fronts
+                .iter()
+                .enumerate()
+                .map(|(j, (_, g))| {
+                    if i == j || points.is_empty() {
+                        return 0.0;
+                    }
+                    let beaten = points
+                        .iter()
+                        .filter(|p| g.points.iter().any(|q| dominates(&q.objectives, p)))
+                        .count();
+                    beaten as f64 / points.len() as f64
+                })
+                .collect();
+            FrontComparison {
+                label: label.clone(),
+                controller: f.controller.clone(),
+                points: points.len(),
+                hypervolume: hypervolume(&points, &reference),
+                dominated_by,
+            }
+        })
+        .collect();
+    Ok(Comparison {
+        metrics: first.metrics.clone(),
+        reference,
+        fronts: rows,
+    })
+}
+
+impl Comparison {
+    /// The comparison as a Markdown table.
+    pub fn markdown(&self) -> String {
+        let mut out = String::from("| run | controller | points | hypervolume |");
+        for f in &self.fronts {
+            out.push_str(&format!(" dominated by {} |", f.label));
+        }
+        out.push_str("\n|---|---|---:|---:|");
+        out.push_str(&"---:|".repeat(self.fronts.len()));
+        out.push('\n');
+        for f in &self.fronts {
+            out.push_str(&format!(
+                "| {} | {} | {} | {:.4e} |",
+                f.label, f.controller, f.points, f.hypervolume
+            ));
+            for (j, d) in f.dominated_by.iter().enumerate() {
+                if self.fronts[j].label == f.label {
+                    out.push_str(" — |");
+                } else {
+                    out.push_str(&format!(" {:.0} % |", 100.0 * d));
+                }
+            }
+            out.push('\n');
+        }
+        let names: Vec<&str> = self.metrics.iter().map(|m| m.name()).collect();
+        out.push_str(&format!(
+            "\nhypervolume of ({}) against the common reference point {:?}\n",
+            names.join(", "),
+            self.reference
+        ));
+        out
     }
 }
 

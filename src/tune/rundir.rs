@@ -352,6 +352,50 @@ pub fn write_front_plot(path: &Path, p: &Pareto, title: &str) -> Result<(), RunD
     Ok(())
 }
 
+/// The overlay of several runs' fronts (`quadtune fronts --out`).
+pub fn write_fronts_plot(
+    path: &Path,
+    fronts: &[(String, Pareto)],
+    comparison: &super::pareto::Comparison,
+) -> Result<(), RunDirError> {
+    let xy = |v: &[f64]| (v[0], v.get(1).copied().unwrap_or(1.0));
+    let data: Vec<(String, Vec<(f64, f64)>, Vec<(f64, f64)>, (f64, f64))> = fronts
+        .iter()
+        .zip(&comparison.fronts)
+        .map(|((_, p), c)| {
+            let points: Vec<(f64, f64)> = p.points.iter().map(|q| xy(&q.objectives)).collect();
+            let marked = if p.points.is_empty() {
+                Vec::new()
+            } else {
+                vec![points[p.knee]]
+            };
+            (
+                format!("{} ({}, HV {:.3e})", c.label, p.controller, c.hypervolume),
+                points,
+                marked,
+                xy(&p.start),
+            )
+        })
+        .collect();
+    let series: Vec<report::Front> = data
+        .iter()
+        .map(|(label, points, marked, start)| report::Front {
+            label,
+            points,
+            start: Some(*start),
+            marked,
+        })
+        .collect();
+    let names: Vec<&str> = comparison.metrics.iter().map(|m| m.name()).collect();
+    report::plot_fronts(
+        path,
+        "Pareto fronts (knee ringed, start gains crossed)",
+        (names[0], names.get(1).copied().unwrap_or("")),
+        &series,
+    )?;
+    Ok(())
+}
+
 /// `pareto.csv`: one row per front point: position, evaluation, the
 /// objectives, the searched gains.
 fn pareto_csv(objective: &Objective, p: &Pareto) -> String {
@@ -601,4 +645,74 @@ mod tests {
         let e = prepare_run_dir(&file.join("sub")).unwrap_err();
         assert!(matches!(e, UnusableRunDir::Create(_)), "{e}");
     }
+}
+
+/// Why a point cannot be picked from a run directory.
+#[derive(Debug, thiserror::Error)]
+pub enum PickRunError {
+    /// The run directory or one of its files cannot be read or parsed.
+    #[error("{path}: {message}")]
+    Unreadable { path: PathBuf, message: String },
+    /// The run has no front.
+    #[error(
+        "{0}: not a trade-off run (no pareto.json); pick works on runs of objectives with \"objectives\""
+    )]
+    NotATradeOff(PathBuf),
+    /// The rule does not apply to this front.
+    #[error(transparent)]
+    Pick(#[from] super::pareto::PickError),
+}
+
+fn read_text(path: &Path) -> Result<String, PickRunError> {
+    std::fs::read_to_string(path).map_err(|e| PickRunError::Unreadable {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })
+}
+
+/// The front of a run directory (its `pareto.json`).
+pub fn read_front(dir: &Path) -> Result<Pareto, PickRunError> {
+    let path = dir.join("pareto.json");
+    if !path.is_file() {
+        return Err(PickRunError::NotATradeOff(dir.to_path_buf()));
+    }
+    serde_json::from_str(&read_text(&path)?).map_err(|e| PickRunError::Unreadable {
+        path,
+        message: e.to_string(),
+    })
+}
+
+/// The gains of the point `rule` picks from the front of the run in `dir`,
+/// with provenance: the run's, the picked point's own cost and held-out
+/// validation (both computed again here from `objective.json`, since the
+/// run validated only its knee), and the rule with the point's objectives.
+pub fn pick_from_run(
+    dir: &Path,
+    rule: &super::pareto::Pick,
+) -> Result<(Gains, Provenance, usize), PickRunError> {
+    let front = read_front(dir)?;
+    let i = front.pick(rule)?;
+    let gains = front.points[i].gains;
+    let objective_path = dir.join("objective.json");
+    let objective = Objective::from_json(&read_text(&objective_path)?).map_err(|e| {
+        PickRunError::Unreadable {
+            path: objective_path,
+            message: e.to_string(),
+        }
+    })?;
+    let best_path = dir.join("best.json");
+    let mut provenance = serde_json::from_str::<serde_json::Value>(&read_text(&best_path)?)
+        .ok()
+        .and_then(|v| serde_json::from_value::<Provenance>(v.get("provenance")?.clone()).ok())
+        .unwrap_or_else(|| {
+            Provenance::new(objective.name(), objective.file.controller.to_string())
+        });
+    let (eval, validation) = rayon::join(
+        || objective.evaluate(&gains, None),
+        || super::validation::validate(&objective, &objective.start, &gains),
+    );
+    provenance.cost = Some(eval.cost);
+    provenance.validation = Some(validation.line());
+    provenance.pick = Some(front.point_line(i, rule));
+    Ok((gains, provenance, i))
 }
