@@ -359,7 +359,8 @@ pub fn write_fronts_plot(
     comparison: &super::pareto::Comparison,
 ) -> Result<(), RunDirError> {
     let xy = |v: &[f64]| (v[0], v.get(1).copied().unwrap_or(1.0));
-    let data: Vec<(String, Vec<(f64, f64)>, Vec<(f64, f64)>, (f64, f64))> = fronts
+    type Drawn = (String, Vec<(f64, f64)>, Vec<(f64, f64)>, (f64, f64));
+    let data: Vec<Drawn> = fronts
         .iter()
         .zip(&comparison.fronts)
         .map(|((_, p), c)| {
