@@ -272,6 +272,28 @@ paths:
             `quadtune export` refuses them without `--allow-unvalidated`;
             `true` writes them anyway. The data formats are never refused.
           schema: {type: string, enum: ['true', 'false'], default: 'false'}
+        - name: pick
+          in: query
+          required: false
+          description: |
+            For a job of a trade-off objective (one with `objectives`): export
+            this point of its front instead of the knee (which is what the
+            export is without `pick`): `knee`, `index:N` (position in
+            `GET /v1/jobs/{id}/pareto`'s `points`) or `min:METRIC` (the least
+            value of ise_pos, ise_att, tv_att, tv_thr, max_pos, iae_pos or
+            iae_att). The point's cost and held-out validation are computed
+            again, and its rule and objectives are in the provenance (`pick`).
+            A malformed rule is `400`; a job without a front is
+            `409 no_front`; an index past the front or conditions no point
+            satisfies are `422 no_point`, naming the field.
+          schema: {type: string, minLength: 1}
+        - name: where
+          in: query
+          required: false
+          description: |
+            With `pick=min:METRIC`: only points with `METRIC<=VALUE`; several
+            conditions separated by commas (`tv_att<=500,max_pos<=0.2`).
+          schema: {type: string, minLength: 1}
       responses:
         '200':
           description: "The export, with its content type and `Content-Disposition: attachment; filename=…`."
@@ -281,6 +303,55 @@ paths:
           content:
             application/octet-stream:
               schema: {type: string, format: binary}
+        '400': {$ref: '#/components/responses/BadRequest'}
+        '401': {$ref: '#/components/responses/Unauthorized'}
+        '404': {$ref: '#/components/responses/NotFound'}
+        '409': {$ref: '#/components/responses/Conflict'}
+        '422': {$ref: '#/components/responses/Unprocessable'}
+
+  /v1/jobs/{id}/pareto:
+    get:
+      operationId: getJobPareto
+      tags: [jobs]
+      summary: The Pareto front of a finished trade-off job (its pareto.json).
+      description: |
+        Every non-dominated feasible point of the run: its evaluation, gains,
+        objectives and each flight's metrics, sorted along the first
+        objective; the objectives' `metrics`, the hypervolume's `reference`
+        point and where each coordinate came from (`objective` or `start`:
+        twice the start gains' value), the `start` gains' objectives, the
+        front's `hypervolume` and the position of the `knee` (the point
+        nearest the ideal corner on log axes scaled to the front; it is what
+        `best.json` and a plain export hold). A job of a single cost is
+        `409 no_front`.
+      parameters:
+        - $ref: '#/components/parameters/JobId'
+      responses:
+        '200':
+          description: The front.
+          content:
+            application/json:
+              schema:
+                type: object
+                required: [metrics, reference, reference_source, start, hypervolume, knee, points]
+                properties:
+                  objective: {type: string}
+                  controller: {type: string}
+                  metrics: {type: array, items: {type: string}}
+                  reference: {type: array, items: {type: number}}
+                  reference_source: {type: array, items: {type: string, enum: [objective, start]}}
+                  start: {type: array, items: {type: number}}
+                  hypervolume: {type: number}
+                  knee: {type: integer, minimum: 0}
+                  points:
+                    type: array
+                    items:
+                      type: object
+                      properties:
+                        evaluation: {type: integer}
+                        gains: {type: object}
+                        objectives: {type: array, items: {type: number}}
+                        scenarios: {type: array, items: {type: object}}
         '400': {$ref: '#/components/responses/BadRequest'}
         '401': {$ref: '#/components/responses/Unauthorized'}
         '404': {$ref: '#/components/responses/NotFound'}
@@ -310,7 +381,9 @@ paths:
       tags: [jobs]
       summary: A plot of the run, as PNG.
       description: |
-        Without `scenario`, a plot of the whole run (e.g. `convergence`); with
+        Without `scenario`, a plot of the whole run (e.g. `convergence`; a
+        trade-off job also has `pareto`, its front on log-log axes, and
+        `hypervolume`, the front's hypervolume after each evaluation); with
         it, one of that scenario's figures (start against tuned).
       parameters:
         - $ref: '#/components/parameters/JobId'

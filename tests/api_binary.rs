@@ -1705,3 +1705,78 @@ fn the_json_log_has_a_span_per_job() {
         "{err:?}"
     );
 }
+
+// ------------------------------------------------------------------ trade-off jobs
+
+#[test]
+fn a_trade_off_job_serves_its_front_its_plots_and_picked_exports() {
+    let dir = TestDir::new();
+    let s = Server::start(&dir);
+    let mut objective = small_objective("front", true);
+    objective["objectives"] = json!([{"metric": "ise_pos"}, {"metric": "tv_att"}]);
+    objective["optimizer"] = json!({"budget": 40, "seed": 2});
+    objective["validation"] = json!({"scenarios": [{"name": "nominal", "duration": 2}]});
+    // A single-cost optimiser for it is refused at submission, naming the field.
+    let r = s.post(
+        "/v1/jobs",
+        &json!({"objective": objective.clone(), "optimizer": "cmaes"}),
+    );
+    assert!(r.status().is_client_error(), "{}", r.status());
+    let id = s.submit(&json!({"objective": objective}));
+    let job = s.wait_status(&id, "succeeded");
+    assert_eq!(job["optimizer"], "nsga2", "{job}");
+    let front = s.get_json(&format!("/v1/jobs/{id}/pareto"));
+    let points = front["points"].as_array().unwrap();
+    assert!(!points.is_empty());
+    assert_eq!(front["metrics"], json!(["ise_pos", "tv_att"]));
+    assert!(front["hypervolume"].as_f64().unwrap() > 0.0);
+    assert_png(
+        s.get(&format!("/v1/jobs/{id}/plots/pareto.png")),
+        "pareto.png",
+    );
+    assert_png(
+        s.get(&format!("/v1/jobs/{id}/plots/hypervolume.png")),
+        "hypervolume.png",
+    );
+    // A plain export is the knee; pick=min:tv_att is the last point.
+    let knee = front["knee"].as_u64().unwrap() as usize;
+    let plain: Value = s.get_json(&format!("/v1/jobs/{id}/export?format=json"));
+    assert_eq!(plain["fpid"], points[knee]["gains"]["fpid"]);
+    let picked: Value = s.get_json(&format!("/v1/jobs/{id}/export?format=json&pick=min:tv_att"));
+    assert_eq!(picked["fpid"], points[points.len() - 1]["gains"]["fpid"]);
+    assert!(
+        picked["provenance"]["pick"]
+            .as_str()
+            .unwrap()
+            .starts_with("min tv_att of")
+    );
+    let knee_pick: Value = s.get_json(&format!("/v1/jobs/{id}/export?format=json&pick=knee"));
+    assert_eq!(knee_pick["fpid"], plain["fpid"]);
+    // A condition no point satisfies: 422 naming `where`.
+    let r = s.get(&format!(
+        "/v1/jobs/{id}/export?format=json&pick=min:ise_pos&where=tv_att%3C%3D1e-12"
+    ));
+    assert_eq!(r.status(), StatusCode::UNPROCESSABLE_ENTITY);
+    let e: Value = r.json().unwrap();
+    assert_eq!(e["error"]["field"], "where", "{e}");
+    assert!(
+        e["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("no point of the front satisfies it"),
+        "{e}"
+    );
+    let r = s.get(&format!("/v1/jobs/{id}/export?format=json&pick=best"));
+    assert_eq!(r.status(), StatusCode::BAD_REQUEST);
+    let e: Value = r.json().unwrap();
+    assert_eq!(e["error"]["field"], "pick", "{e}");
+    // A single-cost job has no front.
+    let single = s.submit(&job_body("single", 6, 1));
+    s.wait_status(&single, "succeeded");
+    let r = s.get(&format!("/v1/jobs/{single}/pareto"));
+    assert_eq!(r.status(), StatusCode::CONFLICT);
+    let r = s.get(&format!("/v1/jobs/{single}/export?format=json&pick=knee"));
+    assert_eq!(r.status(), StatusCode::CONFLICT);
+    let e: Value = r.json().unwrap();
+    assert_eq!(e["error"]["code"], "no_front", "{e}");
+}

@@ -57,6 +57,29 @@ pub trait Engine: Send + Sync + 'static {
         format: &str,
         allow_unvalidated: bool,
     ) -> Result<Export, FieldError>;
+    /// A trade-off run's front (`pareto.json`); `None` for a run of one cost.
+    fn pareto(&self, _run_dir: &Path) -> Result<Option<serde_json::Value>, String> {
+        Ok(None)
+    }
+    /// [`Engine::export`] of the point of a trade-off run's front that the
+    /// rule `pick` (`knee`, `index:N`, `min:METRIC`, with `METRIC<=VALUE`
+    /// conditions) names. A run without a front is
+    /// `FieldError { code: "no_front", field: Some("pick"), .. }`; a rule no
+    /// point satisfies is `code: "no_point"`.
+    fn export_pick(
+        &self,
+        _run_dir: &Path,
+        _format: &str,
+        _allow_unvalidated: bool,
+        _pick: &str,
+        _conditions: &[String],
+    ) -> Result<Export, FieldError> {
+        Err(FieldError::new(
+            NO_FRONT,
+            "this engine keeps no fronts",
+            Some("pick"),
+        ))
+    }
     /// The convergence history of a run directory, as CSV.
     fn history_csv(&self, run_dir: &Path) -> Result<String, String>;
     /// Fixed set of PNG names a run dir may hold, e.g. "convergence". The
@@ -126,6 +149,9 @@ pub enum RunOutcome {
 /// [`FieldError::code`] of an export refused because the gains failed their
 /// run's validation (the service answers 409).
 pub const UNVALIDATED_GAINS: &str = "unvalidated_gains";
+
+/// [`FieldError::code`] of a pick from a run that has no front (409).
+pub const NO_FRONT: &str = "no_front";
 
 /// A rejected input, reported to the client as
 /// `{"error": {"code", "message", "field"}}` with a 4xx status.

@@ -268,7 +268,10 @@ macro_rules! query_extractor {
 }
 
 query_extractor!(ListQueryParams, ["status", "limit", "cursor"]);
-query_extractor!(ExportQueryParams, ["format", "allow_unvalidated"]);
+query_extractor!(
+    ExportQueryParams,
+    ["format", "allow_unvalidated", "pick", "where"]
+);
 query_extractor!(PlotQueryParams, ["scenario"]);
 
 /// Refuses any query parameter (on routes that take none).

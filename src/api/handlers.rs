@@ -16,7 +16,7 @@ use tokio::sync::{broadcast, mpsc};
 use tokio_stream::wrappers::ReceiverStream;
 
 use super::artefact;
-use super::engine::{JobRequest, ObjectiveRef, PreparedJob, UNVALIDATED_GAINS};
+use super::engine::{JobRequest, NO_FRONT, ObjectiveRef, PreparedJob, UNVALIDATED_GAINS};
 use super::error::ApiError;
 use super::extract::{
     ApiJson, ApiPath, ExportQueryParams, ListQueryParams, NoQueryParams, PlotQueryParams,
@@ -444,17 +444,48 @@ pub(crate) async fn job_export(
             .with_field("allow_unvalidated"));
         }
     };
+    // A point of a trade-off run's front: `pick=knee|index:N|min:METRIC`,
+    // `where=METRIC<=VALUE[,METRIC<=VALUE…]`. Checked here, so that a bad
+    // rule is a 400 before the job is looked up.
+    let pick = q.get("pick").map(str::to_owned);
+    let conditions: Vec<String> = q
+        .get("where")
+        .map(|w| w.split(',').map(str::to_owned).collect())
+        .unwrap_or_default();
+    match &pick {
+        Some(rule) => {
+            crate::tune::pareto::Pick::parse(rule, &conditions).map_err(|e| {
+                let field = if e.field == "where" || e.field.starts_with("--where") {
+                    "where"
+                } else {
+                    "pick"
+                };
+                ApiError::bad_request("invalid_parameter", e.to_string()).with_field(field)
+            })?;
+        }
+        None if !conditions.is_empty() => {
+            return Err(ApiError::bad_request(
+                "invalid_parameter",
+                "where applies only with pick=min:METRIC",
+            )
+            .with_field("where"));
+        }
+        None => {}
+    }
     let job = load_job(&state, &id).await?;
     require_succeeded(&job)?;
     let dir = run_dir(&state, &id)?;
     let engine = state.engine.clone();
-    let export = blocking("engine export", move || {
-        engine.export(&dir, format, allow_unvalidated)
+    let export = blocking("engine export", move || match &pick {
+        Some(rule) => engine.export_pick(&dir, format, allow_unvalidated, rule, &conditions),
+        None => engine.export(&dir, format, allow_unvalidated),
     })
     .await?
     .map_err(|e| {
-        if e.code == UNVALIDATED_GAINS {
+        if e.code == UNVALIDATED_GAINS || e.code == NO_FRONT {
             ApiError::from_field_error(StatusCode::CONFLICT, e)
+        } else if e.code == "no_point" || e.code == "invalid_parameter" {
+            ApiError::from_field_error(StatusCode::UNPROCESSABLE_ENTITY, e)
         } else if e.field.as_deref() == Some("format") {
             ApiError::from_field_error(StatusCode::BAD_REQUEST, e)
         } else if e.message.contains(artefact::NOT_SERVED) {
@@ -478,6 +509,28 @@ pub(crate) async fn job_export(
         export.body,
     )
         .into_response())
+}
+
+pub(crate) async fn job_pareto(
+    State(state): AppStateRef,
+    ApiPath(id): ApiPath<String>,
+    _q: NoQueryParams,
+) -> Result<Response, ApiError> {
+    let job = load_job(&state, &id).await?;
+    require_succeeded(&job)?;
+    let dir = run_dir(&state, &id)?;
+    let engine = state.engine.clone();
+    match blocking("engine pareto", move || engine.pareto(&dir)).await? {
+        Ok(Some(front)) => Ok(axum::Json(front).into_response()),
+        Ok(None) => Err(ApiError::conflict(
+            NO_FRONT,
+            format!("job {id} tuned a single cost; it has no front"),
+        )),
+        Err(e) if e.contains(artefact::NOT_SERVED) => {
+            Err(not_served(&id, std::io::Error::other(e)))
+        }
+        Err(e) => Err(ApiError::internal("reading the front", e)),
+    }
 }
 
 pub(crate) async fn job_history(

@@ -6,13 +6,14 @@ use std::sync::atomic::AtomicBool;
 
 use super::artefact;
 use super::engine::{
-    Engine, Export, FieldError, JobProgress, JobRequest, ObjectiveRef, ObjectiveSummary,
+    Engine, Export, FieldError, JobProgress, JobRequest, NO_FRONT, ObjectiveRef, ObjectiveSummary,
     PreparedJob, RunOutcome, UNVALIDATED_GAINS,
 };
 use crate::control::Gains;
 use crate::export::{self, Format};
 use crate::optim::{OptimizerKind, Stop};
 use crate::tune::objective::{BUILTIN, builtin, is_identifier};
+use crate::tune::pareto::Pick;
 use crate::tune::rundir::{self, PLOT_NAMES};
 use crate::tune::{Objective, TuneOptions, tune};
 
@@ -30,8 +31,45 @@ pub struct TuningEngine {
 /// budget (600 × 16 flights), and above every shipped objective's default.
 pub const DEFAULT_MAX_FLIGHTS: u64 = 200_000;
 
-static NAMES: std::sync::LazyLock<Vec<&'static str>> =
-    std::sync::LazyLock::new(|| std::iter::once("convergence").chain(PLOT_NAMES).collect());
+static NAMES: std::sync::LazyLock<Vec<&'static str>> = std::sync::LazyLock::new(|| {
+    ["convergence", "pareto", "hypervolume"]
+        .into_iter()
+        .chain(PLOT_NAMES)
+        .collect()
+});
+
+/// An export of `gains`, refused in a firmware format when they failed
+/// validation and the caller did not allow it.
+fn export_gains(
+    gains: &Gains,
+    provenance: &export::Provenance,
+    format: Format,
+    allow_unvalidated: bool,
+) -> Result<Export, FieldError> {
+    if format.is_firmware() && provenance.failed_validation() && !allow_unvalidated {
+        return Err(FieldError::new(
+            UNVALIDATED_GAINS,
+            format!(
+                "these gains did not pass their run's validation ({}); refusing to export \
+                 them to firmware ({format}): pass allow_unvalidated=true to export them anyway",
+                provenance.validation.as_deref().unwrap_or_default()
+            ),
+            Some("allow_unvalidated"),
+        ));
+    }
+    let body = export::export(gains, provenance, format);
+    Ok(Export {
+        body: body.into_bytes(),
+        content_type: format.content_type().to_string(),
+        file_name: format!("quadtune-{}.{}", provenance.objective, format.extension()),
+    })
+}
+
+fn parse_format(format: &str) -> Result<Format, FieldError> {
+    format.parse().map_err(|e: export::UnknownFormat| {
+        FieldError::new("unknown_format", e.to_string(), Some("format"))
+    })
+}
 
 fn invalid(e: impl std::fmt::Display, field: String) -> FieldError {
     FieldError::new("invalid_objective", e.to_string(), Some(&field))
@@ -117,6 +155,9 @@ impl Engine for TuningEngine {
             options.optimizer = name.parse::<OptimizerKind>().map_err(|e| {
                 FieldError::new("unknown_optimizer", e.to_string(), Some("optimizer"))
             })?;
+            options
+                .check(&objective)
+                .map_err(|m| FieldError::new("invalid_optimizer", m, Some("optimizer")))?;
         }
         if let Some(b) = req.budget {
             if b == 0 {
@@ -232,9 +273,7 @@ impl Engine for TuningEngine {
         format: &str,
         allow_unvalidated: bool,
     ) -> Result<Export, FieldError> {
-        let format: Format = format.parse().map_err(|e: export::UnknownFormat| {
-            FieldError::new("unknown_format", e.to_string(), Some("format"))
-        })?;
+        let format = parse_format(format)?;
         let text = artefact::read_to_string(run_dir, &["best.json"])
             .map_err(|e| FieldError::new("not_available", e.to_string(), None))?;
         let file = export::parse(&text, Format::Json)
@@ -242,23 +281,57 @@ impl Engine for TuningEngine {
         let provenance = file
             .provenance
             .unwrap_or_else(|| export::Provenance::new("unknown", "unknown"));
-        if format.is_firmware() && provenance.failed_validation() && !allow_unvalidated {
-            return Err(FieldError::new(
-                UNVALIDATED_GAINS,
-                format!(
-                    "these gains did not pass their run's validation ({}); refusing to export \
-                     them to firmware ({format}): pass allow_unvalidated=true to export them anyway",
-                    provenance.validation.as_deref().unwrap_or_default()
-                ),
-                Some("allow_unvalidated"),
-            ));
+        export_gains(&file.gains, &provenance, format, allow_unvalidated)
+    }
+
+    fn pareto(&self, run_dir: &Path) -> Result<Option<serde_json::Value>, String> {
+        match artefact::read_to_string(run_dir, &["pareto.json"]) {
+            Ok(text) => serde_json::from_str(&text)
+                .map(Some)
+                .map_err(|e| format!("pareto.json: {e}")),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+            Err(e) => Err(e.to_string()),
         }
-        let body = export::export(&file.gains, &provenance, format);
-        Ok(Export {
-            body: body.into_bytes(),
-            content_type: format.content_type().to_string(),
-            file_name: format!("quadtune-{}.{}", provenance.objective, format.extension()),
-        })
+    }
+
+    fn export_pick(
+        &self,
+        run_dir: &Path,
+        format: &str,
+        allow_unvalidated: bool,
+        pick: &str,
+        conditions: &[String],
+    ) -> Result<Export, FieldError> {
+        let format = parse_format(format)?;
+        let rule = Pick::parse(pick, conditions)
+            .map_err(|e| FieldError::new("invalid_parameter", e.to_string(), Some("pick")))?;
+        // pareto.json is read through the artefact reader first, so that a
+        // link planted in the run directory is refused like everywhere else.
+        match artefact::read_to_string(run_dir, &["pareto.json"]) {
+            Ok(_) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                return Err(FieldError::new(
+                    NO_FRONT,
+                    "this job tuned a single cost; it has no front to pick from",
+                    Some("pick"),
+                ));
+            }
+            Err(e) => return Err(FieldError::new("not_available", e.to_string(), None)),
+        }
+        let (gains, provenance, _) =
+            rundir::pick_from_run(run_dir, &rule).map_err(|e| match e {
+                rundir::PickRunError::Pick(p) => FieldError::new(
+                    "no_point",
+                    p.to_string(),
+                    Some(if p.field.contains("where") {
+                        "where"
+                    } else {
+                        "pick"
+                    }),
+                ),
+                other => FieldError::new("not_available", other.to_string(), None),
+            })?;
+        export_gains(&gains, &provenance, format, allow_unvalidated)
     }
 
     fn history_csv(&self, run_dir: &Path) -> Result<String, String> {

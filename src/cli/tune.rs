@@ -128,6 +128,9 @@ pub fn run_tune(args: TuneArgs) -> CliResult {
     let mut options = TuneOptions::defaults_of(&objective);
     if let Some(kind) = args.optimizer {
         options.optimizer = kind;
+        options
+            .check(&objective)
+            .map_err(|m| usage(format!("--optimizer {kind}: {m}")))?;
     }
     if let Some(b) = args.budget {
         if b == 0 {

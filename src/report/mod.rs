@@ -28,8 +28,9 @@ pub struct Front<'a> {
     pub points: &'a [(f64, f64)],
     /// The start gains' objectives.
     pub start: Option<(f64, f64)>,
-    /// Points to ring: those a pick rule names.
+    /// Points to ring: those a pick rule names, and what the ring means.
     pub marked: &'a [(f64, f64)],
+    pub marked_label: &'a str,
 }
 
 /// One run to draw: its legend label and its trace.

@@ -1231,7 +1231,7 @@ pub fn plot_fronts(
                             .iter()
                             .map(|&p| Circle::new(p, 9, ShapeStyle::from(&c).stroke_width(2))),
                     )?
-                    .label(format!("{}: pickable (knee, extremes)", f.label))
+                    .label(format!("{}: {}", f.label, f.marked_label))
                     .legend(move |(x, y)| {
                         Circle::new((x + 12, y), 7, ShapeStyle::from(&c).stroke_width(2))
                     });

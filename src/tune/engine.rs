@@ -34,6 +34,24 @@ impl TuneOptions {
     }
 }
 
+impl TuneOptions {
+    /// Can this optimiser run this objective? Those of one cost cannot run
+    /// a trade-off objective, nor SMS-EMOA a single cost.
+    pub fn check(&self, objective: &Objective) -> Result<(), String> {
+        let multi = optim::pareto::MULTI_KINDS.contains(&self.optimizer);
+        if objective.is_multi() && !multi {
+            return Err(format!(
+                "{} optimises one cost; an objective with \"objectives\" takes nsga2, sms-emoa or random",
+                self.optimizer
+            ));
+        }
+        if !objective.is_multi() && self.optimizer == OptimizerKind::SmsEmoa {
+            return Err("sms-emoa needs an objective with \"objectives\"".to_string());
+        }
+        Ok(())
+    }
+}
+
 /// One row of `history.csv`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct HistoryRow {

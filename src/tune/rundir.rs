@@ -347,6 +347,7 @@ pub fn write_front_plot(path: &Path, p: &Pareto, title: &str) -> Result<(), RunD
             points: &points,
             start: Some(xy(&p.start)),
             marked: &marked,
+            marked_label: "pickable: knee and each objective's least",
         }],
     )?;
     Ok(())
@@ -385,6 +386,7 @@ pub fn write_fronts_plot(
             points,
             start: Some(*start),
             marked,
+            marked_label: "knee",
         })
         .collect();
     let names: Vec<&str> = comparison.metrics.iter().map(|m| m.name()).collect();
