@@ -21,7 +21,7 @@ use crate::tune::{Objective, TuneOptions, tune};
 
 #[derive(Args)]
 pub struct TuneArgs {
-    /// An objective file, or the name of a shipped one (paper, realistic, asmc, robust).
+    /// An objective file, or the name of a shipped one (paper, realistic, asmc, robust, pareto, pareto-asmc).
     objective: String,
     /// The optimiser (default: the objective's).
     #[arg(long, value_parser = named::<OptimizerKind>())]
@@ -115,7 +115,7 @@ pub fn load_objective(spec: &str) -> CliResult<Objective> {
         text.to_string()
     } else {
         return Err(usage(format!(
-            "objective '{spec}': no such file, and not a shipped objective (paper, realistic, asmc, robust)"
+            "objective '{spec}': no such file, and not a shipped objective (paper, realistic, asmc, robust, pareto, pareto-asmc)"
         )));
     };
     Objective::from_json(&text).map_err(|e| usage(format!("objective {spec}: {e}")))
