@@ -727,6 +727,12 @@ components:
         seconds_left:
           type: [number, 'null']
           description: Estimated from the rate so far; 0 once finished, null while queued.
+        hypervolume:
+          type: number
+          description: |
+            Only in the `progress` events of a trade-off job (an objective with
+            `objectives`): the hypervolume of the front found so far, against
+            the run's reference point (see `GET /v1/jobs/{id}/pareto`).
 
     Job:
       type: object

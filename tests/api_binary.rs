@@ -1722,7 +1722,17 @@ fn a_trade_off_job_serves_its_front_its_plots_and_picked_exports() {
         &json!({"objective": objective.clone(), "optimizer": "cmaes"}),
     );
     assert!(r.status().is_client_error(), "{}", r.status());
-    let id = s.submit(&json!({"objective": objective}));
+    let id = s.submit(&json!({"objective": objective, "budget": 400}));
+    // The progress events carry the hypervolume so far (the last one at
+    // least: it is published whatever the interval).
+    let events = read_events(s.get(&format!("/v1/jobs/{id}/events")));
+    let hv: Vec<f64> = events
+        .iter()
+        .filter(|(name, _)| name == "progress")
+        .filter_map(|(_, d)| d["hypervolume"].as_f64())
+        .collect();
+    assert!(!hv.is_empty(), "{events:?}");
+    assert!(hv.windows(2).all(|w| w[1] >= w[0]), "{hv:?}");
     let job = s.wait_status(&id, "succeeded");
     assert_eq!(job["optimizer"], "nsga2", "{job}");
     let front = s.get_json(&format!("/v1/jobs/{id}/pareto"));

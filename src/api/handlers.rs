@@ -693,11 +693,14 @@ async fn pump_events(
             _ = tx.closed() => return,
             _ = poll.tick() => true,
             ev = sub.recv() => match ev {
-                Ok(JobEvent::Progress { evaluations, budget, best_cost, elapsed_seconds }) => {
+                Ok(JobEvent::Progress { evaluations, budget, best_cost, hypervolume, elapsed_seconds }) => {
                     let mut data = progress_json(
                         JobStatus::Running, evaluations, budget, best_cost, Some(elapsed_seconds),
                     );
                     data["id"] = Value::String(id.clone());
+                    if let Some(hv) = hypervolume {
+                        data["hypervolume"] = json!(hv);
+                    }
                     if tx.send(sse_event("progress", &data)).await.is_err() {
                         return;
                     }

@@ -20,6 +20,8 @@ pub(crate) enum JobEvent {
         evaluations: u64,
         budget: u64,
         best_cost: Option<f64>,
+        /// A trade-off job's hypervolume so far.
+        hypervolume: Option<f64>,
         elapsed_seconds: f64,
     },
     /// The job's status changed (it started, or was re-queued).

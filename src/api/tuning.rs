@@ -220,6 +220,7 @@ impl Engine for TuningEngine {
                     evaluations: p.evaluations as u64,
                     budget: p.budget as u64,
                     best_cost: p.best_cost.is_finite().then_some(p.best_cost),
+                    hypervolume: p.hypervolume.filter(|h| h.is_finite()),
                 })
             },
             cancel,

@@ -296,6 +296,7 @@ fn run_job(state: &AppState, job: JobRecord, handle: &RunningJob) {
             evaluations: p.evaluations,
             budget: p.budget,
             best_cost: p.best_cost.filter(|c| c.is_finite()),
+            hypervolume: p.hypervolume.filter(|h| h.is_finite()),
         };
         t.last = Some(jp);
         if t.last_write
@@ -321,6 +322,7 @@ fn run_job(state: &AppState, job: JobRecord, handle: &RunningJob) {
                     evaluations: jp.evaluations,
                     budget: jp.budget,
                     best_cost: jp.best_cost,
+                    hypervolume: jp.hypervolume,
                     elapsed_seconds: started.elapsed().as_secs_f64(),
                 },
             );

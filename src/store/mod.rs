@@ -180,6 +180,9 @@ pub struct JobProgress {
     pub evaluations: u64,
     pub budget: u64,
     pub best_cost: Option<f64>,
+    /// A trade-off job's hypervolume so far: carried to the `progress`
+    /// events, not stored.
+    pub hypervolume: Option<f64>,
 }
 
 /// How a running job ended.

@@ -646,6 +646,7 @@ mod tests {
             evaluations: 10,
             budget: 100,
             best_cost: Some(1.5),
+            hypervolume: None,
         };
         assert!(store.update_progress("a", 1, p).unwrap());
         assert_eq!(store.requeue("a", 1).unwrap(), Some(JobStatus::Queued));

@@ -314,6 +314,7 @@ impl Engine for FakeEngine {
                 evaluations,
                 budget: job.budget,
                 best_cost: Some(best),
+                hypervolume: None,
             });
             if fail_at.is_some_and(|n| evaluations >= n) {
                 return Err(format!("fake failure after {evaluations} evaluations"));
