@@ -733,6 +733,20 @@ components:
             Only in the `progress` events of a trade-off job (an objective with
             `objectives`): the hypervolume of the front found so far, against
             the run's reference point (see `GET /v1/jobs/{id}/pareto`).
+        recent:
+          type: array
+          description: |
+            Only in `progress` events: the evaluations reported since the
+            previous event, each as `[evaluation number (from 1), cost]`, in
+            order (at most 4096 per event; a subscriber that fell behind
+            misses some). The cost is what the optimiser saw: for a raced
+            candidate, the lower bound at which it stopped flying.
+          maxItems: 4096
+          items:
+            type: array
+            prefixItems: [{type: integer, minimum: 1}, {type: number}]
+            minItems: 2
+            maxItems: 2
 
     Job:
       type: object
