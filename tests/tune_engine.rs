@@ -141,8 +141,14 @@ fn cancel_from_progress_stops_at_the_same_evaluation_with_one_or_two_threads() {
         let (one, _) = in_pool(1, || run(&obj, &opts, Some(at)));
         let (two, _) = in_pool(2, || run(&obj, &opts, Some(at)));
         assert_eq!(one.stop, Stop::Cancelled, "{kind}");
+        // NSGA-II and SMS-EMOA evaluate generations of 100 (the first
+        // one is x0, then 99 at once), so they stop after that generation.
+        let generation = match kind {
+            OptimizerKind::Nsga2 | OptimizerKind::SmsEmoa => 100,
+            _ => 20,
+        };
         assert!(
-            one.evaluations >= at && one.evaluations < at + 20,
+            one.evaluations >= at && one.evaluations < at + generation,
             "{kind}: cancelled at {at} but made {} evaluations",
             one.evaluations
         );
