@@ -20,6 +20,8 @@ pub(crate) enum JobEvent {
         evaluations: u64,
         budget: u64,
         best_cost: Option<f64>,
+        /// A trade-off job's hypervolume so far.
+        hypervolume: Option<f64>,
         elapsed_seconds: f64,
         /// `(evaluation number, cost)` of the evaluations reported since the
         /// previous progress event, for a live plot of every evaluation.

@@ -332,6 +332,7 @@ fn run_job(state: &AppState, job: JobRecord, handle: &RunningJob) {
                     evaluations: jp.evaluations,
                     budget: jp.budget,
                     best_cost: jp.best_cost,
+                    hypervolume: p.hypervolume.filter(|h| h.is_finite()),
                     elapsed_seconds: started.elapsed().as_secs_f64(),
                     recent,
                 },

@@ -315,6 +315,7 @@ impl Engine for FakeEngine {
                 budget: job.budget,
                 best_cost: Some(best),
                 cost: Some(cost_after(evaluations, job.seed)),
+                hypervolume: None,
             });
             if fail_at.is_some_and(|n| evaluations >= n) {
                 return Err(format!("fake failure after {evaluations} evaluations"));
