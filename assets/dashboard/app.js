@@ -850,15 +850,17 @@ function validationSection(v) {
 }
 
 /** Points of a Pareto front, whatever of the plausible shapes it has. */
-function frontPoints(result) {
-  let f = result.pareto || result.front;
-  if (f && !Array.isArray(f)) f = f.points || f.front;
-  if (!Array.isArray(f)) return null;
-  return f.map((p) => {
-    let o = p.objectives || p.values || {};
-    if (Array.isArray(o)) o = Object.fromEntries(o.map((v, i) => [typeof v === 'object' ? v.metric || 'f' + (i + 1) : 'f' + (i + 1), typeof v === 'object' ? v.value : v]));
-    return { objectives: o, gains: p.gains };
-  });
+/** The points of `GET /v1/jobs/{id}/pareto`: objectives by metric name. */
+function frontPoints(front) {
+  if (!front || !Array.isArray(front.points)) return null;
+  const names = front.metrics || [];
+  return front.points.map((p, i) => ({
+    index: i,
+    evaluation: p.evaluation,
+    knee: i === front.knee,
+    objectives: Object.fromEntries((p.objectives || []).map((v, k) => [names[k] || 'f' + (k + 1), v])),
+    gains: p.gains,
+  }));
 }
 
 function frontSection(points, startGains) {
@@ -870,21 +872,24 @@ function frontSection(points, startGains) {
   const rows = order.map((i) => {
     const p = points[i];
     const btn = h('button', { type: 'button', class: 'secondary' }, 'Show gains');
-    const tr = h('tr', {}, h('td', { class: 'num' }, String(i)), names.map((n) => h('td', { class: 'num' }, num(p.objectives[n]))), h('td', {}, p.gains ? btn : ''));
+    const label = String(i) + (p.knee ? ' (knee)' : '');
+    const tr = h('tr', { 'data-index': String(i) }, h('td', { class: 'num' }, label), names.map((n) => h('td', { class: 'num' }, num(p.objectives[n]))), h('td', {}, p.gains ? btn : ''));
     btn.addEventListener('click', () => {
       for (const r of tr.parentElement.children) r.classList.remove('picked');
       tr.classList.add('picked');
-      picked.replaceChildren(h('h3', {}, 'Point ' + i), ...paperTables(p.gains, startGains || {}));
+      picked.replaceChildren(h('h3', {}, 'Point ' + label + ', evaluation ' + p.evaluation),
+        h('p', { class: 'muted' }, 'Export it with quadtune export RUN --pick index:' + i + ', or the API\'s export?pick=index:' + i + '.'),
+        ...paperTables(p.gains, startGains || {}));
     });
     return tr;
   });
-  const out = [h('h2', {}, 'Pareto front (' + points.length + ' points)'), chartEl,
+  const out = [h('h2', {}, 'Pareto front (' + points.length + ' points, log-log)'), chartEl,
     h('div', { class: 'scroll' }, h('table', { id: 'pareto-table' },
       h('thead', {}, h('tr', {}, h('th', { scope: 'col' }, '#'), names.map((n) => h('th', { scope: 'col', class: 'num' }, n)), h('th', {}, ''))),
       h('tbody', {}, rows))), picked];
   if (names.length >= 2) {
     queueMicrotask(() => chart(chartEl, {
-      xLabel: names[0], yLabel: names[1], logX: true,
+      xLabel: names[0], yLabel: names[1], logX: true, height: 320,
       series: [{ label: 'front', points: true }],
       data: [order.map((i) => points[i].objectives[names[0]]), order.map((i) => points[i].objectives[names[1]])],
     }));
@@ -937,6 +942,13 @@ function finished(body, job, result) {
   const start = result.baseline_gains || {};
   const tuned = result.gains || summary.gains || {};
   const convEl = h('div', { class: 'chart', id: 'convergence-chart' });
+  // A trade-off job's summary says it has a front; only then ask for it.
+  const frontEl = h('div', { id: 'pareto-section' });
+  if (summary.front) {
+    api.get('/v1/jobs/' + id + '/pareto')
+      .then((front) => frontEl.replaceChildren(...frontSection(frontPoints(front), start)))
+      .catch((e) => frontEl.replaceChildren(h('p', { class: 'muted' }, 'No front: ' + e.message)));
+  }
   // Gains that failed validation go to firmware only when the person says
   // so, as `quadtune export --allow-unvalidated` and the API require.
   const unvalidated = !!(result.validation && result.validation.passed === false);
@@ -965,7 +977,7 @@ function finished(body, job, result) {
     h('h2', {}, 'Convergence'), convEl,
     h('h2', {}, 'Tuned gains'), h('div', { class: 'tables' }, ...paperTables(tuned, start)),
     ...validationSection(result.validation),
-    ...frontSection(frontPoints(result), start),
+    frontEl,
     h('h2', {}, 'Each scenario before and after'), h('div', { class: 'tables' }, ...scenarioTables(result.scenarios || [])),
     h('h2', {}, 'Download the gains'),
     ...(unvalidated ? [h('p', { class: 'verdict fail', id: 'download-warning' },
@@ -1003,7 +1015,9 @@ function compareView(ids) {
           api.get('/v1/jobs/' + id), api.get('/v1/jobs/' + id + '/result'),
           api.get('/v1/jobs/' + id + '/history').catch(() => ''),
         ]);
-        return { job, result, csv };
+        const front = result.summary && result.summary.front
+          ? await api.get('/v1/jobs/' + id + '/pareto').catch(() => null) : null;
+        return { job, result, csv, front };
       }));
       if (stopped) return;
       const label = (it, k) => (k + 1) + ': ' + it.job.id.slice(0, 8) + ' ' + (it.job.objective || '');
@@ -1043,7 +1057,7 @@ function compareView(ids) {
         series: items.map((it, k) => ({ label: label(it, k) })),
         data: [xs, ...curves.map((c) => xs.map((x, i) => (i < c[2].length ? c[2][i] : null)))],
       });
-      const fronts = items.map((it) => frontPoints(it.result)).filter((f) => f && f.length);
+      const fronts = items.map((it) => frontPoints(it.front)).filter((f) => f && f.length);
       if (fronts.length) {
         const names = Object.keys(fronts[0][0].objectives);
         const all = [...new Set(fronts.flat().map((p) => p.objectives[names[0]]))].sort((a, b) => a - b);

@@ -328,6 +328,40 @@ test('a finished job: its tuned tables show the numbers of GET /v1/jobs/{id}/res
   await page.close();
 });
 
+test('a trade-off job shows its Pareto front; a picked point shows its gains', async () => {
+  const objective = Object.assign(smallObjective('front', 2), {
+    objectives: [{ metric: 'ise_pos' }, { metric: 'tv_att' }],
+    optimizer: { name: 'nsga2', budget: 60, seed: 2 },
+  });
+  objective.space.push({ path: 'attitude.eps', axes: ['phi'], low: 0.001, high: 0.5, scale: 'linear' });
+  const sub = await apiCall(base, 'POST', '/v1/jobs', { objective });
+  assert.equal(sub.status, 202, sub.text);
+  await waitStatus(base, sub.json.id, ['succeeded']);
+  const front = (await apiCall(base, 'GET', '/v1/jobs/' + sub.json.id + '/pareto')).json;
+  assert.ok(front.points.length >= 2, 'a front of ' + front.points.length);
+  const page = await newPage();
+  await page.goto(base + '/#/job/' + sub.json.id);
+  await page.waitForSelector('#pareto-table tbody tr');
+  await page.waitForSelector('#pareto-chart .u-over');
+  const rows = await page.$$eval('#pareto-table tbody tr', (r) => r.map((x) => Number(x.dataset.index)));
+  assert.deepEqual([...rows].sort((a, b) => a - b), front.points.map((_, i) => i));
+  // The table lists each point's objectives as the API has them.
+  const first = rows[0];
+  const shown = await page.$$eval('#pareto-table tbody tr:first-child td.num', (t) => t.slice(1).map((x) => Number(x.textContent)));
+  front.points[first].objectives.forEach((v, k) => {
+    assert.ok(Math.abs(shown[k] - v) <= 5e-4 * Math.abs(v), `objective ${k}: ${shown[k]} for ${v}`);
+  });
+  const knee = await page.textContent('#pareto-table tbody tr[data-index="' + front.knee + '"] td');
+  assert.match(knee, /knee/);
+  // Picking a point shows its gains, with the point's own fpid.kp[z].
+  await page.click('#pareto-table tbody tr:first-child button');
+  await page.waitForSelector('#pareto-picked table.gains');
+  const kpz = await page.$eval('#pareto-picked tr[data-path="fpid.kp[2]"] td.tuned', (td) => Number(td.dataset.value));
+  assert.equal(kpz, front.points[first].gains.fpid.kp[2]);
+  await shot(page, '05b-pareto-front');
+  await page.close();
+});
+
 test('download the C header and compile it with gcc', async () => {
   const page = await newPage();
   await page.goto(base + '/#/job/' + finishedJob);
