@@ -5,16 +5,20 @@
 //! cargo bench --bench tuning -- throughput   # evaluations/s with 1 and 2 threads
 //! cargo bench --bench tuning -- quality      # CMA-ES vs random, budget 2000, 5 seeds
 //! cargo bench --bench tuning -- robust       # robust vs paper wall time; racing on vs off
-//! cargo bench --bench tuning                 # all three
+//! cargo bench --bench tuning -- pareto       # NSGA-II vs random on pareto.json, 5 seeds; bookkeeping share
+//! cargo bench --bench tuning                 # all four
 //! ```
 //!
-//! `quality` takes about ten minutes on two cores, `robust` about as long;
-//! each prints one line per run and a Markdown table of medians.
+//! `quality` takes about ten minutes on two cores, `robust` and `pareto`
+//! about as long; each prints one line per run and a Markdown table of
+//! medians.
 
 use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
-use quadtune::optim::OptimizerKind;
+use quadtune::optim::pareto::front::Archive;
+use quadtune::optim::pareto::{BoxCosts, Costs, minimize_multi};
+use quadtune::optim::{OptimizerKind, Settings};
 use quadtune::tune::objective::builtin;
 use quadtune::tune::{Objective, TuneOptions, tune};
 use rand::{Rng, SeedableRng};
@@ -126,10 +130,21 @@ fn run_quality() {
     }
 }
 
+/// CPU seconds this process has used (user and system, every thread):
+/// unlike wall time, hardly inflated by other work on a shared machine.
+fn cpu_secs() -> f64 {
+    // SAFETY: getrusage writes the struct it is given and nothing else.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) };
+    let t = |v: libc::timeval| v.tv_sec as f64 + v.tv_usec as f64 * 1e-6;
+    t(u.ru_utime) + t(u.ru_stime)
+}
+
 /// One whole `tune` run (search and validation, as the CLI makes it).
 #[derive(Clone, Copy)]
 struct Timed {
     secs: f64,
+    cpu: f64,
     best: f64,
     /// Flights flown in the search (racing flies fewer).
     flown: usize,
@@ -142,9 +157,9 @@ fn timed_run(objective: &Objective, seed: u64) -> Timed {
         budget: 600,
         seed,
     };
-    let t = Instant::now();
+    let (t, c) = (Instant::now(), cpu_secs());
     let out = tune(objective, &options, &mut |_| {}, &AtomicBool::new(false)).expect("tuning run");
-    let secs = t.elapsed().as_secs_f64();
+    let (secs, cpu) = (t.elapsed().as_secs_f64(), cpu_secs() - c);
     let flown = out
         .history
         .iter()
@@ -152,6 +167,7 @@ fn timed_run(objective: &Objective, seed: u64) -> Timed {
         .sum();
     Timed {
         secs,
+        cpu,
         best: out.best_cost,
         flown,
         passed: out.validation.passed,
@@ -177,8 +193,9 @@ fn run_robust() {
         ];
         for (name, r) in names.iter().zip(row) {
             println!(
-                "{name} seed {seed}: {:.1} s, best {:.4e}, {} flights flown, validation {}",
+                "{name} seed {seed}: {:.1} s ({:.1} CPU s), best {:.4e}, {} flights flown, validation {}",
                 r.secs,
+                r.cpu,
                 r.best,
                 r.flown,
                 if r.passed { "passed" } else { "FAILED" }
@@ -190,6 +207,7 @@ fn run_robust() {
         median(&mut rows.iter().map(|r| f(&r[k])).collect::<Vec<_>>())
     };
     let secs = |r: &Timed| r.secs;
+    let cpu = |r: &Timed| r.cpu;
     let best = |r: &Timed| r.best;
     let flown = |r: &Timed| r.flown as f64;
     println!(
@@ -197,22 +215,171 @@ fn run_robust() {
         raced.runs.len()
     );
     println!(
-        "| run | wall time | best cost | flights flown | validation passed |\n|---|---:|---:|---:|---:|"
+        "| run | wall time | CPU time | best cost | flights flown | validation passed |\n|---|---:|---:|---:|---:|---:|"
     );
     for (k, name) in names.iter().enumerate() {
         println!(
-            "| {name} | {:.1} s | {:.4e} | {:.0} | {} of 3 |",
+            "| {name} | {:.1} s | {:.1} s | {:.4e} | {:.0} | {} of 3 |",
             col(k, secs),
+            col(k, cpu),
             col(k, best),
             col(k, flown),
             rows.iter().filter(|r| r[k].passed).count()
         );
     }
     println!(
-        "\nrobust / paper wall time: {:.2}× (target ≤ 4); racing on / off: wall {:.2}×, median best cost {:+.1} % (target within ±5 %)",
+        "\nrobust / paper wall time: {:.2}× (target ≤ 4), CPU time {:.2}×; racing on / off: wall {:.2}×, CPU {:.2}×, median best cost {:+.1} % (target within ±5 %)",
         col(1, secs) / col(0, secs),
+        col(1, cpu) / col(0, cpu),
         col(1, secs) / col(2, secs),
+        col(1, cpu) / col(2, cpu),
         100.0 * (col(1, best) / col(2, best) - 1.0)
+    );
+}
+
+/// One trade-off run on `pareto.json` at budget 2000.
+struct Front {
+    secs: f64,
+    hypervolume: f64,
+    points: usize,
+    /// Largest over smallest TV_att on the front.
+    tv_span: f64,
+}
+
+fn front_run(objective: &Objective, optimizer: OptimizerKind, seed: u64) -> Front {
+    let options = TuneOptions {
+        optimizer,
+        budget: 2000,
+        seed,
+    };
+    let t = Instant::now();
+    let out = tune(objective, &options, &mut |_| {}, &AtomicBool::new(false)).expect("tuning run");
+    let secs = t.elapsed().as_secs_f64();
+    let p = out.pareto.expect("a trade-off run has a front");
+    let tv = p
+        .metrics
+        .iter()
+        .position(|m| m.to_string() == "tv_att")
+        .expect("pareto.json has tv_att");
+    let tvs: Vec<f64> = p.points.iter().map(|q| q.objectives[tv]).collect();
+    let (lo, hi) = tvs.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &v| {
+        (lo.min(v), hi.max(v))
+    });
+    Front {
+        secs,
+        hypervolume: p.hypervolume,
+        points: p.points.len(),
+        tv_span: hi / lo,
+    }
+}
+
+/// ZDT1 in 24 dimensions (the size of `pareto.json`'s space): it costs
+/// nanoseconds, so a run on it is the optimiser's own work.
+struct Zdt1;
+
+impl BoxCosts for Zdt1 {
+    fn dim(&self) -> usize {
+        24
+    }
+    fn objectives(&self) -> usize {
+        2
+    }
+    fn costs(&self, x: &[f64]) -> Costs {
+        let g = 1.0 + 9.0 * x[1..].iter().sum::<f64>() / (x.len() - 1) as f64;
+        Costs {
+            values: vec![x[0], g * (1.0 - (x[0] / g).sqrt())],
+            violation: 0.0,
+        }
+    }
+}
+
+/// The multi-objective bookkeeping of a budget-2000 NSGA-II run at
+/// population 100 (the solver's non-dominated sorting and crowding, and the
+/// run's archive with its hypervolume after every evaluation, as
+/// `tune` keeps it), in seconds: the run on [`Zdt1`], whose evaluations
+/// cost nothing, with every trial offered to an [`Archive`].
+fn bookkeeping_secs() -> f64 {
+    let settings = Settings {
+        kind: OptimizerKind::Nsga2,
+        budget: 2000,
+        seed: 1,
+        x0: vec![0.5; 24],
+    };
+    let mut secs = Vec::new();
+    for _ in 0..5 {
+        let t = Instant::now();
+        let mut archive = Archive::new(vec![11.0, 11.0]);
+        let mut hv = 0.0;
+        minimize_multi(
+            &Zdt1,
+            &settings,
+            &mut |trial| {
+                archive.offer(trial.index, &trial.cost);
+                hv = archive.hypervolume();
+            },
+            &AtomicBool::new(false),
+        )
+        .expect("zdt1 run");
+        assert!(hv > 0.0);
+        secs.push(t.elapsed().as_secs_f64());
+    }
+    median(&mut secs)
+}
+
+/// The trade-off targets: on `pareto.json` at budget 2000, NSGA-II's median
+/// hypervolume (5 seeds) beats random search's, its fronts hold at least
+/// 20 points spanning at least 10× in TV_att, and the bookkeeping costs
+/// under 1 % of a run. The two runs of a seed run back to back.
+fn run_pareto() {
+    let objective = shipped("pareto");
+    let kinds = [OptimizerKind::Nsga2, OptimizerKind::Random];
+    let mut runs: Vec<Vec<Front>> = vec![Vec::new(), Vec::new()];
+    for seed in 1..=5u64 {
+        for (k, kind) in kinds.iter().enumerate() {
+            let f = front_run(&objective, *kind, seed);
+            println!(
+                "{kind} seed {seed}: {:.1} s, hypervolume {:.4}, {} points, TV_att spans {:.1}x",
+                f.secs, f.hypervolume, f.points, f.tv_span
+            );
+            runs[k].push(f);
+        }
+    }
+    let col =
+        |k: usize, f: fn(&Front) -> f64| median(&mut runs[k].iter().map(f).collect::<Vec<_>>());
+    println!(
+        "\n## pareto.json, budget 2000, seeds 1–5 (median; hypervolume against the start-derived reference)\n"
+    );
+    println!(
+        "| optimiser | hypervolume | per seed | points | TV_att span | wall time |\n|---|---:|---|---:|---:|---:|"
+    );
+    for (k, kind) in kinds.iter().enumerate() {
+        let per: Vec<String> = runs[k]
+            .iter()
+            .map(|f| format!("{:.3}", f.hypervolume))
+            .collect();
+        println!(
+            "| {kind} | {:.4} | {} | {:.0} | {:.1}× | {:.1} s |",
+            col(k, |f| f.hypervolume),
+            per.join(", "),
+            col(k, |f| f.points as f64),
+            col(k, |f| f.tv_span),
+            col(k, |f| f.secs)
+        );
+    }
+    let fronts_ok = runs[0]
+        .iter()
+        .filter(|f| f.points >= 20 && f.tv_span >= 10.0)
+        .count();
+    println!(
+        "\nNSGA-II / random median hypervolume: {:.4} (target > 1); NSGA-II fronts with >= 20 points spanning >= 10x in TV_att: {fronts_ok} of 5",
+        col(0, |f| f.hypervolume) / col(1, |f| f.hypervolume)
+    );
+    let book = bookkeeping_secs();
+    let run = col(0, |f| f.secs);
+    println!(
+        "bookkeeping of a population-100 NSGA-II run (ZDT1, budget 2000, median of 5): {:.1} ms, {:.3} % of a pareto.json run's {run:.1} s (target < 1 %)",
+        1e3 * book,
+        100.0 * book / run
     );
 }
 
@@ -230,5 +397,8 @@ fn main() {
     }
     if all || args.iter().any(|a| a == "robust") {
         run_robust();
+    }
+    if all || args.iter().any(|a| a == "pareto") {
+        run_pareto();
     }
 }

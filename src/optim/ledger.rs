@@ -6,7 +6,7 @@
 //! solver.
 
 use super::pareto::{BoxCosts, Costs};
-use super::{BoxCost, Partial, Race, Staged, Trial};
+use super::{BoxCost, Partial, Race, Staged, Trial, Until};
 use argmin::core::{CostFunction, Error, SendAlias, SyncAlias};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -152,10 +152,6 @@ pub(crate) struct Evaluator<'a, O: ?Sized> {
     obj: &'a O,
     ledger: &'a Ledger,
     cancel: &'a AtomicBool,
-    /// The `k`-th lowest exact cost of the last [`Race::KeepBest`] batch: the
-    /// first threshold of the next one (a generation costs about what the
-    /// one before did).
-    last_kth: Mutex<f64>,
 }
 
 /// One candidate of a raced batch, as far as it has been evaluated.
@@ -172,7 +168,6 @@ impl<'a, O: BoxCost + ?Sized> Evaluator<'a, O> {
             obj,
             ledger,
             cancel,
-            last_kth: Mutex::new(f64::INFINITY),
         }
     }
 
@@ -202,36 +197,38 @@ impl<'a, O: BoxCost + ?Sized> Evaluator<'a, O> {
     /// candidates not started when `cancel` is set are skipped. Refused and
     /// skipped candidates get [`FAILED_COST`] and are not recorded.
     ///
-    /// Racing: a candidate stops once its lower bound exceeds its threshold
-    /// (`Beat`: its bound; `KeepBest(k)`: the previous batch's k-th best).
-    /// For `KeepBest`, stopped candidates that do not yet lose against `k`
-    /// exact costs of this batch are then resumed, until every stopped
-    /// candidate does: while fewer than `k` costs are exact, the stopped
-    /// ones with the lowest bounds are finished; then the rest race against
-    /// this batch's k-th best exact cost. So the `k` best costs are exact and
-    /// every reported lower bound exceeds them. Each round is a pure
-    /// function of the previous one, so the result does not depend on the
-    /// thread count.
+    /// Racing: with `Beat`, a candidate stops once its lower bound exceeds
+    /// its bound. With `KeepBest(k)`, every candidate first flies its first
+    /// stage only (a probe), and is then resumed until it loses against `k`
+    /// exact costs of this batch: while fewer than `k` costs are exact, the
+    /// stopped ones with the lowest bounds are finished; then the rest race
+    /// against this batch's k-th best exact cost. So the `k` best costs are
+    /// exact and every reported lower bound exceeds them. (Racing against
+    /// the previous batch's k-th best instead finished every candidate that
+    /// beat it, about a third more than `k` on `robust`.) Each round is a
+    /// pure function of the previous one, so the result does not depend on
+    /// the thread count.
     pub(crate) fn eval_race<P>(&self, params: &[P], race: &Race) -> Vec<f64>
     where
         P: std::borrow::Borrow<Vec<f64>> + Sync,
     {
         let allowed = params.len().min(self.ledger.remaining());
-        let first_threshold = |i: usize| match race {
-            Race::Exact => f64::INFINITY,
-            Race::KeepBest(_) => *self.last_kth.lock().unwrap_or_else(|e| e.into_inner()),
-            Race::Beat(bounds) => bounds.get(i).copied().unwrap_or(f64::INFINITY),
+        self.obj.new_batch();
+        let first = |i: usize| match race {
+            Race::Exact => Until::Above(f64::INFINITY),
+            Race::KeepBest(_) => Until::FirstStage,
+            Race::Beat(bounds) => Until::Above(bounds.get(i).copied().unwrap_or(f64::INFINITY)),
         };
-        let thresholds: Vec<f64> = (0..allowed).map(first_threshold).collect();
+        let thresholds: Vec<Until> = (0..allowed).map(first).collect();
         let mut entries: Vec<Option<Entry>> = params[..allowed]
             .par_iter()
             .zip(&thresholds)
-            .map(|(p, &bound)| {
+            .map(|(p, &until)| {
                 if self.cancel.load(Ordering::Relaxed) {
                     return None;
                 }
                 let x = to_box(p.borrow());
-                let staged = self.obj.cost_until(&x, bound, None);
+                let staged = self.obj.cost_until(&x, until, None);
                 Some(Entry {
                     x,
                     cost: sanitize(staged.cost),
@@ -279,7 +276,6 @@ impl<'a, O: BoxCost + ?Sized> Evaluator<'a, O> {
                 })
                 .collect();
             if open.is_empty() || self.cancel.load(Ordering::Relaxed) {
-                *self.last_kth.lock().unwrap_or_else(|e| e.into_inner()) = kth;
                 return;
             }
             // Fewer than `k` exact costs: finish the most promising stopped
@@ -305,7 +301,7 @@ impl<'a, O: BoxCost + ?Sized> Evaluator<'a, O> {
                 .collect();
             let done: Vec<(usize, Staged)> = work
                 .into_par_iter()
-                .map(|(i, x, rest)| (i, self.obj.cost_until(&x, bound, Some(rest))))
+                .map(|(i, x, rest)| (i, self.obj.cost_until(&x, Until::Above(bound), Some(rest))))
                 .collect();
             for (i, staged) in done {
                 if let Some(e) = entries[i].as_mut() {

@@ -71,17 +71,24 @@ pub trait BoxCost: Sync {
     fn cost(&self, x: &[f64]) -> f64;
 
     /// Cost of `x`, computed in stages (a robust objective's flights): the
-    /// cost may stop early once a lower bound of it exceeds `bound`, and
-    /// then returns that lower bound with the state to resume from. `resume`
-    /// is such a state of the same `x`. The default computes [`Self::cost`]
-    /// at once: an objective without stages never stops early.
-    fn cost_until(&self, x: &[f64], bound: f64, resume: Option<Partial>) -> Staged {
-        let _ = (bound, resume);
+    /// cost may stop early where `until` says, and then returns a lower bound
+    /// of it with the state to resume from. `resume` is such a state of the
+    /// same `x`. The default computes [`Self::cost`] at once: an objective
+    /// without stages never stops early.
+    fn cost_until(&self, x: &[f64], until: Until, resume: Option<Partial>) -> Staged {
+        let _ = (until, resume);
         Staged {
             cost: self.cost(x),
             rest: None,
         }
     }
+
+    /// Called before each batch of candidates is evaluated, on the solver's
+    /// thread, when every earlier evaluation has finished: a staged cost
+    /// fixes here what the batch's evaluations share (such as the order of
+    /// their stages), so that it depends on finished evaluations only and
+    /// never on the thread count. The default does nothing.
+    fn new_batch(&self) {}
 }
 
 /// What a solver needs to know exactly about one batch of candidates; of
@@ -101,6 +108,17 @@ pub enum Race {
     /// Candidate `i` matters only if it costs at most `bounds[i]` (DE's trial
     /// against its parent, random search against the best so far).
     Beat(Vec<f64>),
+}
+
+/// Where a staged evaluation may stop ([`BoxCost::cost_until`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Until {
+    /// Once a lower bound of the cost exceeds this (not before).
+    Above(f64),
+    /// After the cost's first stage, whose size is the cost's to choose (a
+    /// robust objective's probably-worst flights): a probe, so that a batch
+    /// can be ranked by lower bounds before the most promising are finished.
+    FirstStage,
 }
 
 /// Where a staged evaluation stopped, to resume it from: opaque to the

@@ -787,7 +787,7 @@ impl BoxCost for Stages {
     fn cost(&self, x: &[f64]) -> f64 {
         (0..self.centres.len()).map(|j| self.stage(j, x)).sum()
     }
-    fn cost_until(&self, x: &[f64], bound: f64, resume: Option<Partial>) -> Staged {
+    fn cost_until(&self, x: &[f64], until: Until, resume: Option<Partial>) -> Staged {
         if !self.races {
             return Staged {
                 cost: self.cost(x),
@@ -801,7 +801,11 @@ impl BoxCost for Stages {
         while done.len() < self.centres.len() {
             done.push(self.stage(done.len(), x));
             let partial: f64 = done.iter().sum();
-            if partial > bound && done.len() < self.centres.len() {
+            let stop = match until {
+                Until::Above(bound) => partial > bound,
+                Until::FirstStage => true,
+            };
+            if stop && done.len() < self.centres.len() {
                 return Staged {
                     cost: partial,
                     rest: Some(Partial(Box::new(done))),

@@ -7,11 +7,11 @@ use std::sync::atomic::AtomicBool;
 
 use serde::{Deserialize, Serialize};
 
-use super::objective::{Evaluation, Objective, REFERENCE_FACTOR, ScenarioOutcome};
+use super::objective::{Evaluation, Heat, Objective, REFERENCE_FACTOR, Raced};
 use super::pareto::{Pareto, ParetoPoint, knee};
 use crate::control::Gains;
 use crate::optim::pareto::{Costs, front::Archive};
-use crate::optim::{self, OptimError, OptimizerKind, Partial, Settings, Staged, Stop};
+use crate::optim::{self, OptimError, OptimizerKind, Partial, Settings, Staged, Stop, Until};
 
 /// What to run, once the command line or the request has overridden the
 /// objective's defaults.
@@ -131,6 +131,56 @@ struct Problem<'a> {
     /// The start in the unit box, and the start itself: the unit-box round
     /// trip of a log scale is not exact, so evaluation 0 uses the gains as given.
     x0: Vec<f64>,
+    /// Racing: the best complete evaluations so far, and the flight order
+    /// they give the next batch (see [`Objective::race_order`]).
+    race: Mutex<RaceOrder>,
+}
+
+/// How many of the best complete evaluations so far order a race's flights.
+const LEADERS: usize = 8;
+
+/// The flight order of the batch being evaluated, and what the next one's
+/// comes from.
+#[derive(Default)]
+struct RaceOrder {
+    /// `(cost, x, flight costs)` of the best complete evaluations so far,
+    /// best first, ties by `x`: a set that depends only on which
+    /// evaluations have finished, not on when.
+    leaders: Vec<(f64, PointKey, Vec<f64>)>,
+    order: std::sync::Arc<[usize]>,
+}
+
+impl Problem<'_> {
+    fn new(objective: &Objective, x0: Vec<f64>) -> Problem<'_> {
+        Problem {
+            objective,
+            parts: Mutex::new(HashMap::new()),
+            evaluations: Mutex::new(HashMap::new()),
+            x0,
+            race: Mutex::new(RaceOrder {
+                leaders: Vec::new(),
+                order: (0..objective.runs.len()).collect(),
+            }),
+        }
+    }
+
+    /// A complete evaluation of `x` may lead the next batch's flight order.
+    fn offer_leader(&self, key: &PointKey, eval: &Evaluation) {
+        let mut race = self.race.lock().unwrap_or_else(|e| e.into_inner());
+        let at = race
+            .leaders
+            .partition_point(|(c, k, _)| c.total_cmp(&eval.cost).then_with(|| k.cmp(key)).is_lt());
+        if at < LEADERS {
+            let costs = self.objective.flight_costs(eval);
+            race.leaders.insert(at, (eval.cost, key.clone(), costs));
+            race.leaders.truncate(LEADERS);
+        }
+    }
+
+    fn order(&self) -> std::sync::Arc<[usize]> {
+        let race = self.race.lock().unwrap_or_else(|e| e.into_inner());
+        race.order.clone()
+    }
 }
 
 impl Problem<'_> {
@@ -142,20 +192,30 @@ impl Problem<'_> {
         }
     }
 
-    /// Keeps the flights' costs of `x` for its history row. A resumed
-    /// evaluation replaces what its first part left rather than counting
-    /// as a second evaluation.
-    fn remember(&self, x: &[f64], eval: &Evaluation, resumed: bool) {
-        let mut parts = vec![f64::NAN; self.objective.runs.len()];
-        for (p, s) in parts.iter_mut().zip(&eval.scenarios) {
-            *p = s.result.metrics.cost;
-        }
+    /// Keeps the flights' costs of `x` for its history row (NaN where not
+    /// flown). A resumed evaluation replaces what its first part left rather
+    /// than counting as a second evaluation.
+    fn remember(&self, x: &[f64], parts: Vec<f64>, resumed: bool) {
         let key = x.iter().map(|v| v.to_bits()).collect();
         let mut map = self.parts.lock().unwrap_or_else(|e| e.into_inner());
         let entry = map.entry(key).or_insert((Vec::new(), 0));
         entry.0 = parts;
         if !resumed || entry.1 == 0 {
             entry.1 += 1;
+        }
+    }
+
+    /// [`Self::remember`] a complete evaluation, which may lead the race order.
+    fn remember_complete(&self, x: &[f64], eval: &Evaluation, resumed: bool) {
+        let parts = eval
+            .scenarios
+            .iter()
+            .map(|s| s.result.metrics.cost)
+            .collect();
+        self.remember(x, parts, resumed);
+        if self.objective.file.early_stop {
+            let key: PointKey = x.iter().map(|v| v.to_bits()).collect();
+            self.offer_leader(&key, eval);
         }
     }
 }
@@ -167,12 +227,13 @@ impl optim::BoxCost for Problem<'_> {
 
     fn cost(&self, x: &[f64]) -> f64 {
         let eval = self.objective.evaluate(&self.gains_of(x), None);
-        self.remember(x, &eval, false);
+        self.remember_complete(x, &eval, false);
         eval.cost
     }
 
-    fn cost_until(&self, x: &[f64], bound: f64, resume: Option<Partial>) -> Staged {
-        if resume.is_none() && !(self.objective.file.early_stop && bound.is_finite()) {
+    fn cost_until(&self, x: &[f64], until: Until, resume: Option<Partial>) -> Staged {
+        let no_bound = matches!(until, Until::Above(b) if !b.is_finite());
+        if resume.is_none() && (!self.objective.file.early_stop || no_bound) {
             // Nothing to race: fly the flights in parallel.
             return Staged {
                 cost: self.cost(x),
@@ -180,17 +241,42 @@ impl optim::BoxCost for Problem<'_> {
             };
         }
         let resumed = resume.is_some();
-        let flown = resume
-            .and_then(|p| p.0.downcast::<Vec<ScenarioOutcome>>().ok())
+        let heat = resume
+            .and_then(|p| p.0.downcast::<Heat>().ok())
             .map(|b| *b)
             .unwrap_or_default();
-        let eval = self
+        let order = self.order();
+        match self
             .objective
-            .evaluate_from(&self.gains_of(x), bound, flown);
-        self.remember(x, &eval, resumed);
-        let cost = eval.cost;
-        let rest = (!eval.complete).then(|| Partial(Box::new(eval.scenarios)));
-        Staged { cost, rest }
+            .evaluate_from(&self.gains_of(x), until, &order, heat)
+        {
+            Raced::Complete(eval) => {
+                self.remember_complete(x, &eval, resumed);
+                Staged {
+                    cost: eval.cost,
+                    rest: None,
+                }
+            }
+            Raced::Stopped { bound, heat, .. } => {
+                self.remember(x, heat.costs(), resumed);
+                Staged {
+                    cost: bound,
+                    rest: Some(Partial(Box::new(heat))),
+                }
+            }
+        }
+    }
+
+    /// The next batch flies the flights the leaders so far found hardest first.
+    fn new_batch(&self) {
+        if !self.objective.file.early_stop {
+            return;
+        }
+        let mut race = self.race.lock().unwrap_or_else(|e| e.into_inner());
+        let order = self
+            .objective
+            .race_order(race.leaders.iter().map(|l| l.2.as_slice()));
+        race.order = order.into();
     }
 }
 
@@ -279,12 +365,7 @@ fn tune_multi(
     cancel: &AtomicBool,
 ) -> Result<TuneOutcome, TuneError> {
     let x0 = objective.space.unit_of(&objective.start);
-    let problem = Problem {
-        objective,
-        parts: Mutex::new(HashMap::new()),
-        evaluations: Mutex::new(HashMap::new()),
-        x0: x0.clone(),
-    };
+    let problem = Problem::new(objective, x0.clone());
     let (baseline, start_costs) = objective.evaluate_multi(&objective.start);
     let (reference, reference_source) = reference(objective, &start_costs)?;
     let settings = Settings {
@@ -395,12 +476,7 @@ pub fn tune(
         return tune_multi(objective, options, progress, cancel);
     }
     let x0 = objective.space.unit_of(&objective.start);
-    let problem = Problem {
-        objective,
-        parts: Mutex::new(HashMap::new()),
-        evaluations: Mutex::new(HashMap::new()),
-        x0: x0.clone(),
-    };
+    let problem = Problem::new(objective, x0.clone());
     let settings = Settings {
         kind: options.optimizer,
         budget: options.budget,

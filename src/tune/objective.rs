@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 use super::space::{ParameterSpec, SearchSpace};
 use crate::control::{ControllerKind, Gains};
 use crate::metrics::CostWeights;
-use crate::optim::OptimizerKind;
+use crate::optim::{OptimizerKind, Until};
 use crate::sim::{NoTrace, RunResult, SimConfig, simulate};
 
 /// How the costs of an objective's scenarios combine.
@@ -358,6 +358,45 @@ pub struct Evaluation {
 
 fn yes() -> bool {
     true
+}
+
+/// A candidate's flights so far in a race, by flight index (`None`: not
+/// flown yet).
+#[derive(Debug, Clone, Default)]
+pub struct Heat(Vec<Option<ScenarioOutcome>>);
+
+impl Heat {
+    /// Each flight's cost so far, NaN where not flown, in objective order.
+    pub fn costs(&self) -> Vec<f64> {
+        self.0
+            .iter()
+            .map(|o| o.as_ref().map_or(f64::NAN, |o| o.result.metrics.cost))
+            .collect()
+    }
+}
+
+/// The flown flights of `slots` with their indices, in objective order.
+fn flown(
+    slots: &[Option<ScenarioOutcome>],
+) -> impl Iterator<Item = (usize, &ScenarioOutcome)> + Clone {
+    slots
+        .iter()
+        .enumerate()
+        .filter_map(|(i, o)| o.as_ref().map(|o| (i, o)))
+}
+
+/// How far a raced evaluation went ([`Objective::evaluate_from`]).
+#[derive(Debug, Clone)]
+pub enum Raced {
+    /// Every flight flown.
+    Complete(Evaluation),
+    /// Stopped: `bound` is a lower bound of the cost, above the bound the
+    /// race set; `heat` resumes it.
+    Stopped {
+        bound: f64,
+        feasible: bool,
+        heat: Heat,
+    },
 }
 
 impl Objective {
@@ -759,10 +798,26 @@ impl Objective {
     }
 
     /// The cost of `gains` and its breakdown: every flight, in parallel. With
-    /// `bound`, the same as [`Self::evaluate_from`] from no flights.
+    /// `bound`, the same as [`Self::evaluate_from`] from no flights, in
+    /// objective order.
     pub fn evaluate(&self, gains: &Gains, bound: Option<f64>) -> Evaluation {
         match bound {
-            Some(bound) => self.evaluate_from(gains, bound, Vec::new()),
+            Some(bound) => {
+                let order: Vec<usize> = (0..self.runs.len()).collect();
+                match self.evaluate_from(gains, Until::Above(bound), &order, Heat::default()) {
+                    Raced::Complete(e) => e,
+                    Raced::Stopped {
+                        bound,
+                        feasible,
+                        heat,
+                    } => Evaluation {
+                        cost: bound,
+                        scenarios: heat.0.into_iter().flatten().collect(),
+                        complete: false,
+                        feasible,
+                    },
+                }
+            }
             None => {
                 // The flights are independent: fly them in parallel (combined
                 // in objective order, so the cost does not depend on the
@@ -772,7 +827,7 @@ impl Objective {
                     .into_par_iter()
                     .map(|i| self.fly(i, gains))
                     .collect();
-                let (cost, feasible) = self.score(&scenarios);
+                let (cost, feasible) = self.score(scenarios.iter().enumerate());
                 Evaluation {
                     cost,
                     scenarios,
@@ -783,58 +838,119 @@ impl Objective {
         }
     }
 
-    /// Racing: flies the flights after `flown` (this candidate's first
-    /// flights, from an evaluation that stopped) one by one, in objective
-    /// order, and stops once the partial cost, a lower bound of the full
-    /// one, exceeds `bound` (so a flight that fails a constraint, or
-    /// diverges, ends it at once whenever the bound is a feasible cost).
-    /// Without `early_stop` in the objective, every flight is flown.
-    pub fn evaluate_from(
-        &self,
-        gains: &Gains,
-        bound: f64,
-        mut flown: Vec<ScenarioOutcome>,
-    ) -> Evaluation {
+    /// Racing: flies the flights `heat` lacks (this candidate's flights so
+    /// far, from an evaluation that stopped) one by one in `order` (a
+    /// permutation of the flights; see [`Self::race_order`]), and stops once
+    /// the partial cost, a lower bound of the full one whatever the order,
+    /// exceeds the bound of `until` (so a flight that fails a constraint, or
+    /// diverges, ends it at once whenever the bound is a feasible cost), or,
+    /// with [`Until::FirstStage`], after the first [`Self::probe_depth`]
+    /// flights (or the first that fails a constraint). A complete evaluation
+    /// is combined in objective order, so its cost does not depend on the
+    /// order either. Without `early_stop` in the objective, every flight is
+    /// flown.
+    pub fn evaluate_from(&self, gains: &Gains, until: Until, order: &[usize], heat: Heat) -> Raced {
         let n = self.runs.len();
+        debug_assert!(order.len() == n && order.iter().all(|&i| i < n));
         let race = self.file.early_stop;
+        let (bound, depth) = match until {
+            Until::Above(bound) => (bound, 0),
+            Until::FirstStage => (f64::NEG_INFINITY, self.probe_depth()),
+        };
         if self.file.normalise == Normalise::Start {
             self.start_costs();
         }
-        flown.truncate(n);
-        flown.reserve(n - flown.len());
+        let mut slots = heat.0;
+        slots.resize(n, None);
+        let todo: Vec<usize> = order
+            .iter()
+            .copied()
+            .filter(|&i| slots[i].is_none())
+            .collect();
+        let mut left = todo.len();
         // Flights fly a few at a time in parallel, so that a candidate left
         // alone in a racing round still uses every core; the bound is
         // checked after each flight in order, and flights past the one that
         // stops the candidate are dropped, so what is returned does not
         // depend on the thread count.
         let chunk = rayon::current_num_threads().max(1);
-        while flown.len() < n {
+        for next in todo.chunks(chunk) {
             use rayon::prelude::*;
-            let next = flown.len()..(flown.len() + chunk).min(n);
-            let batch: Vec<ScenarioOutcome> =
-                next.into_par_iter().map(|i| self.fly(i, gains)).collect();
-            for outcome in batch {
-                flown.push(outcome);
+            let batch: Vec<(usize, ScenarioOutcome)> =
+                next.par_iter().map(|&i| (i, self.fly(i, gains))).collect();
+            for (i, outcome) in batch {
+                slots[i] = Some(outcome);
+                left -= 1;
                 // A flight failing a constraint puts the partial cost in the
                 // infeasible band, above any bound a feasible cost set.
-                let (partial, feasible) = self.score(&flown);
-                if race && partial > bound && flown.len() < n {
-                    return Evaluation {
-                        cost: partial,
-                        scenarios: flown,
-                        complete: false,
+                let (partial, feasible) = self.score(flown(&slots));
+                let deep = n - left >= depth || !feasible;
+                if race && partial > bound && left > 0 && deep {
+                    return Raced::Stopped {
+                        bound: partial,
                         feasible,
+                        heat: Heat(slots),
                     };
                 }
             }
         }
-        let (cost, feasible) = self.score(&flown);
-        Evaluation {
+        let scenarios: Vec<ScenarioOutcome> = slots.into_iter().flatten().collect();
+        let (cost, feasible) = self.score(scenarios.iter().enumerate());
+        Raced::Complete(Evaluation {
             cost,
-            scenarios: flown,
+            scenarios,
             complete: true,
             feasible,
+        })
+    }
+
+    /// How many flights a race's first stage flies (hardest first, see
+    /// [`Self::race_order`]): as many as a CVaR's tail holds, `⌈α·n⌉`, whose
+    /// costs alone nearly decide it; one for a max; a quarter of them for a
+    /// mean. On `robust` (CVaR of 4 flights in 16) probes of 1, 3, 4, 6 and 8
+    /// flights flew 6952, 6531, 6475, 6622 and 6800 flights at budget 600.
+    pub fn probe_depth(&self) -> usize {
+        let n = self.runs.len();
+        let share = match self.file.combine {
+            Combine::Cvar => self.file.alpha.unwrap_or(1.0),
+            Combine::Max => 0.0,
+            Combine::Mean => 0.25,
+        };
+        ((share * n as f64).ceil() as usize).clamp(1, n.max(1))
+    }
+
+    /// Each flight's cost in `eval` as the combination sees it (relative to
+    /// the start's when the objective normalises), in objective order.
+    pub fn flight_costs(&self, eval: &Evaluation) -> Vec<f64> {
+        eval.scenarios
+            .iter()
+            .enumerate()
+            .map(|(i, o)| self.flight_cost(i, o))
+            .collect()
+    }
+
+    /// The order in which racing flies a candidate's flights: hardest first,
+    /// by the mean of `costs` (each a complete evaluation's
+    /// [`Self::flight_costs`], say of the best candidates so far), ties in
+    /// objective order. Good candidates share their hard flights, so a
+    /// losing candidate's lower bound rises fastest this way: a CVaR's worst
+    /// flights come first, and a flight likely to diverge ends it at once.
+    /// With no evaluations, objective order.
+    pub fn race_order<'c>(&self, costs: impl IntoIterator<Item = &'c [f64]>) -> Vec<usize> {
+        let n = self.runs.len();
+        let mut mean = vec![0.0; n];
+        let mut count = 0usize;
+        for c in costs {
+            for (m, v) in mean.iter_mut().zip(c) {
+                *m += v;
+            }
+            count += 1;
         }
+        let mut order: Vec<usize> = (0..n).collect();
+        if count > 0 {
+            order.sort_by(|&a, &b| mean[b].total_cmp(&mean[a]).then(a.cmp(&b)));
+        }
+        order
     }
 
     /// Flight `i` of the objective with `gains`.
@@ -849,21 +965,23 @@ impl Objective {
         }
     }
 
-    /// The cost of the flights so far (a lower bound of the full cost: see
-    /// [`Self::combine`]) and whether all of them met the constraints.
-    fn score(&self, outcomes: &[ScenarioOutcome]) -> (f64, bool) {
+    /// The cost of the flights so far, `(index, outcome)` in objective order
+    /// (a lower bound of the full cost: see [`Self::combine`]) and whether
+    /// all of them met the constraints.
+    fn score<'o>(
+        &self,
+        outcomes: impl Iterator<Item = (usize, &'o ScenarioOutcome)> + Clone,
+    ) -> (f64, bool) {
         let n = self.runs.len();
         let total_weight: f64 = self.runs.iter().map(|r| r.weight).sum();
         let failed = outcomes
-            .iter()
-            .filter(|o| self.violates(&o.result.metrics))
+            .clone()
+            .filter(|(_, o)| self.violates(&o.result.metrics))
             .count();
         if failed > 0 {
             return (INFEASIBLE * (1.0 + failed as f64 / n as f64), false);
         }
         let costs: Vec<(f64, f64)> = outcomes
-            .iter()
-            .enumerate()
             .map(|(i, o)| (o.weight, self.flight_cost(i, o)))
             .collect();
         let c = self.combine(&costs, total_weight);
@@ -1277,27 +1395,74 @@ mod tests {
     }
 
     #[test]
-    fn a_resumed_evaluation_equals_a_whole_one() {
+    fn a_resumed_evaluation_equals_a_whole_one_in_any_order() {
         let mut v: serde_json::Value = serde_json::from_str(DRAWN).unwrap();
         v["early_stop"] = true.into();
         v["combine"] = "cvar".into();
         v["alpha"] = 0.5.into();
+        v["normalise"] = "start".into();
         let o = Objective::from_value(&v).unwrap();
         let mut g = Gains::paper();
         g.fpid.kp = [3.0, 3.0, 10.0];
         let full = o.evaluate(&g, None);
-        let cut = o.evaluate(&g, Some(0.0));
-        assert!(!cut.complete && cut.scenarios.len() < full.scenarios.len());
-        let resumed = o.evaluate_from(&g, f64::INFINITY, cut.scenarios);
-        assert!(resumed.complete);
-        assert_eq!(resumed.cost.to_bits(), full.cost.to_bits());
         let costs = |e: &Evaluation| -> Vec<u64> {
             e.scenarios
                 .iter()
                 .map(|s| s.result.metrics.cost.to_bits())
                 .collect()
         };
-        assert_eq!(costs(&resumed), costs(&full));
+        for order in [vec![0, 1, 2, 3], vec![3, 1, 0, 2], vec![2, 3, 1, 0]] {
+            let Raced::Stopped { heat, bound, .. } =
+                o.evaluate_from(&g, Until::Above(0.0), &order, Heat::default())
+            else {
+                panic!("a zero bound stops the race after the first flight");
+            };
+            assert!(bound > 0.0 && bound <= full.cost);
+            // The heat holds the first flight of the order, and only it.
+            let flown: Vec<bool> = heat.costs().iter().map(|c| !c.is_nan()).collect();
+            assert_eq!(flown.iter().filter(|&&f| f).count(), 1, "{order:?}");
+            assert!(flown[order[0]], "{order:?}");
+            let until = Until::Above(f64::INFINITY);
+            let Raced::Complete(resumed) = o.evaluate_from(&g, until, &order, heat) else {
+                panic!("an infinite bound completes the race");
+            };
+            assert_eq!(resumed.cost.to_bits(), full.cost.to_bits(), "{order:?}");
+            assert_eq!(costs(&resumed), costs(&full), "{order:?}");
+        }
+    }
+
+    #[test]
+    fn a_probe_flies_the_flights_a_cvar_tail_holds_in_race_order() {
+        let mut v: serde_json::Value = serde_json::from_str(DRAWN).unwrap();
+        v["early_stop"] = true.into();
+        let o = Objective::from_value(&v).unwrap();
+        // CVaR of the worst half of 4 flights: a probe of 2.
+        assert_eq!(o.probe_depth(), 2);
+        let order = [2, 0, 3, 1];
+        let Raced::Stopped { heat, bound, .. } =
+            o.evaluate_from(&Gains::paper(), Until::FirstStage, &order, Heat::default())
+        else {
+            panic!("a probe of 2 flights in 4 stops");
+        };
+        let flown: Vec<bool> = heat.costs().iter().map(|c| !c.is_nan()).collect();
+        assert_eq!(flown, [true, false, true, false]);
+        assert!(bound > 0.0 && bound <= o.evaluate(&Gains::paper(), None).cost);
+        v.as_object_mut().unwrap().remove("alpha");
+        v["combine"] = "max".into();
+        assert_eq!(Objective::from_value(&v).unwrap().probe_depth(), 1);
+        v["combine"] = "mean".into();
+        assert_eq!(Objective::from_value(&v).unwrap().probe_depth(), 1);
+    }
+
+    #[test]
+    fn the_race_order_puts_the_hardest_flights_first() {
+        let o = Objective::from_json(DRAWN).unwrap();
+        let none: [&[f64]; 0] = [];
+        assert_eq!(o.race_order(none), vec![0, 1, 2, 3]);
+        let a = [1.0, 5.0, 2.0, 5.0];
+        let b = [3.0, 1.0, 0.0, 1.0];
+        // Means 2, 3, 1, 3: the tie between flights 1 and 3 keeps objective order.
+        assert_eq!(o.race_order([&a[..], &b[..]]), vec![1, 3, 0, 2]);
     }
 
     #[test]
