@@ -1464,33 +1464,35 @@ fn early_stop_cuts_losers_short_but_keeps_the_best_exact() {
     assert_eq!(h.rows.len(), budget);
     assert_eq!(&h.header[2..5], ["cost_gusty", "cost_nominal", "cost_mass"]);
 
+    // CMA-ES in 5 dimensions: generations of λ = 4 + ⌊3 ln 5⌋ = 8 after the
+    // start (row 0), of which the μ = 4 best must be exact.
+    let (lambda, mu) = (8, 4);
     let mut cut = Vec::new();
     for i in 0..h.rows.len() {
         let parts = h.parts(i, 3);
-        let done = parts.iter().take_while(|p| p.is_some()).count();
+        let done = parts.iter().filter(|p| p.is_some()).count();
         assert!(done >= 1, "row {i}: no scenario evaluated");
+        // Unflown flights count as 0: the mean of what flew, over all three,
+        // is the cost (exact when all flew, else the lower bound reported).
+        let partial = parts.iter().flatten().sum::<f64>() / 3.0;
         assert!(
-            parts[done..].iter().all(Option::is_none),
-            "row {i}: holes in {parts:?}"
+            close(partial, h.cost(i), 1e-12),
+            "row {i}: {partial} vs {}",
+            h.cost(i)
         );
-        let earlier = (0..i).map(|j| h.cost(j)).fold(f64::INFINITY, f64::min);
         if done < 3 {
-            // Cut only once its partial cost reached the incumbent's, which
-            // was one of the earlier evaluations.
             assert!(i > 0, "the start was cut short");
+            // Cut only once μ exact costs of its own generation beat it.
+            let generation = 1 + (i - 1) / lambda * lambda;
+            let exact_below = (generation..(generation + lambda).min(h.rows.len()))
+                .filter(|&j| h.parts(j, 3).iter().all(Option::is_some) && h.cost(j) < h.cost(i))
+                .count();
             assert!(
-                h.cost(i) >= earlier,
-                "row {i}: cut at {} below earlier best {earlier}",
+                exact_below >= mu,
+                "row {i}: cut at {} with {exact_below} exact costs of its generation below",
                 h.cost(i)
             );
             cut.push(i);
-        } else {
-            let mean = parts.iter().map(|p| p.unwrap()).sum::<f64>() / 3.0;
-            assert!(
-                close(mean, h.cost(i), 1e-12),
-                "row {i}: {mean} vs {}",
-                h.cost(i)
-            );
         }
     }
     assert!(

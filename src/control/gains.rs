@@ -8,101 +8,163 @@
 
 use serde::{Deserialize, Serialize};
 
-/// Gains of the IT2 fuzzy PID position loop, one entry per axis (x, y, z).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct FpidGains {
-    /// Proportional input scaling: `E = clamp(kp·e, −1, 1)`.
-    pub kp: [f64; 3],
-    /// Integral gain on the integrated fuzzy output.
-    pub ki: [f64; 3],
-    /// Derivative input scaling: `Ė = clamp(kd·ė, −1, 1)`.
-    pub kd: [f64; 3],
-    /// Output scaling of the fuzzy controller, m/s².
-    pub ku: [f64; 3],
-    /// Footprint-of-uncertainty factors (ρN, ρZ, ρP), shared by both inputs.
-    pub fou: [f64; 3],
-}
-
-impl Default for FpidGains {
-    fn default() -> Self {
-        // Table 4 of the paper; FOU factors from docs/model.md §4.1.
-        Self {
-            kp: [5.0, 5.0, 10.0],
-            ki: [1.0, 1.0, 5.0],
-            kd: [4.0, 4.0, 3.0],
-            ku: [10.0, 10.0, 10.0],
-            fou: [0.6, 0.6, 0.6],
+/// Declares the whole schema from one table: each section's struct (with
+/// serde's partial-file defaults), its `Default` (the paper's values), the
+/// [`Gains`] struct of sections, [`SECTIONS`], [`PATHS`] (domain, axes and
+/// the exporters' words of every gain) and [`Gains::get`]/[`Gains::get_mut`].
+/// Adding a gain is one line of the table below.
+macro_rules! gains_schema {
+    ($(
+        $(#[$sdoc:meta])*
+        $section:ident: $Section:ident {
+            $(
+                $(#[$fdoc:meta])*
+                $field:ident: $ty:ty = $default:expr,
+                    $domain:ident, $axes:ident, $symbol:literal, $words:literal, $table:ident;
+            )+
         }
-    }
-}
+    )+) => {
+        $(
+            $(#[$sdoc])*
+            #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+            #[serde(default, deny_unknown_fields)]
+            pub struct $Section {
+                $( $(#[$fdoc])* pub $field: $ty, )+
+            }
 
-/// Gains of the sliding-mode attitude loop, one entry per axis (φ, θ, ψ).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct AttitudeGains {
-    /// Sliding-surface slope λ (the paper's k_φ, k_θ, k_ψ).
-    pub lambda: [f64; 3],
-    /// Proportional reaching gain k2.
-    pub k2: [f64; 3],
-    /// Adaptation rate divisor γ of the disturbance estimate ζ̂.
-    pub gamma: [f64; 3],
-    /// Constant switching gain of `smc`.
-    pub smc_k1: [f64; 3],
-    /// Adaptation rate β of `asmc`.
-    pub beta: [f64; 3],
-    /// IASMC threshold ε, in (0, 1).
-    pub eps: [f64; 3],
-    /// IASMC growth rate φ_up.
-    pub phi_up: [f64; 3],
-    /// IASMC decay rate φ_down.
-    pub phi_down: [f64; 3],
-    /// IASMC scale α.
-    pub alpha: [f64; 3],
-}
+            impl Default for $Section {
+                fn default() -> Self {
+                    Self { $( $field: $default, )+ }
+                }
+            }
+        )+
 
-impl Default for AttitudeGains {
-    fn default() -> Self {
-        // Tables 5 and 6 of the paper, docs/model.md §6.
-        Self {
-            lambda: [10.0; 3],
-            k2: [0.01; 3],
-            gamma: [5.0; 3],
-            smc_k1: [2.0; 3],
-            beta: [0.1, 0.05, 0.1],
-            eps: [0.005, 0.01, 0.02],
-            phi_up: [0.6, 0.8, 0.4],
-            phi_down: [5.0, 8.0, 2.0],
-            alpha: [50.0, 50.0, 1.0],
+        /// Every gain of the closed loop.
+        #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+        #[serde(default, deny_unknown_fields)]
+        pub struct Gains {
+            $( pub $section: $Section, )+
         }
+
+        /// The top-level keys of a gains file, one per section of [`Gains`].
+        pub const SECTIONS: &[&str] = &[$( stringify!($section) ),+];
+
+        /// Every gain of the schema, in file order.
+        pub const PATHS: &[GainPath] = &[$($(
+            GainPath {
+                section: stringify!($section),
+                name: stringify!($field),
+                domain: Domain::$domain,
+                axes: $axes,
+                symbol: $symbol,
+                description: $words,
+                table: PaperTable::$table,
+            },
+        )+)+];
+
+        impl Gains {
+            /// The values at a schema path: three for a vector, one for a scalar.
+            pub fn get(&self, section: &str, name: &str) -> Option<&[f64]> {
+                $($(
+                    if section == stringify!($section) && name == stringify!($field) {
+                        return Some(Values::values(&self.$section.$field));
+                    }
+                )+)+
+                None
+            }
+
+            /// Mutable access to the values at a schema path.
+            pub fn get_mut(&mut self, section: &str, name: &str) -> Option<&mut [f64]> {
+                $($(
+                    if section == stringify!($section) && name == stringify!($field) {
+                        return Some(Values::values_mut(&mut self.$section.$field));
+                    }
+                )+)+
+                None
+            }
+        }
+    };
+}
+
+/// A gain's values as a slice, whether it is one number or one per axis.
+trait Values {
+    fn values(&self) -> &[f64];
+    fn values_mut(&mut self) -> &mut [f64];
+}
+
+impl Values for f64 {
+    fn values(&self) -> &[f64] {
+        std::slice::from_ref(self)
+    }
+    fn values_mut(&mut self) -> &mut [f64] {
+        std::slice::from_mut(self)
     }
 }
 
-/// The second-order command filter that turns φr, θr into (c, ċ, c̈).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct FilterGains {
-    /// Natural frequency ω_f of the critically damped filter, rad/s.
-    pub omega_f: f64,
-}
-
-impl Default for FilterGains {
-    fn default() -> Self {
-        Self { omega_f: 20.0 }
+impl Values for [f64; 3] {
+    fn values(&self) -> &[f64] {
+        self
+    }
+    fn values_mut(&mut self) -> &mut [f64] {
+        self
     }
 }
 
-/// Every gain of the closed loop.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct Gains {
-    pub fpid: FpidGains,
-    pub attitude: AttitudeGains,
-    pub filter: FilterGains,
-}
+/// Axis names of the position loop's vectors.
+const XYZ: &[&str] = &["x", "y", "z"];
+/// Axis names of the attitude loop's vectors.
+const ANGLES: &[&str] = &["phi", "theta", "psi"];
+/// The footprint-of-uncertainty factors (ρN, ρZ, ρP).
+const NZP: &[&str] = &["N", "Z", "P"];
+/// A scalar has no axes.
+const SCALAR: &[&str] = &[];
 
-/// The top-level keys of a gains file, one per section of [`Gains`].
-pub const SECTIONS: [&str; 3] = ["fpid", "attitude", "filter"];
+// The schema: one line per gain. After the default come its domain, its
+// axes, the symbol of the paper-style tables, an ASCII description for code
+// comments, and the paper's table that reports it. Defaults: docs/model.md
+// §9 (the paper's Tables 4–6), the FOU factors of §4.1, the filter of §5.
+gains_schema! {
+    /// Gains of the IT2 fuzzy PID position loop, one entry per axis (x, y, z).
+    fpid: FpidGains {
+        /// Proportional input scaling: `E = clamp(kp·e, −1, 1)`.
+        kp: [f64; 3] = [5.0, 5.0, 10.0], NonNegative, XYZ, "kP", "proportional input scaling", FuzzyPid;
+        /// Integral gain on the integrated fuzzy output.
+        ki: [f64; 3] = [1.0, 1.0, 5.0], NonNegative, XYZ, "kI", "integral gain", FuzzyPid;
+        /// Derivative input scaling: `Ė = clamp(kd·ė, −1, 1)`.
+        kd: [f64; 3] = [4.0, 4.0, 3.0], NonNegative, XYZ, "kD", "derivative input scaling", FuzzyPid;
+        /// Output scaling of the fuzzy controller, m/s².
+        ku: [f64; 3] = [10.0, 10.0, 10.0], NonNegative, XYZ, "ku", "output scaling, m/s^2", FuzzyPid;
+        /// Footprint-of-uncertainty factors (ρN, ρZ, ρP), shared by both inputs.
+        fou: [f64; 3] = [0.6, 0.6, 0.6], UnitInterval, NZP, "ρ", "footprint-of-uncertainty factors", Other;
+    }
+    /// Gains of the sliding-mode attitude loop, one entry per axis (φ, θ, ψ).
+    attitude: AttitudeGains {
+        /// Sliding-surface slope λ (the paper's k_φ, k_θ, k_ψ).
+        lambda: [f64; 3] = [10.0; 3], NonNegative, ANGLES, "λ", "sliding-surface slope", Other;
+        /// Proportional reaching gain k2.
+        k2: [f64; 3] = [0.01; 3], NonNegative, ANGLES, "k2", "proportional reaching gain", Other;
+        /// Adaptation rate divisor γ of the disturbance estimate ζ̂.
+        gamma: [f64; 3] = [5.0; 3], Positive, ANGLES, "γ",
+            "adaptation rate divisor of the disturbance estimate", Other;
+        /// Constant switching gain of `smc`.
+        smc_k1: [f64; 3] = [2.0; 3], NonNegative, ANGLES, "k1", "SMC constant switching gain", Other;
+        /// Adaptation rate β of `asmc`.
+        beta: [f64; 3] = [0.1, 0.05, 0.1], NonNegative, ANGLES, "β", "ASMC adaptation rate", Other;
+        /// IASMC threshold ε, in (0, 1).
+        eps: [f64; 3] = [0.005, 0.01, 0.02], Positive, ANGLES, "ε", "IASMC threshold, in (0, 1)", Iasmc;
+        /// IASMC growth rate φ_up.
+        phi_up: [f64; 3] = [0.6, 0.8, 0.4], NonNegative, ANGLES, "φ_up", "IASMC growth rate", Iasmc;
+        /// IASMC decay rate φ_down.
+        phi_down: [f64; 3] = [5.0, 8.0, 2.0], NonNegative, ANGLES, "φ_down", "IASMC decay rate", Iasmc;
+        /// IASMC scale α.
+        alpha: [f64; 3] = [50.0, 50.0, 1.0], Positive, ANGLES, "α", "IASMC scale", Iasmc;
+    }
+    /// The second-order command filter that turns φr, θr into (c, ċ, c̈).
+    filter: FilterGains {
+        /// Natural frequency ω_f of the critically damped filter, rad/s.
+        omega_f: f64 = 20.0, Positive, SCALAR, "ω_f", "command-filter natural frequency, rad/s", Other;
+    }
+}
 
 /// A gains file that does not parse or holds a value outside its domain.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -143,56 +205,40 @@ impl Domain {
     }
 }
 
-/// One per-axis gain vector of the schema, addressed by its path.
+/// Which table of the paper reports a gain.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum PaperTable {
+    /// Table 4: fuzzy PID gains per position axis.
+    FuzzyPid,
+    /// Table 6: IASMC parameters per attitude axis.
+    Iasmc,
+    /// Everything else (SMC/ASMC gains, FOU, command filter).
+    Other,
+}
+
+/// One gain of the schema (a vector of three, or a scalar), addressed by
+/// its path, with what the exporters say about it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct GainPath {
     pub section: &'static str,
     pub name: &'static str,
     pub domain: Domain,
+    /// Axis names, one per value; empty for a scalar.
+    pub axes: &'static [&'static str],
+    /// The symbol of the paper-style tables, e.g. `φ_up`.
+    pub symbol: &'static str,
+    /// A short ASCII description, for code comments.
+    pub description: &'static str,
+    pub table: PaperTable,
 }
 
 impl GainPath {
     pub fn dotted(&self) -> String {
         format!("{}.{}", self.section, self.name)
     }
-}
 
-const fn path(section: &'static str, name: &'static str, domain: Domain) -> GainPath {
-    GainPath {
-        section,
-        name,
-        domain,
-    }
-}
-
-/// Every per-axis vector of the schema, in file order. Scalars (the filter's
-/// ω_f) are listed by [`SCALAR_PATHS`].
-pub const VECTOR_PATHS: [GainPath; 14] = [
-    path("fpid", "kp", Domain::NonNegative),
-    path("fpid", "ki", Domain::NonNegative),
-    path("fpid", "kd", Domain::NonNegative),
-    path("fpid", "ku", Domain::NonNegative),
-    path("fpid", "fou", Domain::UnitInterval),
-    path("attitude", "lambda", Domain::NonNegative),
-    path("attitude", "k2", Domain::NonNegative),
-    path("attitude", "gamma", Domain::Positive),
-    path("attitude", "smc_k1", Domain::NonNegative),
-    path("attitude", "beta", Domain::NonNegative),
-    path("attitude", "eps", Domain::Positive),
-    path("attitude", "phi_up", Domain::NonNegative),
-    path("attitude", "phi_down", Domain::NonNegative),
-    path("attitude", "alpha", Domain::Positive),
-];
-
-/// Scalar gains of the schema.
-pub const SCALAR_PATHS: [GainPath; 1] = [path("filter", "omega_f", Domain::Positive)];
-
-/// Axis names of a vector, by section.
-pub fn axis_names(section: &str, name: &str) -> [&'static str; 3] {
-    match (section, name) {
-        ("fpid", "fou") => ["N", "Z", "P"],
-        ("fpid", _) => ["x", "y", "z"],
-        _ => ["phi", "theta", "psi"],
+    pub fn is_scalar(&self) -> bool {
+        self.axes.is_empty()
     }
 }
 
@@ -250,7 +296,11 @@ impl Gains {
                     message: format!(
                         "unknown field `{section}`, expected one of {} (or `provenance`, \
                          which is ignored)",
-                        SECTIONS.map(|s| format!("`{s}`")).join(", ")
+                        SECTIONS
+                            .iter()
+                            .map(|s| format!("`{s}`"))
+                            .collect::<Vec<_>>()
+                            .join(", ")
                     ),
                 });
             }
@@ -279,7 +329,7 @@ impl Gains {
 
     /// Check every value against its domain.
     pub fn validate(&self) -> Result<(), GainsError> {
-        for p in VECTOR_PATHS.iter().chain(SCALAR_PATHS.iter()) {
+        for p in PATHS {
             let values = self.get(p.section, p.name).expect("schema path");
             for (i, v) in values.iter().enumerate() {
                 if !p.domain.contains(*v) {
@@ -298,71 +348,9 @@ impl Gains {
         Ok(())
     }
 
-    /// The values at a schema path: three for a vector, one for a scalar.
-    pub fn get(&self, section: &str, name: &str) -> Option<&[f64]> {
-        Some(match (section, name) {
-            ("filter", "omega_f") => std::slice::from_ref(&self.filter.omega_f),
-            _ => self.vector(section, name)?,
-        })
-    }
-
-    /// Mutable access to the values at a schema path.
-    pub fn get_mut(&mut self, section: &str, name: &str) -> Option<&mut [f64]> {
-        Some(match (section, name) {
-            ("filter", "omega_f") => std::slice::from_mut(&mut self.filter.omega_f),
-            _ => self.vector_mut(section, name)?,
-        })
-    }
-
-    fn vector(&self, section: &str, name: &str) -> Option<&[f64]> {
-        let (f, a) = (&self.fpid, &self.attitude);
-        Some(match (section, name) {
-            ("fpid", "kp") => &f.kp,
-            ("fpid", "ki") => &f.ki,
-            ("fpid", "kd") => &f.kd,
-            ("fpid", "ku") => &f.ku,
-            ("fpid", "fou") => &f.fou,
-            ("attitude", "lambda") => &a.lambda,
-            ("attitude", "k2") => &a.k2,
-            ("attitude", "gamma") => &a.gamma,
-            ("attitude", "smc_k1") => &a.smc_k1,
-            ("attitude", "beta") => &a.beta,
-            ("attitude", "eps") => &a.eps,
-            ("attitude", "phi_up") => &a.phi_up,
-            ("attitude", "phi_down") => &a.phi_down,
-            ("attitude", "alpha") => &a.alpha,
-            _ => return None,
-        })
-    }
-
-    fn vector_mut(&mut self, section: &str, name: &str) -> Option<&mut [f64]> {
-        let (f, a) = (&mut self.fpid, &mut self.attitude);
-        Some(match (section, name) {
-            ("fpid", "kp") => &mut f.kp,
-            ("fpid", "ki") => &mut f.ki,
-            ("fpid", "kd") => &mut f.kd,
-            ("fpid", "ku") => &mut f.ku,
-            ("fpid", "fou") => &mut f.fou,
-            ("attitude", "lambda") => &mut a.lambda,
-            ("attitude", "k2") => &mut a.k2,
-            ("attitude", "gamma") => &mut a.gamma,
-            ("attitude", "smc_k1") => &mut a.smc_k1,
-            ("attitude", "beta") => &mut a.beta,
-            ("attitude", "eps") => &mut a.eps,
-            ("attitude", "phi_up") => &mut a.phi_up,
-            ("attitude", "phi_down") => &mut a.phi_down,
-            ("attitude", "alpha") => &mut a.alpha,
-            _ => return None,
-        })
-    }
-
     /// Look up a dotted path such as `attitude.eps`.
     pub fn find_path(dotted: &str) -> Option<GainPath> {
-        VECTOR_PATHS
-            .iter()
-            .chain(SCALAR_PATHS.iter())
-            .copied()
-            .find(|p| p.dotted() == dotted)
+        PATHS.iter().copied().find(|p| p.dotted() == dotted)
     }
 }
 
@@ -476,11 +464,37 @@ mod tests {
         assert_eq!(back, g);
     }
 
+    /// The README documents the gains file with the paper's defaults: that
+    /// example must be the schema's, path for path and value for value.
+    #[test]
+    fn the_readme_example_is_the_schema_with_its_defaults() {
+        let readme = include_str!(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md"));
+        let section = &readme[readme.find("### The gains file").expect("section")..];
+        let start = section.find("```json\n").expect("a json block") + 8;
+        let end = start + section[start..].find("```").expect("closed");
+        let example: serde_json::Value = serde_json::from_str(&section[start..end]).unwrap();
+        assert_eq!(Gains::from_value(&example).unwrap(), Gains::paper());
+        let mut listed: Vec<String> = Vec::new();
+        for (section, gains) in example.as_object().unwrap() {
+            listed.extend(
+                gains
+                    .as_object()
+                    .unwrap()
+                    .keys()
+                    .map(|k| format!("{section}.{k}")),
+            );
+        }
+        listed.sort();
+        let mut schema: Vec<String> = PATHS.iter().map(|p| p.dotted()).collect();
+        schema.sort();
+        assert_eq!(listed, schema);
+    }
+
     #[test]
     fn every_path_resolves() {
         let mut g = Gains::paper();
-        for p in VECTOR_PATHS {
-            assert_eq!(g.get(p.section, p.name).unwrap().len(), 3);
+        for p in PATHS {
+            assert_eq!(g.get(p.section, p.name).unwrap().len(), p.axes.len().max(1));
             g.get_mut(p.section, p.name).unwrap()[0] = 0.5;
         }
         assert_eq!(g.fpid.kp[0], 0.5);

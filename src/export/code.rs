@@ -9,7 +9,7 @@
 
 use std::fmt::Write;
 
-use super::meta::{Entry, axis_sets, describe_or_name, entries};
+use super::meta::{Entry, axis_sets, entries};
 use super::{Provenance, banner, escape, number};
 use crate::control::gains::Gains;
 
@@ -124,7 +124,7 @@ pub(crate) fn c(gains: &Gains, p: &Provenance) -> String {
     }
 
     for e in &entries {
-        let m = describe_or_name(&e.path);
+        let m = &e.path;
         writeln!(out, "\n/* {}: {} */", e.path.dotted(), m.description).unwrap();
         if e.is_scalar() {
             writeln!(
@@ -288,7 +288,7 @@ pub(crate) fn rust(gains: &Gains, p: &Provenance) -> String {
     }
 
     for e in &entries {
-        let m = describe_or_name(&e.path);
+        let m = &e.path;
         let spelled: Vec<String> = e.values.iter().map(|v| number::exact(*v)).collect();
         if e.is_scalar() {
             writeln!(out, "\n/// `{}`: {}.", e.path.dotted(), m.description).unwrap();
@@ -346,7 +346,7 @@ pub(crate) fn matlab(gains: &Gains, p: &Provenance) -> String {
     }
     out.push('\n');
     for e in &entries {
-        let m = describe_or_name(&e.path);
+        let m = &e.path;
         let spelled: Vec<String> = e.values.iter().map(|v| number::exact(*v)).collect();
         if e.is_scalar() {
             writeln!(

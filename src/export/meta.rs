@@ -1,73 +1,10 @@
-//! What the exporters say about each gain beyond its value.
+//! The gains as the exporters walk them.
 //!
-//! The schema (`VECTOR_PATHS`, `SCALAR_PATHS`) decides *which* gains exist;
-//! every writer walks it, so a gain added there appears in every format. This
-//! table only adds the words: a symbol for the paper-style tables, a short
-//! ASCII description for code comments, and which paper table it belongs to.
-//! A test checks it covers the whole schema.
+//! The schema (`control::gains::PATHS`) decides which gains exist and what
+//! is said about each (symbol, description, paper table); every writer
+//! walks it, so a gain added there appears in every format.
 
-use crate::control::gains::{GainPath, Gains, SCALAR_PATHS, VECTOR_PATHS, axis_names};
-
-/// Which table of the paper a gain is reported in.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(crate) enum Table {
-    /// Table 4: fuzzy PID gains per position axis.
-    FuzzyPid,
-    /// Table 6: IASMC parameters per attitude axis.
-    Iasmc,
-    /// Everything else (SMC/ASMC gains, FOU, command filter).
-    Other,
-}
-
-pub(crate) struct Meta {
-    pub symbol: &'static str,
-    pub description: &'static str,
-    pub table: Table,
-}
-
-const fn meta(symbol: &'static str, description: &'static str, table: Table) -> Meta {
-    Meta {
-        symbol,
-        description,
-        table,
-    }
-}
-
-pub(crate) fn describe(path: &GainPath) -> Option<Meta> {
-    use Table::*;
-    Some(match (path.section, path.name) {
-        ("fpid", "kp") => meta("kP", "proportional input scaling", FuzzyPid),
-        ("fpid", "ki") => meta("kI", "integral gain", FuzzyPid),
-        ("fpid", "kd") => meta("kD", "derivative input scaling", FuzzyPid),
-        ("fpid", "ku") => meta("ku", "output scaling, m/s^2", FuzzyPid),
-        ("fpid", "fou") => meta("ρ", "footprint-of-uncertainty factors", Other),
-        ("attitude", "lambda") => meta("λ", "sliding-surface slope", Other),
-        ("attitude", "k2") => meta("k2", "proportional reaching gain", Other),
-        ("attitude", "gamma") => meta(
-            "γ",
-            "adaptation rate divisor of the disturbance estimate",
-            Other,
-        ),
-        ("attitude", "smc_k1") => meta("k1", "SMC constant switching gain", Other),
-        ("attitude", "beta") => meta("β", "ASMC adaptation rate", Other),
-        ("attitude", "eps") => meta("ε", "IASMC threshold, in (0, 1)", Iasmc),
-        ("attitude", "phi_up") => meta("φ_up", "IASMC growth rate", Iasmc),
-        ("attitude", "phi_down") => meta("φ_down", "IASMC decay rate", Iasmc),
-        ("attitude", "alpha") => meta("α", "IASMC scale", Iasmc),
-        ("filter", "omega_f") => meta("ω_f", "command-filter natural frequency, rad/s", Other),
-        _ => return None,
-    })
-}
-
-/// [`describe`] for a path of the schema; the coverage test makes the
-/// fallback unreachable, but an unknown gain still exports under its name.
-pub(crate) fn describe_or_name(path: &GainPath) -> Meta {
-    describe(path).unwrap_or(Meta {
-        symbol: path.name,
-        description: path.name,
-        table: Table::Other,
-    })
-}
+use crate::control::gains::{GainPath, Gains, PATHS};
 
 /// One gain of the schema with its values in a given gain set.
 pub(crate) struct Entry<'a> {
@@ -88,32 +25,16 @@ impl Entry<'_> {
     }
 }
 
-/// Every gain in schema order: vectors, then scalars.
+/// Every gain in schema order.
 pub(crate) fn entries(gains: &Gains) -> Vec<Entry<'_>> {
-    VECTOR_PATHS
+    PATHS
         .iter()
-        .map(|p| (p, false))
-        .chain(SCALAR_PATHS.iter().map(|p| (p, true)))
-        .map(|(p, scalar)| Entry {
+        .map(|p| Entry {
             path: *p,
             values: gains.get(p.section, p.name).expect("schema path resolves"),
-            axes: if scalar { &[] } else { axes_of(p) },
+            axes: p.axes,
         })
         .collect()
-}
-
-fn axes_of(p: &GainPath) -> &'static [&'static str] {
-    // `axis_names` returns an array by value; the three possible sets are
-    // interned here so entries can borrow them for 'static.
-    const XYZ: [&str; 3] = ["x", "y", "z"];
-    const NZP: [&str; 3] = ["N", "Z", "P"];
-    const ANGLES: [&str; 3] = ["phi", "theta", "psi"];
-    match axis_names(p.section, p.name) {
-        a if a == XYZ => &XYZ,
-        a if a == NZP => &NZP,
-        a if a == ANGLES => &ANGLES,
-        _ => unreachable!("axis_names returned a set this module does not know"),
-    }
 }
 
 /// Sections in schema order, each with its entries.
@@ -148,15 +69,15 @@ pub(crate) fn axis_sets(entries: &[Entry]) -> Vec<(&'static str, &'static [&'sta
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::control::gains::PaperTable;
 
     #[test]
-    fn every_schema_path_is_described() {
-        for p in VECTOR_PATHS.iter().chain(SCALAR_PATHS.iter()) {
-            let m = describe(p).unwrap_or_else(|| panic!("{} has no metadata", p.dotted()));
+    fn every_description_is_ascii() {
+        for p in PATHS {
             assert!(
-                m.description.is_ascii(),
+                p.description.is_ascii(),
                 "C comments want ASCII: {}",
-                m.description
+                p.description
             );
         }
     }
@@ -164,15 +85,15 @@ mod tests {
     #[test]
     fn paper_tables_hold_the_gains_the_paper_lists() {
         let in_table = |t| {
-            VECTOR_PATHS
+            PATHS
                 .iter()
-                .filter(|p| describe(p).unwrap().table == t)
+                .filter(|p| p.table == t)
                 .map(|p| p.name)
                 .collect::<Vec<_>>()
         };
-        assert_eq!(in_table(Table::FuzzyPid), ["kp", "ki", "kd", "ku"]);
+        assert_eq!(in_table(PaperTable::FuzzyPid), ["kp", "ki", "kd", "ku"]);
         assert_eq!(
-            in_table(Table::Iasmc),
+            in_table(PaperTable::Iasmc),
             ["eps", "phi_up", "phi_down", "alpha"]
         );
     }
@@ -181,7 +102,7 @@ mod tests {
     fn entries_cover_the_schema_with_axes() {
         let g = Gains::paper();
         let es = entries(&g);
-        assert_eq!(es.len(), VECTOR_PATHS.len() + SCALAR_PATHS.len());
+        assert_eq!(es.len(), PATHS.len());
         assert!(
             es.iter()
                 .all(|e| e.is_scalar() || e.axes.len() == e.values.len())

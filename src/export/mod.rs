@@ -13,9 +13,9 @@
 //!   controller, optimiser, seed, cost, quadtune version — as data (JSON,
 //!   TOML, YAML, Rust and C constants) or comments, so a header found on a
 //!   flight controller says where it came from.
-//! * **Schema-driven.** Writers walk `VECTOR_PATHS` and `SCALAR_PATHS`, so a
-//!   gain added to the schema is exported everywhere without touching this
-//!   module (a test checks the labels cover the schema).
+//! * **Schema-driven.** Writers walk `control::gains::PATHS`, which also
+//!   carries each gain's symbol and description, so a gain added to the
+//!   schema's table is exported everywhere without touching this module.
 //!
 //! Provenance strings are user text and are escaped for every target (see
 //! `escape.rs`): no objective name can end a comment or break a build.

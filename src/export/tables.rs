@@ -3,9 +3,10 @@
 
 use std::fmt::Write;
 
-use super::meta::{Entry, Table, describe_or_name, entries};
+use super::meta::{Entry, entries};
 use super::{Provenance, banner, escape, number};
 use crate::control::gains::Gains;
+use crate::control::gains::PaperTable;
 
 /// The paper-style comparison of `tuned` against `start`, the gains the
 /// tuning started from (by default [`Gains::paper`]), in Markdown.
@@ -54,18 +55,18 @@ fn gain_tables(tuned: &Gains, base: Option<(&Gains, &str)>) -> String {
     let mut out = String::new();
     let tables = [
         (
-            Table::FuzzyPid,
+            PaperTable::FuzzyPid,
             "Table 4: IT2 fuzzy PID position loop (per axis x, y, z)",
         ),
         (
-            Table::Iasmc,
+            PaperTable::Iasmc,
             "Table 6: IASMC attitude loop (per axis φ, θ, ψ)",
         ),
-        (Table::Other, "Other gains"),
+        (PaperTable::Other, "Other gains"),
     ];
     for (table, title) in tables {
         let rows: Vec<usize> = (0..tuned_entries.len())
-            .filter(|&i| describe_or_name(&tuned_entries[i].path).table == table)
+            .filter(|&i| tuned_entries[i].path.table == table)
             .collect();
         if rows.is_empty() {
             continue;
@@ -111,11 +112,7 @@ fn gain_tables(tuned: &Gains, base: Option<(&Gains, &str)>) -> String {
 }
 
 fn gain_label(e: &Entry) -> String {
-    format!(
-        "{} (`{}`)",
-        describe_or_name(&e.path).symbol,
-        e.path.dotted()
-    )
+    format!("{} (`{}`)", e.path.symbol, e.path.dotted())
 }
 
 fn axis_label(e: &Entry, k: usize) -> &'static str {

@@ -9,7 +9,7 @@ use std::process::Command;
 
 use super::meta::{Entry, entries};
 use super::*;
-use crate::control::gains::{Domain, SCALAR_PATHS, VECTOR_PATHS};
+use crate::control::gains::{Domain, PATHS};
 
 fn in_domain(d: Domain, v: f64) -> bool {
     v.is_finite()
@@ -55,7 +55,7 @@ fn tricky_gains() -> Gains {
     }
     let mut used: Vec<u64> = Vec::new();
     let mut g = Gains::paper();
-    for p in VECTOR_PATHS.iter().chain(SCALAR_PATHS.iter()) {
+    for p in PATHS.iter() {
         for slot in g.get_mut(p.section, p.name).unwrap() {
             let v = pool
                 .iter()
@@ -377,7 +377,7 @@ fn yaml_numbers_are_yaml_1_1_floats() {
         }
     }
     assert!(
-        checked >= 3 * VECTOR_PATHS.len(),
+        checked >= 3 * PATHS.iter().filter(|p| !p.is_scalar()).count(),
         "only {checked} numbers checked:\n{text}"
     );
 }
@@ -975,7 +975,8 @@ fn markdown_export_lists_provenance_and_every_value() {
         .lines()
         .filter(|l| l.starts_with("| ") && !l.starts_with("| Gain"))
         .count();
-    assert_eq!(rows, 3 * VECTOR_PATHS.len() + SCALAR_PATHS.len());
+    let values: usize = PATHS.iter().map(|p| p.axes.len().max(1)).sum();
+    assert_eq!(rows, values);
     // Hostile strings cannot add list items, rows or headings.
     let hostile = export(&Gains::paper(), &hostile_provenance(), Format::Markdown);
     assert_eq!(
@@ -1050,7 +1051,7 @@ fn every_schema_path_appears_in_the_report_and_the_csv() {
     let g = Gains::paper();
     let md = comparison_table(&g, &g);
     let csv = export(&g, &all_none(), Format::Csv);
-    for p in VECTOR_PATHS.iter().chain(SCALAR_PATHS.iter()) {
+    for p in PATHS.iter() {
         assert!(
             md.contains(&format!("(`{}`)", p.dotted())),
             "{}",

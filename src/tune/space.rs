@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::control::gains::{GainPath, Gains, axis_names};
+use crate::control::gains::{GainPath, Gains, PATHS};
 
 /// How a parameter's unit coordinate maps onto its bounds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -63,10 +63,10 @@ pub struct Dimension {
 impl Dimension {
     /// `section.name[axis]`, e.g. `attitude.eps[phi]`.
     pub fn label(&self) -> String {
-        if self.path.section == "filter" {
+        if self.path.is_scalar() {
             self.path.dotted()
         } else {
-            let names = axis_names(self.path.section, self.path.name);
+            let names = self.path.axes;
             let mut axes = names[self.axis].to_string();
             for &t in &self.tied {
                 axes.push('=');
@@ -156,11 +156,11 @@ impl SearchSpace {
                     ),
                 )
             })?;
-            let scalar = path.section == "filter";
+            let scalar = path.is_scalar();
             let names: Vec<&str> = if scalar {
                 vec![path.name]
             } else {
-                axis_names(path.section, path.name).to_vec()
+                path.axes.to_vec()
             };
             let axes: Vec<usize> = match (&spec.axes, scalar) {
                 (None, true) => vec![0],
@@ -347,7 +347,7 @@ impl SearchSpace {
             let values = g.get(d.path.section, d.path.name).expect("schema path");
             let v = values[d.axis];
             if let Some(&t) = d.tied.iter().find(|&&t| values[t] != v) {
-                let names = axis_names(d.path.section, d.path.name);
+                let names = d.path.axes;
                 return Err(SpaceError {
                     field: field.into(),
                     message: format!(
@@ -376,12 +376,7 @@ impl SearchSpace {
 }
 
 fn all_paths() -> Vec<String> {
-    use crate::control::gains::{SCALAR_PATHS, VECTOR_PATHS};
-    VECTOR_PATHS
-        .iter()
-        .chain(SCALAR_PATHS.iter())
-        .map(|p| p.dotted())
-        .collect()
+    PATHS.iter().map(|p| p.dotted()).collect()
 }
 
 #[cfg(test)]
