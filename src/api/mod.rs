@@ -106,7 +106,7 @@ pub use engine::{
 };
 pub use error::ApiError;
 
-use crate::store::{JobStore, SqliteStore};
+use crate::store::{JobStore, StoreSpec};
 
 /// The limits the service enforces on every submission, whatever the engine.
 pub mod limits {
@@ -164,8 +164,11 @@ pub struct ServeConfig {
     /// Where to listen (informative for [`serve`], which is given a bound
     /// listener; what [`check_bind`] and the CLI use).
     pub addr: SocketAddr,
-    /// Holds `quadtune.db` and the run directories `jobs/<id>/`.
+    /// Holds the run directories `jobs/<id>/`, and `quadtune.db` when
+    /// `store` is `None`.
     pub data_dir: PathBuf,
+    /// The job store (`--store`); `None`: SQLite at `<data_dir>/quadtune.db`.
+    pub store: Option<StoreSpec>,
     /// Jobs running at once (at least 1).
     pub jobs: usize,
     /// When set, every endpoint but `/healthz` and the dashboard's page and
@@ -197,6 +200,7 @@ impl Default for ServeConfig {
         Self {
             addr: SocketAddr::new(IpAddr::V4(Ipv4Addr::LOCALHOST), 8080),
             data_dir: PathBuf::from("runs"),
+            store: None,
             jobs: 1,
             token: None,
             queue_limit: limits::DEFAULT_QUEUE_LIMIT,
@@ -361,8 +365,8 @@ pub(crate) async fn wait_shutdown(rx: &mut watch::Receiver<bool>) {
     let _ = rx.wait_for(|stop| *stop).await;
 }
 
-/// Runs the service on `listener` until `shutdown` resolves, with the SQLite
-/// store at `<data_dir>/quadtune.db`.
+/// Runs the service on `listener` until `shutdown` resolves, with the store
+/// [`ServeConfig::store`] names (by default SQLite at `<data_dir>/quadtune.db`).
 ///
 /// Refuses a non-loopback listener without a token ([`check_bind`]). On
 /// return, running jobs have been re-queued and the listener is closed.
@@ -372,15 +376,19 @@ pub async fn serve(
     listener: TcpListener,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {
-    let dir = config.data_dir.clone();
-    let store = tokio::task::spawn_blocking(move || SqliteStore::open(&dir))
+    let spec = config
+        .store
+        .clone()
+        .unwrap_or_else(|| StoreSpec::Sqlite(config.data_dir.join("quadtune.db")));
+    let shown = spec.to_string();
+    let store = tokio::task::spawn_blocking(move || spec.open())
         .await
         .context("opening the job store")?
-        .with_context(|| format!("opening the job store in {}", config.data_dir.display()))?;
-    serve_with_store(config, engine, Arc::new(store), listener, shutdown).await
+        .with_context(|| format!("opening the job store {shown}"))?;
+    serve_with_store(config, engine, store, listener, shutdown).await
 }
 
-/// [`serve`] with any [`JobStore`] (a test double, a future PostgreSQL store).
+/// [`serve`] with any [`JobStore`] already open (a test double, say).
 pub async fn serve_with_store(
     config: ServeConfig,
     engine: Arc<dyn Engine>,

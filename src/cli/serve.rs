@@ -12,15 +12,27 @@ use crate::api::{
     Engine, ServeConfig, check_bind, limits, load_token, serve, shutdown_signal, token_file_warning,
 };
 use crate::names::{Named, named_enum};
+use crate::store::StoreSpec;
 
 #[derive(Args)]
 pub struct ServeArgs {
     /// Address to listen on; a non-loopback address needs a token.
     #[arg(long, default_value = "127.0.0.1:8080")]
     addr: SocketAddr,
-    /// Data directory: the job database and every job's run directory.
+    /// Data directory: every job's run directory, and the job database
+    /// unless --store names another.
     #[arg(long, default_value = "runs")]
     data: PathBuf,
+    /// The job store: sqlite:PATH (a database file) or
+    /// postgres://USER:PASSWORD@HOST[:PORT]/DATABASE, shared by every node.
+    /// Default: sqlite:DATA/quadtune.db.
+    #[arg(
+        long,
+        value_name = "STORE",
+        env = "QUADTUNE_STORE",
+        hide_env_values = true
+    )]
+    store: Option<String>,
     /// Jobs run at once (each uses every core through rayon).
     #[arg(long, default_value_t = 1)]
     jobs: usize,
@@ -110,6 +122,14 @@ pub fn run_serve(args: ServeArgs) -> CliResult {
     if args.max_attempts == 0 {
         return Err(usage("--max-attempts: must be at least 1"));
     }
+    // Parsed here rather than by clap, whose message would repeat the
+    // value, password and all.
+    let store = args
+        .store
+        .as_deref()
+        .map(str::parse::<StoreSpec>)
+        .transpose()
+        .map_err(|e| usage(format!("--store: {e}")))?;
     init_logging(args.log_format)?;
     let token =
         load_token(args.token_file.as_deref()).map_err(|e| usage(format!("--token-file: {e}")))?;
@@ -120,6 +140,7 @@ pub fn run_serve(args: ServeArgs) -> CliResult {
     let config = ServeConfig {
         addr: args.addr,
         data_dir: args.data.clone(),
+        store,
         jobs: args.jobs,
         token,
         queue_limit: args.max_queue,

@@ -8,10 +8,12 @@
 //!
 //! [`JobStore`] is deliberately small and synchronous. Synchronous, because the
 //! callers are either blocking job threads or `spawn_blocking` closures of the
-//! HTTP layer, and a blocking client is what both SQLite and a future
-//! PostgreSQL backend (the `postgres` crate) offer. Small, because a second
-//! backend for workers on several machines must implement it all: the
-//! operations are exactly the queue's state machine
+//! HTTP layer, and a blocking client is what both backends offer: SQLite
+//! ([`SqliteStore`], embedded, one process) and PostgreSQL
+//! ([`PostgresStore`], the `postgres` crate, for API nodes and workers on
+//! several machines). Small, because every backend implements it all, and
+//! one conformance suite (`tests/store_conformance.rs`) runs unchanged
+//! against each: the operations are exactly the queue's state machine
 //!
 //! ```text
 //! create ──▶ queued ──claim_next──▶ running ──finish──▶ succeeded | failed | cancelled
@@ -24,9 +26,14 @@
 //! `update_progress`, `finish` and `requeue` only apply to the row while it is
 //! still `running` under the attempt the caller claimed. A worker that lost its
 //! claim (a restart requeued its job while it was frozen, say) cannot overwrite
-//! the newer run's state. With several machines this is the lease a
-//! PostgreSQL backend would check too.
+//! the newer run's state.
+//!
+//! Each backend has its own migrations (`migrations/sqlite/`,
+//! `migrations/postgres/`), embedded at compile time, applied at open in
+//! version order and recorded in a `schema_version` table; a database at a
+//! newer version than this build knows is refused ([`StoreError::SchemaTooNew`]).
 
+mod postgres;
 mod sqlite;
 
 use std::path::Path;
@@ -73,8 +80,92 @@ pub fn private_file(file: &Path) -> std::io::Result<()> {
     }
 }
 
-pub(crate) use sqlite::now_ms;
-pub use sqlite::{MIGRATIONS, Migration, SqliteStore};
+pub use postgres::{POSTGRES_MIGRATIONS, PostgresStore, redact_url};
+pub use sqlite::{SQLITE_MIGRATIONS, SqliteStore};
+
+/// One schema migration of a backend, embedded from `migrations/<backend>/`.
+#[derive(Debug, Clone, Copy)]
+pub struct Migration {
+    pub version: i64,
+    /// The file name without `.sql`, starting with the zero-padded version.
+    pub name: &'static str,
+    pub sql: &'static str,
+}
+
+/// Milliseconds since the Unix epoch: the API's clock, and SQLite's.
+/// (PostgreSQL uses the database server's clock, in the same unit.)
+pub(crate) fn now_ms() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_millis() as i64)
+        .unwrap_or(0)
+}
+
+/// Which backend holds the jobs: `--store` / `QUADTUNE_STORE`.
+#[derive(Clone, PartialEq, Eq)]
+pub enum StoreSpec {
+    /// `sqlite:PATH`: the database file (what `--data DIR` gives is
+    /// `sqlite:DIR/quadtune.db`).
+    Sqlite(std::path::PathBuf),
+    /// `postgres://…` or `postgresql://…`, as libpq spells it.
+    Postgres(String),
+}
+
+impl std::fmt::Debug for StoreSpec {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.to_string())
+    }
+}
+
+/// Shows a PostgreSQL URL without its password.
+impl std::fmt::Display for StoreSpec {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            StoreSpec::Sqlite(path) => write!(f, "sqlite:{}", path.display()),
+            StoreSpec::Postgres(url) => f.write_str(&redact_url(url)),
+        }
+    }
+}
+
+impl std::str::FromStr for StoreSpec {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let s = s.trim();
+        if let Some(path) = s.strip_prefix("sqlite:") {
+            if path.is_empty() {
+                return Err(
+                    "sqlite: needs a database file: valid are sqlite:PATH (as in sqlite:runs/quadtune.db) and postgres://USER:PASSWORD@HOST[:PORT]/DATABASE".into(),
+                );
+            }
+            return Ok(StoreSpec::Sqlite(path.into()));
+        }
+        if s.starts_with("postgres://") || s.starts_with("postgresql://") {
+            return Ok(StoreSpec::Postgres(s.to_owned()));
+        }
+        Err(format!(
+            "'{}' is not a store: valid are sqlite:PATH and postgres://USER:PASSWORD@HOST[:PORT]/DATABASE",
+            redact_url(s)
+        ))
+    }
+}
+
+impl StoreSpec {
+    /// Opens (creating and migrating as needed) the store it names.
+    pub fn open(&self) -> Result<std::sync::Arc<dyn JobStore>, StoreError> {
+        Ok(match self {
+            StoreSpec::Sqlite(path) => {
+                if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+                    private_dir(dir).map_err(|error| StoreError::DataDir {
+                        path: dir.to_owned(),
+                        error,
+                    })?;
+                }
+                std::sync::Arc::new(SqliteStore::open_file(path)?)
+            }
+            StoreSpec::Postgres(url) => std::sync::Arc::new(PostgresStore::open(url)?),
+        })
+    }
+}
 
 use serde::{Deserialize, Serialize};
 
@@ -190,6 +281,32 @@ pub enum Finish {
     Cancelled,
 }
 
+impl Finish {
+    /// The status it ends in, its error, and the final best cost.
+    pub(crate) fn parts(self) -> (JobStatus, Option<String>, Option<f64>) {
+        match self {
+            Finish::Succeeded { best_cost } => (JobStatus::Succeeded, None, Some(best_cost)),
+            Finish::Failed { error } => (JobStatus::Failed, Some(error), None),
+            Finish::Cancelled => (JobStatus::Cancelled, None, None),
+        }
+    }
+}
+
+/// Every status with its count (zero when absent from `found`, the rows of
+/// `SELECT status, COUNT(*) … GROUP BY status`).
+pub(crate) fn counts_from(found: &[(String, i64)]) -> Vec<(JobStatus, u64)> {
+    JobStatus::ALL
+        .into_iter()
+        .map(|st| {
+            let n = found
+                .iter()
+                .find(|(s, _)| s == st.as_str())
+                .map_or(0, |(_, n)| (*n).max(0) as u64);
+            (st, n)
+        })
+        .collect()
+}
+
 /// What [`JobStore::cancel`] did.
 #[derive(Debug, Clone, PartialEq)]
 pub enum CancelOutcome {
@@ -232,11 +349,46 @@ pub struct Recovery {
     pub failed: Vec<String>,
 }
 
+impl Recovery {
+    /// From the rows recovery changed: `(seq, id)` of the failed ones and
+    /// `(seq, id, new status)` of the requeued (or cancelled) ones, in any
+    /// order; each list comes out in submission order.
+    pub(crate) fn from_rows(
+        mut failed: Vec<(i64, String)>,
+        mut rows: Vec<(i64, String, String)>,
+    ) -> Self {
+        rows.sort();
+        failed.sort();
+        let mut recovery = Recovery {
+            failed: failed.into_iter().map(|(_, id)| id).collect(),
+            ..Recovery::default()
+        };
+        for (_, id, status) in rows {
+            if status == JobStatus::Cancelled.as_str() {
+                recovery.cancelled.push(id);
+            } else {
+                recovery.requeued.push(id);
+            }
+        }
+        recovery
+    }
+}
+
 /// Errors of a store.
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
     #[error("database error: {0}")]
     Sqlite(#[from] rusqlite::Error),
+    /// The driver's error with its causes (its `Display` alone says only
+    /// "db error" or "error connecting to server").
+    #[error("database error: {0}")]
+    Postgres(String),
+    #[error("bad PostgreSQL URL {url}: {error}")]
+    BadUrl { url: String, error: String },
+    #[error("cannot connect to PostgreSQL: {error}")]
+    Connect { url: String, error: String },
+    #[error("job {id} has an unknown stored status {status:?}")]
+    BadStatus { id: String, status: String },
     #[error("cannot create the data directory {path}: {error}")]
     DataDir {
         path: std::path::PathBuf,
@@ -255,6 +407,27 @@ pub enum StoreError {
         id: String,
         source: serde_json::Error,
     },
+}
+
+impl From<::postgres::Error> for StoreError {
+    fn from(e: ::postgres::Error) -> Self {
+        StoreError::Postgres(error_chain(&e))
+    }
+}
+
+/// `e` and its sources, `: `-separated, each once.
+pub(crate) fn error_chain(e: &(dyn std::error::Error + 'static)) -> String {
+    let mut text = e.to_string();
+    let mut source = e.source();
+    while let Some(cause) = source {
+        let more = cause.to_string();
+        if !text.ends_with(&more) {
+            text.push_str(": ");
+            text.push_str(&more);
+        }
+        source = cause.source();
+    }
+    text
 }
 
 /// The queue's durable state machine. See the module docs.
@@ -306,4 +479,67 @@ pub trait JobStore: Send + Sync + 'static {
     fn counts(&self) -> Result<Vec<(JobStatus, u64)>, StoreError>;
     /// Cheap liveness check of the backend.
     fn ping(&self) -> Result<(), StoreError>;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every `migrations/<backend>/*.sql` is embedded, numbered 1, 2, … in
+    /// file order; and both backends are at the same version (the one
+    /// contract, two spellings).
+    #[test]
+    fn migrations_match_the_files_in_the_repo() {
+        for (backend, migrations) in [
+            ("sqlite", SQLITE_MIGRATIONS),
+            ("postgres", POSTGRES_MIGRATIONS),
+        ] {
+            let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("migrations")
+                .join(backend);
+            let mut files: Vec<String> = std::fs::read_dir(&dir)
+                .unwrap()
+                .map(|e| e.unwrap().file_name().into_string().unwrap())
+                .filter(|n| n.ends_with(".sql"))
+                .collect();
+            files.sort();
+            let names: Vec<String> = migrations
+                .iter()
+                .map(|m| format!("{}.sql", m.name))
+                .collect();
+            assert_eq!(
+                files, names,
+                "every migrations/{backend}/*.sql must be listed in its MIGRATIONS"
+            );
+            for (i, m) in migrations.iter().enumerate() {
+                assert_eq!(m.version, i as i64 + 1);
+                assert!(m.name.starts_with(&format!("{:04}_", m.version)));
+            }
+        }
+        let names = |ms: &[Migration]| ms.iter().map(|m| m.name).collect::<Vec<_>>();
+        assert_eq!(names(SQLITE_MIGRATIONS), names(POSTGRES_MIGRATIONS));
+    }
+
+    #[test]
+    fn store_specs() {
+        assert_eq!(
+            "sqlite:runs/q.db".parse::<StoreSpec>(),
+            Ok(StoreSpec::Sqlite("runs/q.db".into()))
+        );
+        assert_eq!(
+            "postgres://a:b@h/d".parse::<StoreSpec>(),
+            Ok(StoreSpec::Postgres("postgres://a:b@h/d".into()))
+        );
+        assert!("postgresql://h/d".parse::<StoreSpec>().is_ok());
+        for bad in ["", "sqlite:", "runs/q.db", "mysql://a:b@h/d", "http://x"] {
+            let err = bad.parse::<StoreSpec>().unwrap_err();
+            assert!(err.contains("sqlite:PATH"), "{bad}: {err}");
+        }
+        let err = "mysql://a:hunter2@h/d".parse::<StoreSpec>().unwrap_err();
+        assert!(!err.contains("hunter2"), "{err}");
+        assert_eq!(
+            StoreSpec::Postgres("postgres://a:hunter2@h/d".into()).to_string(),
+            "postgres://a:***@h/d"
+        );
+    }
 }

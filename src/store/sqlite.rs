@@ -10,36 +10,27 @@
 //! separate reader, which in WAL mode never waits for a writer's fsync. That
 //! keeps `GET /v1/jobs/{id}` fast while job threads commit progress.
 //!
-//! Migrations are the SQL files of `migrations/`, embedded at compile time and
+//! Migrations are the SQL files of `migrations/sqlite/`, embedded at compile time and
 //! applied in version order, each in its own transaction together with its
 //! row in `schema_version`. A database from a newer quadtune is refused rather
 //! than half-understood.
 
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, MutexGuard};
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::Duration;
 
 use rusqlite::{Connection, OptionalExtension, Row, TransactionBehavior, params};
 
 use super::{
     CancelOutcome, Created, DeleteOutcome, Finish, FinishedJob, JobPage, JobProgress, JobRecord,
-    JobStatus, JobStore, ListQuery, NewJob, Recovery, StoreError,
+    JobStatus, JobStore, ListQuery, Migration, NewJob, Recovery, StoreError, now_ms,
 };
 
-/// One schema migration, embedded from `migrations/`.
-#[derive(Debug, Clone, Copy)]
-pub struct Migration {
-    pub version: i64,
-    /// The file name without `.sql`, starting with the zero-padded version.
-    pub name: &'static str,
-    pub sql: &'static str,
-}
-
-/// Every migration, in the order they apply.
-pub const MIGRATIONS: &[Migration] = &[Migration {
+/// Every SQLite migration, in the order they apply.
+pub const SQLITE_MIGRATIONS: &[Migration] = &[Migration {
     version: 1,
     name: "0001_jobs",
-    sql: include_str!("../../migrations/0001_jobs.sql"),
+    sql: include_str!("../../migrations/sqlite/0001_jobs.sql"),
 }];
 
 const COLUMNS: &str = "seq, id, idempotency_key, request, status, created_at, started_at, \
@@ -58,14 +49,6 @@ impl std::fmt::Debug for SqliteStore {
             .field("path", &self.path)
             .finish()
     }
-}
-
-/// Milliseconds since the Unix epoch: the store's (and the API's) clock.
-pub(crate) fn now_ms() -> i64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map(|d| d.as_millis() as i64)
-        .unwrap_or(0)
 }
 
 /// Locks a connection; a panic elsewhere while holding it does not make the
@@ -98,14 +81,14 @@ fn migrate(conn: &mut Connection) -> Result<(), StoreError> {
         [],
         |r| r.get(0),
     )?;
-    let latest = MIGRATIONS.last().map_or(0, |m| m.version);
+    let latest = SQLITE_MIGRATIONS.last().map_or(0, |m| m.version);
     if current > latest {
         return Err(StoreError::SchemaTooNew {
             found: current,
             supported: latest,
         });
     }
-    for m in MIGRATIONS.iter().filter(|m| m.version > current) {
+    for m in SQLITE_MIGRATIONS.iter().filter(|m| m.version > current) {
         let tx = conn.transaction_with_behavior(TransactionBehavior::Immediate)?;
         tx.execute_batch(m.sql)?;
         tx.execute(
@@ -362,11 +345,7 @@ impl JobStore for SqliteStore {
         finish: Finish,
         progress: Option<JobProgress>,
     ) -> Result<bool, StoreError> {
-        let (status, error, final_cost) = match finish {
-            Finish::Succeeded { best_cost } => (JobStatus::Succeeded, None, Some(best_cost)),
-            Finish::Failed { error } => (JobStatus::Failed, Some(error), None),
-            Finish::Cancelled => (JobStatus::Cancelled, None, None),
-        };
+        let (status, error, final_cost) = finish.parts();
         let conn = lock(&self.writer);
         let now = now_ms();
         let n = conn.execute(
@@ -410,7 +389,7 @@ impl JobStore for SqliteStore {
         let tx = conn.transaction_with_behavior(TransactionBehavior::Immediate)?;
         // First the jobs that used their last attempt (a cancel requested
         // still wins: it becomes cancelled below).
-        let mut failed: Vec<(i64, String)> = {
+        let failed: Vec<(i64, String)> = {
             let mut stmt = tx.prepare(
                 "UPDATE jobs SET status = 'failed', finished_at = ?1, updated_at = ?1,
                      error = 'stopped after ' || attempt || ' attempts: the server was killed \
@@ -424,7 +403,7 @@ impl JobStore for SqliteStore {
             })?
             .collect::<Result<_, _>>()?
         };
-        let mut rows: Vec<(i64, String, String)> = {
+        let rows: Vec<(i64, String, String)> = {
             let mut stmt = tx.prepare(&format!(
                 "{REQUEUE_SQL} WHERE status = 'running' RETURNING seq, id, status"
             ))?;
@@ -432,20 +411,7 @@ impl JobStore for SqliteStore {
                 .collect::<Result<_, _>>()?
         };
         tx.commit()?;
-        rows.sort();
-        failed.sort();
-        let mut recovery = Recovery {
-            failed: failed.into_iter().map(|(_, id)| id).collect(),
-            ..Recovery::default()
-        };
-        for (_, id, status) in rows {
-            if status == "cancelled" {
-                recovery.cancelled.push(id);
-            } else {
-                recovery.requeued.push(id);
-            }
-        }
-        Ok(recovery)
+        Ok(Recovery::from_rows(failed, rows))
     }
 
     fn cancel(&self, id: &str) -> Result<CancelOutcome, StoreError> {
@@ -517,16 +483,7 @@ impl JobStore for SqliteStore {
         let found: Vec<(String, i64)> = stmt
             .query_map([], |r| Ok((r.get(0)?, r.get(1)?)))?
             .collect::<Result<_, _>>()?;
-        Ok(JobStatus::ALL
-            .into_iter()
-            .map(|st| {
-                let n = found
-                    .iter()
-                    .find(|(s, _)| s == st.as_str())
-                    .map_or(0, |(_, n)| (*n).max(0) as u64);
-                (st, n)
-            })
-            .collect())
+        Ok(super::counts_from(&found))
     }
 
     fn ping(&self) -> Result<(), StoreError> {
@@ -548,40 +505,10 @@ mod tests {
         }
     }
 
-    fn created(c: Created) -> JobRecord {
-        match c {
-            Created::New(j) => j,
-            other => panic!("expected a new job, got {other:?}"),
-        }
-    }
-
     fn open() -> (tempfile::TempDir, SqliteStore) {
         let dir = tempfile::tempdir().unwrap();
         let store = SqliteStore::open(dir.path()).unwrap();
         (dir, store)
-    }
-
-    #[test]
-    fn migrations_match_the_files_in_the_repo() {
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("migrations");
-        let mut files: Vec<String> = std::fs::read_dir(&dir)
-            .unwrap()
-            .map(|e| e.unwrap().file_name().into_string().unwrap())
-            .filter(|n| n.ends_with(".sql"))
-            .collect();
-        files.sort();
-        let names: Vec<String> = MIGRATIONS
-            .iter()
-            .map(|m| format!("{}.sql", m.name))
-            .collect();
-        assert_eq!(
-            files, names,
-            "every migrations/*.sql must be listed in MIGRATIONS"
-        );
-        for (i, m) in MIGRATIONS.iter().enumerate() {
-            assert_eq!(m.version, i as i64 + 1);
-            assert!(m.name.starts_with(&format!("{:04}_", m.version)));
-        }
     }
 
     #[test]
@@ -597,10 +524,16 @@ mod tests {
         assert_eq!(mode, "wal");
         assert_eq!(sync, 2, "synchronous=FULL");
         drop(conn);
-        assert_eq!(store.schema_version().unwrap(), MIGRATIONS.len() as i64);
+        assert_eq!(
+            store.schema_version().unwrap(),
+            SQLITE_MIGRATIONS.len() as i64
+        );
         drop(store);
         let again = SqliteStore::open(dir.path()).unwrap();
-        assert_eq!(again.schema_version().unwrap(), MIGRATIONS.len() as i64);
+        assert_eq!(
+            again.schema_version().unwrap(),
+            SQLITE_MIGRATIONS.len() as i64
+        );
     }
 
     #[cfg(unix)]
@@ -624,244 +557,5 @@ mod tests {
         let _store = SqliteStore::open(&data).unwrap();
         assert_eq!(mode(&data), 0o700);
         assert_eq!(mode(&db), 0o600);
-    }
-
-    #[test]
-    fn refuses_a_newer_schema() {
-        let (dir, store) = open();
-        lock(&store.writer)
-            .execute("INSERT INTO schema_version VALUES (999, 'future', 0)", [])
-            .unwrap();
-        drop(store);
-        match SqliteStore::open(dir.path()) {
-            Err(StoreError::SchemaTooNew { found: 999, .. }) => {}
-            other => panic!("expected SchemaTooNew, got {other:?}"),
-        }
-    }
-
-    #[test]
-    fn idempotency_key_returns_the_first_job() {
-        let (_dir, store) = open();
-        let a = created(store.create(new_job("a", Some("k1")), None).unwrap());
-        match store.create(new_job("b", Some("k1")), None).unwrap() {
-            Created::Existing(j) => assert_eq!(j, a),
-            other => panic!("{other:?}"),
-        }
-        assert!(store.get("b").unwrap().is_none());
-    }
-
-    #[test]
-    fn queue_limit_counts_queued_jobs_only() {
-        let (_dir, store) = open();
-        created(store.create(new_job("a", None), Some(2)).unwrap());
-        created(store.create(new_job("b", None), Some(2)).unwrap());
-        assert_eq!(
-            store.create(new_job("c", None), Some(2)).unwrap(),
-            Created::QueueFull { queued: 2 }
-        );
-        store.claim_next().unwrap().unwrap();
-        created(store.create(new_job("c", None), Some(2)).unwrap());
-    }
-
-    #[test]
-    fn claims_in_submission_order_and_fences_old_attempts() {
-        let (_dir, store) = open();
-        for id in ["a", "b", "c"] {
-            created(store.create(new_job(id, None), None).unwrap());
-        }
-        let a = store.claim_next().unwrap().unwrap();
-        assert_eq!(
-            (a.id.as_str(), a.status, a.attempt),
-            ("a", JobStatus::Running, 1)
-        );
-        let p = JobProgress {
-            evaluations: 10,
-            budget: 100,
-            best_cost: Some(1.5),
-        };
-        assert!(store.update_progress("a", 1, p).unwrap());
-        assert_eq!(store.requeue("a", 1).unwrap(), Some(JobStatus::Queued));
-        // The old attempt can no longer write.
-        assert!(!store.update_progress("a", 1, p).unwrap());
-        assert!(!store.finish("a", 1, Finish::Cancelled, None).unwrap());
-        let again = store.claim_next().unwrap().unwrap();
-        assert_eq!(
-            (again.id.as_str(), again.attempt, again.evaluations),
-            ("a", 2, 0)
-        );
-        assert!(
-            store
-                .finish("a", 2, Finish::Succeeded { best_cost: 0.5 }, Some(p))
-                .unwrap()
-        );
-        let a = store.get("a").unwrap().unwrap();
-        assert_eq!(a.status, JobStatus::Succeeded);
-        assert_eq!(a.best_cost, Some(0.5));
-        assert_eq!(a.evaluations, 10);
-        assert!(a.finished_at_ms.is_some());
-        assert_eq!(store.claim_next().unwrap().unwrap().id, "b");
-        assert_eq!(store.claim_next().unwrap().unwrap().id, "c");
-        assert!(store.claim_next().unwrap().is_none());
-    }
-
-    #[test]
-    fn delete_takes_finished_jobs_only_and_finished_lists_oldest_first() {
-        let (_dir, store) = open();
-        for id in ["a", "b", "c"] {
-            created(store.create(new_job(id, Some(id)), None).unwrap());
-        }
-        let a = store.claim_next().unwrap().unwrap();
-        let b = store.claim_next().unwrap().unwrap();
-        store
-            .finish(&b.id, b.attempt, Finish::Failed { error: "x".into() }, None)
-            .unwrap();
-        std::thread::sleep(std::time::Duration::from_millis(5));
-        store
-            .finish(&a.id, a.attempt, Finish::Failed { error: "y".into() }, None)
-            .unwrap();
-        let order: Vec<String> = store
-            .finished()
-            .unwrap()
-            .into_iter()
-            .map(|f| f.id)
-            .collect();
-        assert_eq!(order, ["b", "a"]);
-        assert!(
-            matches!(store.delete("c").unwrap(), DeleteOutcome::NotFinished(j) if j.status == JobStatus::Queued)
-        );
-        assert!(matches!(store.delete("b").unwrap(), DeleteOutcome::Deleted(j) if j.id == "b"));
-        assert_eq!(store.delete("b").unwrap(), DeleteOutcome::NotFound);
-        assert!(store.get("b").unwrap().is_none());
-        // Its idempotency key is free again; the others are untouched.
-        assert!(matches!(
-            store.create(new_job("b2", Some("b")), None).unwrap(),
-            Created::New(_)
-        ));
-        assert_eq!(store.finished().unwrap().len(), 1);
-        assert!(store.get("c").unwrap().is_some());
-    }
-
-    #[test]
-    fn cancel_queued_running_and_finished() {
-        let (_dir, store) = open();
-        created(store.create(new_job("a", None), None).unwrap());
-        created(store.create(new_job("b", None), None).unwrap());
-        store.claim_next().unwrap();
-        match store.cancel("a").unwrap() {
-            CancelOutcome::Requested(j) => {
-                assert!(j.cancel_requested);
-                assert_eq!(j.status, JobStatus::Running)
-            }
-            other => panic!("{other:?}"),
-        }
-        match store.cancel("b").unwrap() {
-            CancelOutcome::Cancelled(j) => assert_eq!(j.status, JobStatus::Cancelled),
-            other => panic!("{other:?}"),
-        }
-        assert!(matches!(
-            store.cancel("b").unwrap(),
-            CancelOutcome::AlreadyFinished(_)
-        ));
-        assert_eq!(store.cancel("zzz").unwrap(), CancelOutcome::NotFound);
-        // A running job with a cancel pending is cancelled, not requeued.
-        assert_eq!(store.requeue("a", 1).unwrap(), Some(JobStatus::Cancelled));
-    }
-
-    #[test]
-    fn recovery_requeues_running_and_keeps_order() {
-        let (dir, store) = open();
-        for id in ["a", "b", "c", "d"] {
-            created(store.create(new_job(id, None), None).unwrap());
-        }
-        store.claim_next().unwrap(); // a
-        store.claim_next().unwrap(); // b
-        store.cancel("b").unwrap();
-        drop(store);
-        let store = SqliteStore::open(dir.path()).unwrap();
-        let r = store.requeue_running(5).unwrap();
-        assert_eq!(r.requeued, vec!["a".to_owned()]);
-        assert_eq!(r.cancelled, vec!["b".to_owned()]);
-        // a runs first again: it kept its place.
-        assert_eq!(store.claim_next().unwrap().unwrap().id, "a");
-        assert_eq!(store.claim_next().unwrap().unwrap().id, "c");
-    }
-
-    #[test]
-    fn a_job_interrupted_max_attempts_times_fails_with_the_reason() {
-        let (dir, store) = open();
-        created(store.create(new_job("a", None), None).unwrap());
-        created(store.create(new_job("b", None), None).unwrap());
-        drop(store);
-        // Each start claims `a`, and the process dies while it runs.
-        for attempt in 1..=3u32 {
-            let store = SqliteStore::open(dir.path()).unwrap();
-            let r = store.requeue_running(3).unwrap();
-            assert!(r.failed.is_empty(), "attempt {attempt}: {r:?}");
-            let job = store.claim_next().unwrap().unwrap();
-            assert_eq!((job.id.as_str(), job.attempt), ("a", attempt));
-        }
-        let store = SqliteStore::open(dir.path()).unwrap();
-        let r = store.requeue_running(3).unwrap();
-        assert_eq!(r.failed, vec!["a".to_owned()]);
-        assert!(r.requeued.is_empty());
-        let a = store.get("a").unwrap().unwrap();
-        assert_eq!(a.status, JobStatus::Failed);
-        assert!(a.finished_at_ms.is_some());
-        let why = a.error.unwrap();
-        assert!(
-            why.contains("3 attempts") && why.contains("--max-attempts"),
-            "{why}"
-        );
-        // The queue behind it moves on.
-        assert_eq!(store.claim_next().unwrap().unwrap().id, "b");
-    }
-
-    #[test]
-    fn lists_newest_first_with_cursor_and_filter() {
-        let (_dir, store) = open();
-        for i in 0..5 {
-            created(store.create(new_job(&format!("j{i}"), None), None).unwrap());
-        }
-        store.claim_next().unwrap(); // j0 running
-        let page = store
-            .list(&ListQuery {
-                status: None,
-                limit: 2,
-                before_seq: None,
-            })
-            .unwrap();
-        let ids: Vec<_> = page.jobs.iter().map(|j| j.id.as_str()).collect();
-        assert_eq!(ids, ["j4", "j3"]);
-        let page2 = store
-            .list(&ListQuery {
-                status: None,
-                limit: 2,
-                before_seq: page.next_cursor,
-            })
-            .unwrap();
-        let ids: Vec<_> = page2.jobs.iter().map(|j| j.id.as_str()).collect();
-        assert_eq!(ids, ["j2", "j1"]);
-        let page3 = store
-            .list(&ListQuery {
-                status: None,
-                limit: 2,
-                before_seq: page2.next_cursor,
-            })
-            .unwrap();
-        assert_eq!(page3.jobs.len(), 1);
-        assert_eq!(page3.next_cursor, None);
-        let running = store
-            .list(&ListQuery {
-                status: Some(JobStatus::Running),
-                limit: 10,
-                before_seq: None,
-            })
-            .unwrap();
-        assert_eq!(running.jobs.len(), 1);
-        assert_eq!(running.jobs[0].id, "j0");
-        let counts = store.counts().unwrap();
-        assert_eq!(counts[0], (JobStatus::Queued, 4));
-        assert_eq!(counts[1], (JobStatus::Running, 1));
-        assert_eq!(counts[2], (JobStatus::Succeeded, 0));
     }
 }

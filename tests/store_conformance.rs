@@ -1,0 +1,703 @@
+//! The `JobStore` contract, one suite run unchanged against every backend:
+//! each test below is a function of a [`Fixture`], and `conformance!`
+//! instantiates it once for SQLite (a temporary directory) and once for
+//! PostgreSQL (a fresh schema on `QUADTUNE_TEST_POSTGRES`; see
+//! `tests/common/postgres.rs`: in CI these never skip).
+//!
+//! The stores are opened through `StoreSpec`, as `--store` opens them.
+
+#[path = "common/postgres.rs"]
+mod pg;
+
+use std::collections::HashSet;
+use std::sync::Arc;
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+use quadtune::store::{
+    CancelOutcome, Created, DeleteOutcome, Finish, JobProgress, JobRecord, JobStatus, JobStore,
+    ListQuery, NewJob, StoreError, StoreSpec,
+};
+
+/// One backend's store, reopenable, with raw SQL access for set-ups that
+/// the contract cannot produce (a database from a future version).
+enum Fixture {
+    Sqlite { dir: tempfile::TempDir },
+    Postgres { schema: pg::Schema },
+}
+
+impl Fixture {
+    fn sqlite() -> Self {
+        Fixture::Sqlite {
+            dir: tempfile::tempdir().unwrap(),
+        }
+    }
+
+    fn postgres(test: &str) -> Option<Self> {
+        pg::fresh_schema(test).map(|schema| Fixture::Postgres { schema })
+    }
+
+    fn spec(&self) -> StoreSpec {
+        match self {
+            Fixture::Sqlite { dir } => StoreSpec::Sqlite(dir.path().join("quadtune.db")),
+            Fixture::Postgres { schema } => StoreSpec::Postgres(schema.url.clone()),
+        }
+    }
+
+    fn try_open(&self) -> Result<Arc<dyn JobStore>, StoreError> {
+        self.spec().open()
+    }
+
+    fn open(&self) -> Arc<dyn JobStore> {
+        self.try_open().unwrap()
+    }
+
+    fn execute(&self, sql: &str) {
+        match self {
+            Fixture::Sqlite { dir } => {
+                let conn = rusqlite::Connection::open(dir.path().join("quadtune.db")).unwrap();
+                conn.execute_batch(sql).unwrap();
+            }
+            Fixture::Postgres { schema } => schema.execute(sql),
+        }
+    }
+}
+
+macro_rules! conformance {
+    ($($name:ident),* $(,)?) => {
+        mod sqlite {
+            $(#[test] fn $name() { super::$name(super::Fixture::sqlite()) })*
+        }
+        mod postgres {
+            $(#[test] fn $name() {
+                if let Some(f) = super::Fixture::postgres(stringify!($name)) {
+                    super::$name(f)
+                }
+            })*
+        }
+    };
+}
+
+conformance!(
+    create_then_get_returns_what_was_stored,
+    idempotency_key_returns_the_first_job,
+    queue_limit_counts_queued_jobs_only,
+    lists_newest_first_with_cursor_and_filter,
+    claims_in_submission_order_and_fences_old_attempts,
+    racing_claimers_never_get_the_same_job,
+    progress_is_recorded_only_for_the_current_attempt,
+    finish_records_each_ending_once,
+    requeue_keeps_the_place_and_resets_the_progress,
+    cancel_queued_running_and_finished,
+    delete_takes_finished_jobs_only_and_finished_lists_oldest_first,
+    recovery_requeues_running_and_keeps_order,
+    a_job_interrupted_max_attempts_times_fails_with_the_reason,
+    counts_name_every_status,
+    reopening_keeps_every_job,
+    refuses_a_newer_schema,
+);
+
+fn new_job(id: &str, key: Option<&str>) -> NewJob {
+    NewJob {
+        id: id.to_owned(),
+        idempotency_key: key.map(str::to_owned),
+        request: serde_json::json!({"objective_name": id}),
+        budget: 100,
+    }
+}
+
+fn created(c: Created) -> JobRecord {
+    match c {
+        Created::New(j) => j,
+        other => panic!("expected a new job, got {other:?}"),
+    }
+}
+
+fn now_ms() -> i64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .unwrap()
+        .as_millis() as i64
+}
+
+fn progress(evaluations: u64, best_cost: Option<f64>) -> JobProgress {
+    JobProgress {
+        evaluations,
+        budget: 100,
+        best_cost,
+    }
+}
+
+fn ids(jobs: &[JobRecord]) -> Vec<&str> {
+    jobs.iter().map(|j| j.id.as_str()).collect()
+}
+
+fn page(
+    store: &dyn JobStore,
+    status: Option<JobStatus>,
+    limit: u32,
+    before: Option<i64>,
+) -> (Vec<String>, Option<i64>) {
+    let p = store
+        .list(&ListQuery {
+            status,
+            limit,
+            before_seq: before,
+        })
+        .unwrap();
+    (p.jobs.iter().map(|j| j.id.clone()).collect(), p.next_cursor)
+}
+
+fn create_then_get_returns_what_was_stored(f: Fixture) {
+    let store = f.open();
+    store.ping().unwrap();
+    let before = now_ms();
+    // Floats that only survive an exact round trip, and non-ASCII text.
+    let request = serde_json::json!({
+        "objective": {"name": "grüße", "weights": [0.1, 1e-300, 0.30000000000000004, 2.5e-8]},
+        "seed": 7
+    });
+    let job = created(
+        store
+            .create(
+                NewJob {
+                    id: "a1".into(),
+                    idempotency_key: Some("key-1".into()),
+                    request: request.clone(),
+                    budget: 250,
+                },
+                None,
+            )
+            .unwrap(),
+    );
+    let after = now_ms();
+    assert_eq!(job.id, "a1");
+    assert_eq!(job.idempotency_key.as_deref(), Some("key-1"));
+    assert_eq!(job.request, request);
+    assert_eq!(job.status, JobStatus::Queued);
+    assert_eq!((job.attempt, job.evaluations, job.budget), (0, 0, 250));
+    assert_eq!((job.best_cost, job.error.as_deref()), (None, None));
+    assert!(!job.cancel_requested);
+    assert_eq!((job.started_at_ms, job.finished_at_ms), (None, None));
+    // Unix milliseconds, as the test's own clock reads them.
+    assert!(
+        (before - 1000..=after + 1000).contains(&job.created_at_ms),
+        "created_at {} not within [{before}, {after}]",
+        job.created_at_ms
+    );
+    assert_eq!(job.updated_at_ms, job.created_at_ms);
+    assert_eq!(store.get("a1").unwrap(), Some(job.clone()));
+    assert_eq!(store.get("nope").unwrap(), None);
+    let second = created(store.create(new_job("a2", None), None).unwrap());
+    assert!(second.seq > job.seq, "seq gives submission order");
+}
+
+fn idempotency_key_returns_the_first_job(f: Fixture) {
+    let store = f.open();
+    let a = created(store.create(new_job("a", Some("k1")), None).unwrap());
+    match store.create(new_job("b", Some("k1")), None).unwrap() {
+        Created::Existing(j) => assert_eq!(j, a),
+        other => panic!("{other:?}"),
+    }
+    assert!(store.get("b").unwrap().is_none());
+    // Even when the queue is full, a repeated key answers with its job.
+    match store.create(new_job("c", Some("k1")), Some(1)).unwrap() {
+        Created::Existing(j) => assert_eq!(j.id, "a"),
+        other => panic!("{other:?}"),
+    }
+    // A different key is a different job.
+    created(store.create(new_job("d", Some("k2")), None).unwrap());
+}
+
+fn queue_limit_counts_queued_jobs_only(f: Fixture) {
+    let store = f.open();
+    created(store.create(new_job("a", None), Some(2)).unwrap());
+    created(store.create(new_job("b", None), Some(2)).unwrap());
+    assert_eq!(
+        store.create(new_job("c", None), Some(2)).unwrap(),
+        Created::QueueFull { queued: 2 }
+    );
+    assert!(store.get("c").unwrap().is_none(), "nothing written");
+    store.claim_next().unwrap().unwrap();
+    created(store.create(new_job("c", None), Some(2)).unwrap());
+    // Without a limit anything goes.
+    created(store.create(new_job("d", None), None).unwrap());
+}
+
+fn lists_newest_first_with_cursor_and_filter(f: Fixture) {
+    let store = f.open();
+    for i in 0..5 {
+        created(store.create(new_job(&format!("j{i}"), None), None).unwrap());
+    }
+    store.claim_next().unwrap(); // j0 running
+    let (p1, c1) = page(store.as_ref(), None, 2, None);
+    assert_eq!(p1, ["j4", "j3"]);
+    let (p2, c2) = page(store.as_ref(), None, 2, c1);
+    assert_eq!(p2, ["j2", "j1"]);
+    let (p3, c3) = page(store.as_ref(), None, 2, c2);
+    assert_eq!((p3, c3), (vec!["j0".to_owned()], None));
+    // An exact last page has no cursor either.
+    let (all, cursor) = page(store.as_ref(), None, 5, None);
+    assert_eq!((all.len(), cursor), (5, None));
+    let (running, _) = page(store.as_ref(), Some(JobStatus::Running), 10, None);
+    assert_eq!(running, ["j0"]);
+    // Filter and cursor together.
+    let (q1, qc) = page(store.as_ref(), Some(JobStatus::Queued), 3, None);
+    assert_eq!(q1, ["j4", "j3", "j2"]);
+    let (q2, qc2) = page(store.as_ref(), Some(JobStatus::Queued), 3, qc);
+    assert_eq!((q2, qc2), (vec!["j1".to_owned()], None));
+    let (none, _) = page(store.as_ref(), Some(JobStatus::Failed), 3, None);
+    assert!(none.is_empty());
+    // A limit of 0 is read as 1.
+    assert_eq!(page(store.as_ref(), None, 0, None).0, ["j4"]);
+}
+
+fn claims_in_submission_order_and_fences_old_attempts(f: Fixture) {
+    let store = f.open();
+    for id in ["a", "b", "c"] {
+        created(store.create(new_job(id, None), None).unwrap());
+    }
+    let before = now_ms();
+    let a = store.claim_next().unwrap().unwrap();
+    assert_eq!(
+        (a.id.as_str(), a.status, a.attempt),
+        ("a", JobStatus::Running, 1)
+    );
+    let started = a.started_at_ms.unwrap();
+    assert!(started >= before - 1000 && started <= now_ms() + 1000);
+    let p = progress(10, Some(1.5));
+    assert!(store.update_progress("a", 1, p).unwrap());
+    assert_eq!(store.requeue("a", 1).unwrap(), Some(JobStatus::Queued));
+    // The old attempt can no longer write.
+    assert!(!store.update_progress("a", 1, p).unwrap());
+    assert!(!store.finish("a", 1, Finish::Cancelled, None).unwrap());
+    assert_eq!(store.requeue("a", 1).unwrap(), None);
+    let again = store.claim_next().unwrap().unwrap();
+    assert_eq!(
+        (
+            again.id.as_str(),
+            again.attempt,
+            again.evaluations,
+            again.best_cost
+        ),
+        ("a", 2, 0, None)
+    );
+    assert!(
+        store
+            .finish("a", 2, Finish::Succeeded { best_cost: 0.5 }, Some(p))
+            .unwrap()
+    );
+    let a = store.get("a").unwrap().unwrap();
+    assert_eq!(a.status, JobStatus::Succeeded);
+    assert_eq!(a.best_cost, Some(0.5));
+    assert_eq!(a.evaluations, 10);
+    assert!(a.finished_at_ms.is_some());
+    assert_eq!(store.claim_next().unwrap().unwrap().id, "b");
+    assert_eq!(store.claim_next().unwrap().unwrap().id, "c");
+    assert!(store.claim_next().unwrap().is_none());
+}
+
+/// Several stores on one database (as several workers would be), each on
+/// its own thread, claim until the queue is empty: every job is claimed
+/// exactly once.
+fn racing_claimers_never_get_the_same_job(f: Fixture) {
+    const JOBS: usize = 60;
+    const CLAIMERS: usize = 4;
+    let store = f.open();
+    for i in 0..JOBS {
+        created(
+            store
+                .create(new_job(&format!("r{i:02}"), None), None)
+                .unwrap(),
+        );
+    }
+    let stores: Vec<_> = (0..CLAIMERS).map(|_| f.open()).collect();
+    let barrier = Arc::new(std::sync::Barrier::new(CLAIMERS));
+    let threads: Vec<_> = stores
+        .into_iter()
+        .map(|s| {
+            let barrier = barrier.clone();
+            std::thread::spawn(move || {
+                barrier.wait();
+                let mut got = Vec::new();
+                while let Some(job) = s.claim_next().unwrap() {
+                    assert_eq!(job.attempt, 1, "{} claimed twice", job.id);
+                    got.push(job.id);
+                }
+                got
+            })
+        })
+        .collect();
+    let mut all = Vec::new();
+    let mut busy = 0;
+    for t in threads {
+        let got = t.join().unwrap();
+        busy += usize::from(!got.is_empty());
+        all.extend(got);
+    }
+    let unique: HashSet<_> = all.iter().cloned().collect();
+    assert_eq!(all.len(), JOBS, "claims: {all:?}");
+    assert_eq!(unique.len(), JOBS);
+    assert!(busy >= 1);
+    let counts = store.counts().unwrap();
+    assert_eq!(counts[0], (JobStatus::Queued, 0));
+    assert_eq!(counts[1], (JobStatus::Running, JOBS as u64));
+}
+
+fn progress_is_recorded_only_for_the_current_attempt(f: Fixture) {
+    let store = f.open();
+    created(store.create(new_job("a", None), None).unwrap());
+    // Not running yet: nothing to record.
+    assert!(!store.update_progress("a", 0, progress(1, None)).unwrap());
+    assert!(!store.update_progress("a", 1, progress(1, None)).unwrap());
+    let a = store.claim_next().unwrap().unwrap();
+    let p = JobProgress {
+        evaluations: 42,
+        budget: 120,
+        best_cost: Some(0.25),
+    };
+    assert!(store.update_progress("a", a.attempt, p).unwrap());
+    let got = store.get("a").unwrap().unwrap();
+    assert_eq!(
+        (got.evaluations, got.budget, got.best_cost),
+        (42, 120, Some(0.25))
+    );
+    assert!(got.updated_at_ms >= a.updated_at_ms);
+    // Another attempt number, or a job that does not exist, writes nothing.
+    assert!(
+        !store
+            .update_progress("a", a.attempt + 1, progress(99, Some(0.1)))
+            .unwrap()
+    );
+    assert!(!store.update_progress("zzz", 1, progress(99, None)).unwrap());
+    assert_eq!(store.get("a").unwrap().unwrap().evaluations, 42);
+    store
+        .finish("a", a.attempt, Finish::Failed { error: "x".into() }, None)
+        .unwrap();
+    assert!(
+        !store
+            .update_progress("a", a.attempt, progress(50, None))
+            .unwrap()
+    );
+    assert_eq!(store.get("a").unwrap().unwrap().evaluations, 42);
+}
+
+fn finish_records_each_ending_once(f: Fixture) {
+    let store = f.open();
+    for id in ["s", "f", "c"] {
+        created(store.create(new_job(id, None), None).unwrap());
+    }
+    let s = store.claim_next().unwrap().unwrap();
+    let fl = store.claim_next().unwrap().unwrap();
+    let c = store.claim_next().unwrap().unwrap();
+    store
+        .update_progress("f", fl.attempt, progress(30, Some(2.0)))
+        .unwrap();
+    store
+        .update_progress("c", c.attempt, progress(5, Some(3.0)))
+        .unwrap();
+    // The final cost wins over the last progress's.
+    assert!(
+        store
+            .finish(
+                "s",
+                s.attempt,
+                Finish::Succeeded { best_cost: 0.125 },
+                Some(progress(100, Some(0.5)))
+            )
+            .unwrap()
+    );
+    // Without progress, the recorded one stays.
+    assert!(
+        store
+            .finish(
+                "f",
+                fl.attempt,
+                Finish::Failed {
+                    error: "boom: ünicode".into()
+                },
+                None
+            )
+            .unwrap()
+    );
+    assert!(
+        store
+            .finish("c", c.attempt, Finish::Cancelled, None)
+            .unwrap()
+    );
+    let s = store.get("s").unwrap().unwrap();
+    assert_eq!(
+        (s.status, s.best_cost, s.evaluations, s.error.as_deref()),
+        (JobStatus::Succeeded, Some(0.125), 100, None)
+    );
+    assert!(s.finished_at_ms.unwrap() >= s.started_at_ms.unwrap());
+    let fl2 = store.get("f").unwrap().unwrap();
+    assert_eq!(
+        (
+            fl2.status,
+            fl2.best_cost,
+            fl2.evaluations,
+            fl2.error.as_deref()
+        ),
+        (JobStatus::Failed, Some(2.0), 30, Some("boom: ünicode"))
+    );
+    let c2 = store.get("c").unwrap().unwrap();
+    assert_eq!((c2.status, c2.best_cost), (JobStatus::Cancelled, Some(3.0)));
+    // A second end, for any attempt, is refused and changes nothing.
+    assert!(
+        !store
+            .finish(
+                "s",
+                s.attempt,
+                Finish::Failed {
+                    error: "late".into()
+                },
+                None
+            )
+            .unwrap()
+    );
+    assert_eq!(store.get("s").unwrap().unwrap(), s);
+    assert!(!store.finish("zzz", 1, Finish::Cancelled, None).unwrap());
+    // A queued job cannot be finished.
+    created(store.create(new_job("q", None), None).unwrap());
+    assert!(!store.finish("q", 0, Finish::Cancelled, None).unwrap());
+    assert_eq!(store.get("q").unwrap().unwrap().status, JobStatus::Queued);
+}
+
+fn requeue_keeps_the_place_and_resets_the_progress(f: Fixture) {
+    let store = f.open();
+    for id in ["a", "b", "c"] {
+        created(store.create(new_job(id, None), None).unwrap());
+    }
+    let a = store.claim_next().unwrap().unwrap();
+    store
+        .update_progress("a", a.attempt, progress(7, Some(1.0)))
+        .unwrap();
+    assert_eq!(
+        store.requeue("a", a.attempt).unwrap(),
+        Some(JobStatus::Queued)
+    );
+    let q = store.get("a").unwrap().unwrap();
+    assert_eq!(
+        (
+            q.status,
+            q.evaluations,
+            q.best_cost,
+            q.started_at_ms,
+            q.finished_at_ms
+        ),
+        (JobStatus::Queued, 0, None, None, None)
+    );
+    assert_eq!(
+        (q.seq, q.attempt),
+        (a.seq, 1),
+        "same place, attempts counted"
+    );
+    // Back at its original place: ahead of b and c.
+    assert_eq!(store.claim_next().unwrap().unwrap().id, "a");
+    // A queued job or an unknown one is not requeued.
+    assert_eq!(store.requeue("b", 0).unwrap(), None);
+    assert_eq!(store.requeue("zzz", 1).unwrap(), None);
+}
+
+fn cancel_queued_running_and_finished(f: Fixture) {
+    let store = f.open();
+    created(store.create(new_job("a", None), None).unwrap());
+    created(store.create(new_job("b", None), None).unwrap());
+    store.claim_next().unwrap();
+    match store.cancel("a").unwrap() {
+        CancelOutcome::Requested(j) => {
+            assert!(j.cancel_requested);
+            assert_eq!(j.status, JobStatus::Running)
+        }
+        other => panic!("{other:?}"),
+    }
+    // Asking again is the same answer.
+    assert!(matches!(
+        store.cancel("a").unwrap(),
+        CancelOutcome::Requested(_)
+    ));
+    match store.cancel("b").unwrap() {
+        CancelOutcome::Cancelled(j) => {
+            assert_eq!(j.status, JobStatus::Cancelled);
+            assert!(j.finished_at_ms.is_some());
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(matches!(
+        store.cancel("b").unwrap(),
+        CancelOutcome::AlreadyFinished(j) if j.status == JobStatus::Cancelled
+    ));
+    assert_eq!(store.cancel("zzz").unwrap(), CancelOutcome::NotFound);
+    // A cancelled queued job is never claimed.
+    assert!(store.claim_next().unwrap().is_none());
+    // A running job with a cancel pending is cancelled, not requeued.
+    assert_eq!(store.requeue("a", 1).unwrap(), Some(JobStatus::Cancelled));
+    assert!(store.claim_next().unwrap().is_none());
+}
+
+fn delete_takes_finished_jobs_only_and_finished_lists_oldest_first(f: Fixture) {
+    let store = f.open();
+    for id in ["a", "b", "c"] {
+        created(store.create(new_job(id, Some(id)), None).unwrap());
+    }
+    let a = store.claim_next().unwrap().unwrap();
+    let b = store.claim_next().unwrap().unwrap();
+    store
+        .finish(&b.id, b.attempt, Finish::Failed { error: "x".into() }, None)
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(5));
+    assert!(matches!(
+        store.delete("a").unwrap(),
+        DeleteOutcome::NotFinished(j) if j.status == JobStatus::Running
+    ));
+    store
+        .finish(&a.id, a.attempt, Finish::Failed { error: "y".into() }, None)
+        .unwrap();
+    let finished = store.finished().unwrap();
+    let order: Vec<&str> = finished.iter().map(|f| f.id.as_str()).collect();
+    assert_eq!(order, ["b", "a"]);
+    assert!(finished[0].finished_at <= finished[1].finished_at);
+    assert!(matches!(
+        store.delete("c").unwrap(),
+        DeleteOutcome::NotFinished(j) if j.status == JobStatus::Queued
+    ));
+    assert!(matches!(store.delete("b").unwrap(), DeleteOutcome::Deleted(j) if j.id == "b"));
+    assert_eq!(store.delete("b").unwrap(), DeleteOutcome::NotFound);
+    assert!(store.get("b").unwrap().is_none());
+    // Its idempotency key is free again; the others are untouched.
+    assert!(matches!(
+        store.create(new_job("b2", Some("b")), None).unwrap(),
+        Created::New(_)
+    ));
+    assert_eq!(store.finished().unwrap().len(), 1);
+    assert!(store.get("c").unwrap().is_some());
+}
+
+fn recovery_requeues_running_and_keeps_order(f: Fixture) {
+    let store = f.open();
+    for id in ["a", "b", "c", "d"] {
+        created(store.create(new_job(id, None), None).unwrap());
+    }
+    store.claim_next().unwrap(); // a
+    store.claim_next().unwrap(); // b
+    store.cancel("b").unwrap();
+    drop(store);
+    let store = f.open();
+    let r = store.requeue_running(5).unwrap();
+    assert_eq!(r.requeued, ["a"]);
+    assert_eq!(r.cancelled, ["b"]);
+    assert!(r.failed.is_empty());
+    // a runs first again: it kept its place.
+    let a = store.claim_next().unwrap().unwrap();
+    assert_eq!((a.id.as_str(), a.attempt), ("a", 2));
+    assert_eq!(store.claim_next().unwrap().unwrap().id, "c");
+    // A second recovery requeues whatever runs now: a and c.
+    let r = store.requeue_running(5).unwrap();
+    assert_eq!(r.requeued, ["a", "c"]);
+}
+
+fn a_job_interrupted_max_attempts_times_fails_with_the_reason(f: Fixture) {
+    {
+        let store = f.open();
+        created(store.create(new_job("a", None), None).unwrap());
+        created(store.create(new_job("b", None), None).unwrap());
+    }
+    // Each start claims `a`, and the process dies while it runs.
+    for attempt in 1..=3u32 {
+        let store = f.open();
+        let r = store.requeue_running(3).unwrap();
+        assert!(r.failed.is_empty(), "attempt {attempt}: {r:?}");
+        let job = store.claim_next().unwrap().unwrap();
+        assert_eq!((job.id.as_str(), job.attempt), ("a", attempt));
+    }
+    let store = f.open();
+    let r = store.requeue_running(3).unwrap();
+    assert_eq!(r.failed, ["a"]);
+    assert!(r.requeued.is_empty());
+    let a = store.get("a").unwrap().unwrap();
+    assert_eq!(a.status, JobStatus::Failed);
+    assert!(a.finished_at_ms.is_some());
+    let why = a.error.unwrap();
+    assert!(
+        why.contains("3 attempts") && why.contains("--max-attempts"),
+        "{why}"
+    );
+    // The queue behind it moves on.
+    assert_eq!(store.claim_next().unwrap().unwrap().id, "b");
+}
+
+fn counts_name_every_status(f: Fixture) {
+    let store = f.open();
+    assert_eq!(
+        store.counts().unwrap(),
+        JobStatus::ALL
+            .into_iter()
+            .map(|s| (s, 0))
+            .collect::<Vec<_>>()
+    );
+    for id in ["s", "f", "c", "r", "q1", "q2"] {
+        created(store.create(new_job(id, None), None).unwrap());
+    }
+    for (id, end) in [
+        ("s", Finish::Succeeded { best_cost: 1.0 }),
+        ("f", Finish::Failed { error: "e".into() }),
+        ("c", Finish::Cancelled),
+    ] {
+        let j = store.claim_next().unwrap().unwrap();
+        assert_eq!(j.id, id);
+        store.finish(id, j.attempt, end, None).unwrap();
+    }
+    store.claim_next().unwrap(); // r
+    assert_eq!(
+        store.counts().unwrap(),
+        [
+            (JobStatus::Queued, 2),
+            (JobStatus::Running, 1),
+            (JobStatus::Succeeded, 1),
+            (JobStatus::Failed, 1),
+            (JobStatus::Cancelled, 1),
+        ]
+    );
+}
+
+fn reopening_keeps_every_job(f: Fixture) {
+    let store = f.open();
+    created(store.create(new_job("a", Some("ka")), None).unwrap());
+    created(store.create(new_job("b", None), None).unwrap());
+    store.claim_next().unwrap().unwrap();
+    let before = store
+        .list(&ListQuery {
+            status: None,
+            limit: 10,
+            before_seq: None,
+        })
+        .unwrap();
+    drop(store);
+    let again = f.open();
+    let after = again
+        .list(&ListQuery {
+            status: None,
+            limit: 10,
+            before_seq: None,
+        })
+        .unwrap();
+    assert_eq!(before, after);
+    assert_eq!(ids(&after.jobs), ["b", "a"]);
+    // Migrations ran once: a new job still gets the next seq.
+    let c = created(again.create(new_job("c", None), None).unwrap());
+    assert!(c.seq > after.jobs[0].seq);
+}
+
+fn refuses_a_newer_schema(f: Fixture) {
+    drop(f.open());
+    f.execute("INSERT INTO schema_version (version, name, applied_at) VALUES (999, 'future', 0)");
+    match f.try_open() {
+        Err(e @ StoreError::SchemaTooNew { found: 999, .. }) => {
+            let msg = e.to_string();
+            assert!(!msg.contains('\n'), "one line: {msg}");
+            assert!(msg.contains("999") && msg.contains("newer"), "{msg}");
+        }
+        Err(other) => panic!("expected SchemaTooNew, got {other:?}"),
+        Ok(_) => panic!("a schema from the future was opened"),
+    }
+}
