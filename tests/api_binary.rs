@@ -13,6 +13,9 @@
 //! failure the server's stderr is printed. Tests run in parallel, each on its
 //! own temporary directory and port 0.
 
+#[path = "common/postgres.rs"]
+mod pg;
+
 use std::io::{BufRead, BufReader, Read};
 use std::os::unix::process::ExitStatusExt as _;
 use std::path::{Path, PathBuf};
@@ -158,6 +161,7 @@ fn spawn_serve(dir: &TestDir, opts: &Opts) -> (ChildGuard, PathBuf) {
         .arg(dir.data())
         .args(&opts.args)
         .env_remove("QUADTUNE_TOKEN")
+        .env_remove("QUADTUNE_STORE")
         .env_remove("RUST_LOG")
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
@@ -1802,6 +1806,7 @@ fn refused_start(
         .arg(dir.data())
         .args(args)
         .env_remove("QUADTUNE_TOKEN")
+        .env_remove("QUADTUNE_STORE")
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped());
@@ -2096,4 +2101,88 @@ fn a_trade_off_job_serves_its_front_its_plots_and_picked_exports() {
     assert_eq!(r.status(), StatusCode::CONFLICT);
     let e: Value = r.json().unwrap();
     assert_eq!(e["error"]["code"], "no_front", "{e}");
+}
+
+/// The real binary on a PostgreSQL store (a fresh schema): jobs run and
+/// their results are served; SIGKILLed while a job runs, a restarted server
+/// finds its queue in PostgreSQL and reruns the job (attempt 2); nothing is
+/// written to the default SQLite file.
+#[test]
+fn serve_on_postgres_runs_jobs_and_keeps_them_across_a_sigkill() {
+    let Some(schema) = pg::fresh_schema("serve_on_postgres") else {
+        return;
+    };
+    let dir = TestDir::new();
+    let opts = Opts {
+        args: vec!["--store".into(), schema.url.clone()],
+        ..Opts::default()
+    };
+    let s = Server::start_with(&dir, &opts);
+    let done = s.submit(&job_body("pg_done", budget(20, 100), 11));
+    let finished = s.wait_status(&done, "succeeded");
+    assert_eq!(finished["attempt"], 1);
+    let result = s.get_bytes(&format!("/v1/jobs/{done}/result"));
+
+    let mut long_body = job_body("pg_long", budget(40, 2000), 5);
+    long_body["optimizer"] = "random".into();
+    let interrupted = s.submit(&long_body);
+    let queued = s.submit(&job_body("pg_last", budget(20, 100), 6));
+    let before = s.wait_evaluating(&interrupted);
+    assert_eq!(before["attempt"], 1);
+    assert_eq!(status_of(&s.job(&queued)), "queued");
+    let mut s = s;
+    assert_eq!(s.child.kill9().signal(), Some(9));
+    drop(s);
+
+    let s = Server::start_with(&dir, &opts);
+    let rerun = s.wait_status(&interrupted, "succeeded");
+    assert_eq!(rerun["attempt"], 2, "{rerun}");
+    s.wait_status(&queued, "succeeded");
+    assert_eq!(s.get_bytes(&format!("/v1/jobs/{done}/result")), result);
+    let listed = s.get_json("/v1/jobs");
+    assert_eq!(listed["jobs"].as_array().map(Vec::len), Some(3), "{listed}");
+    assert!(
+        !dir.data().join("quadtune.db").exists(),
+        "the jobs went to SQLite, not PostgreSQL"
+    );
+}
+
+/// A `--store` that is not one, from the flag or from `QUADTUNE_STORE`, is
+/// refused with exit 2 and one line naming the flag and the valid forms;
+/// an unreachable PostgreSQL is exit 1 with one line; neither prints the
+/// password.
+#[test]
+fn a_bad_store_is_refused_with_one_line_and_no_password() {
+    let dir = TestDir::new();
+    let (status, _, err) = refused_start(&dir, &["--store", "mysql://qt:hunter2@h/db"], None);
+    assert_eq!(status.code(), Some(2), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(
+        err.contains("--store") && err.contains("sqlite:PATH"),
+        "{err}"
+    );
+    assert!(!err.contains("hunter2"), "{err}");
+
+    let mut cmd = Command::new(BIN);
+    cmd.args(["serve", "--addr", "127.0.0.1:0", "--data"])
+        .arg(dir.data())
+        .env("QUADTUNE_STORE", "postgres://qt:hunter2@127.0.0.1:1/db")
+        .env_remove("QUADTUNE_TOKEN")
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
+    let mut child = ChildGuard(Some(cmd.spawn().expect("spawn")));
+    let (status, _) = child
+        .wait_exit(STARTUP)
+        .expect("serve on an unreachable PostgreSQL kept running");
+    let mut err = String::new();
+    let c = child.child();
+    c.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+    assert_eq!(status.code(), Some(1), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(
+        err.contains("cannot connect to PostgreSQL") && err.contains("127.0.0.1:1"),
+        "{err}"
+    );
+    assert!(!err.contains("hunter2"), "{err}");
 }

@@ -61,6 +61,7 @@ pub fn fresh_schema(test: &str) -> Option<Schema> {
 
 impl Schema {
     /// Runs SQL in the schema, outside quadtune (to set up what a test needs).
+    #[allow(dead_code)] // not every test binary that includes this file needs it
     pub fn execute(&self, sql: &str) {
         let mut client = postgres::Client::connect(&self.url, postgres::NoTls).unwrap();
         client.batch_execute(sql).unwrap();
