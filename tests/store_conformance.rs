@@ -84,6 +84,7 @@ conformance!(
     lists_newest_first_with_cursor_and_filter,
     claims_in_submission_order_and_fences_old_attempts,
     racing_claimers_never_get_the_same_job,
+    racing_submitters_keep_the_queue_limit_and_idempotency_keys,
     progress_is_recorded_only_for_the_current_attempt,
     finish_records_each_ending_once,
     requeue_keeps_the_place_and_resets_the_progress,
@@ -341,6 +342,68 @@ fn racing_claimers_never_get_the_same_job(f: Fixture) {
     let counts = store.counts().unwrap();
     assert_eq!(counts[0], (JobStatus::Queued, 0));
     assert_eq!(counts[1], (JobStatus::Running, JOBS as u64));
+}
+
+/// Several stores on one database (as several API nodes would be) submit
+/// at once: the queue limit holds exactly, and one idempotency key makes one
+/// job whoever submits it.
+fn racing_submitters_keep_the_queue_limit_and_idempotency_keys(f: Fixture) {
+    const NODES: usize = 4;
+    const LIMIT: u64 = 10;
+    drop(f.open());
+    let stores: Vec<_> = (0..NODES).map(|_| f.open()).collect();
+    let barrier = Arc::new(std::sync::Barrier::new(NODES));
+    let threads: Vec<_> = stores
+        .into_iter()
+        .enumerate()
+        .map(|(node, s)| {
+            let barrier = barrier.clone();
+            std::thread::spawn(move || {
+                barrier.wait();
+                let keyed = s
+                    .create(new_job(&format!("k{node}"), Some("same-key")), None)
+                    .unwrap();
+                let mut new = 0;
+                for i in 0..LIMIT {
+                    match s
+                        .create(new_job(&format!("n{node}-{i}"), None), Some(LIMIT))
+                        .unwrap()
+                    {
+                        Created::New(_) => new += 1,
+                        Created::QueueFull { queued } => assert!(queued >= LIMIT),
+                        other => panic!("{other:?}"),
+                    }
+                }
+                (keyed, new)
+            })
+        })
+        .collect();
+    let mut keyed_ids = HashSet::new();
+    let (mut fresh, mut new_total) = (0, 0);
+    for t in threads {
+        let (keyed, new) = t.join().unwrap();
+        match keyed {
+            Created::New(j) => {
+                fresh += 1;
+                keyed_ids.insert(j.id);
+            }
+            Created::Existing(j) => {
+                keyed_ids.insert(j.id);
+            }
+            other => panic!("{other:?}"),
+        }
+        new_total += new;
+    }
+    assert_eq!(fresh, 1, "one key, one new job");
+    assert_eq!(
+        keyed_ids.len(),
+        1,
+        "every node got the same job: {keyed_ids:?}"
+    );
+    // The keyed job counts as queued too.
+    assert_eq!(new_total, LIMIT - 1);
+    let store = f.open();
+    assert_eq!(store.counts().unwrap()[0], (JobStatus::Queued, LIMIT));
 }
 
 fn progress_is_recorded_only_for_the_current_attempt(f: Fixture) {

@@ -415,7 +415,8 @@ impl From<::postgres::Error> for StoreError {
     }
 }
 
-/// `e` and its sources, `: `-separated, each once.
+/// `e` and its sources, `: `-separated, each once, on one line (a server's
+/// error has its `DETAIL:` and `HINT:` on lines of their own).
 pub(crate) fn error_chain(e: &(dyn std::error::Error + 'static)) -> String {
     let mut text = e.to_string();
     let mut source = e.source();
@@ -427,7 +428,11 @@ pub(crate) fn error_chain(e: &(dyn std::error::Error + 'static)) -> String {
         }
         source = cause.source();
     }
-    text
+    text.split('\n')
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect::<Vec<_>>()
+        .join("; ")
 }
 
 /// The queue's durable state machine. See the module docs.
@@ -518,6 +523,20 @@ mod tests {
         }
         let names = |ms: &[Migration]| ms.iter().map(|m| m.name).collect::<Vec<_>>();
         assert_eq!(names(SQLITE_MIGRATIONS), names(POSTGRES_MIGRATIONS));
+    }
+
+    #[test]
+    fn error_chains_are_one_line_with_every_cause() {
+        #[derive(Debug, thiserror::Error)]
+        #[error("db error")]
+        struct Outer(#[source] Inner);
+        #[derive(Debug, thiserror::Error)]
+        #[error("ERROR: duplicate key\nDETAIL: Key (k)=(v) already exists.")]
+        struct Inner;
+        assert_eq!(
+            error_chain(&Outer(Inner)),
+            "db error: ERROR: duplicate key; DETAIL: Key (k)=(v) already exists."
+        );
     }
 
     #[test]
