@@ -639,6 +639,12 @@ fn submit_poll_and_fetch_every_artefact() {
         "the message lists the formats: {e}"
     );
 
+    // What a finished job keeps: no figures until one is asked for.
+    assert!(run_dir.join("history.csv").is_file());
+    for drawn in ["plots", "convergence.png"] {
+        assert!(!run_dir.join(drawn).exists(), "{drawn} before any request");
+    }
+
     // The history: a header and one row per evaluation.
     let r = s.get_ok(&format!("/v1/jobs/{id}/history"));
     assert!(header(&r, "content-type").starts_with("text/csv"));
@@ -648,17 +654,58 @@ fn submit_poll_and_fetch_every_artefact() {
     assert!(lines[0].starts_with("index,cost,"), "{}", lines[0]);
     assert!(lines[0].contains("fpid.kp[z]"), "{}", lines[0]);
     assert!(lines[1].starts_with("0,") && lines[n as usize].starts_with(&format!("{},", n - 1)));
+    // A long history is kept gzipped (as the server does past 64 KiB) and
+    // served as it was written.
+    {
+        use std::io::Write as _;
+        let plain = std::fs::read(run_dir.join("history.csv")).unwrap();
+        assert_eq!(plain, csv.as_bytes());
+        let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::default());
+        gz.write_all(&plain).unwrap();
+        std::fs::write(run_dir.join("history.csv.gz"), gz.finish().unwrap()).unwrap();
+        std::fs::remove_file(run_dir.join("history.csv")).unwrap();
+    }
+    let r = s.get_ok(&format!("/v1/jobs/{id}/history"));
+    assert!(header(&r, "content-type").starts_with("text/csv"));
+    assert_eq!(r.text().unwrap(), csv, "the gzipped history, served");
 
-    // Plots.
+    // Plots, drawn on the first request: concurrent first requests get the
+    // same whole file, drawn once and kept in the run directory.
+    let paths = [
+        format!("/v1/jobs/{id}/plots/attitude.png?scenario=nominal"),
+        format!("/v1/jobs/{id}/plots/convergence.png"),
+    ];
+    let got: Vec<(usize, Vec<u8>)> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..6)
+            .map(|i| {
+                let (s, path) = (&s, &paths[i % 2]);
+                scope.spawn(move || {
+                    let r = s.get(path);
+                    assert_eq!(r.status(), StatusCode::OK, "{path}");
+                    assert_eq!(header(&r, "content-type"), "image/png");
+                    (i % 2, r.bytes().unwrap().to_vec())
+                })
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    let kept = [
+        std::fs::read(run_dir.join("plots/nominal/attitude.png")).unwrap(),
+        std::fs::read(run_dir.join("convergence.png")).unwrap(),
+    ];
+    for (which, bytes) in got {
+        assert!(bytes.starts_with(b"\x89PNG") && bytes.len() > 1000);
+        assert!(bytes == kept[which], "{}: not the kept file", paths[which]);
+    }
+    let leftovers: Vec<String> = std::fs::read_dir(&run_dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with('.'))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
     assert_png(
-        s.get(&format!("/v1/jobs/{id}/plots/convergence.png")),
-        "convergence",
-    );
-    assert_png(
-        s.get(&format!(
-            "/v1/jobs/{id}/plots/attitude.png?scenario=nominal"
-        )),
-        "attitude of nominal",
+        s.get(&format!("/v1/jobs/{id}/plots/inputs.png?scenario=nominal")),
+        "inputs of nominal, cached",
     );
 }
 

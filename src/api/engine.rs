@@ -86,6 +86,14 @@ pub trait Engine: Send + Sync + 'static {
     /// service serves `<run_dir>/<name>.png`, and with `?scenario=S`
     /// `<run_dir>/plots/<S>/<name>.png` (S must be a directory there).
     fn plot_names(&self) -> &'static [&'static str];
+    /// Puts a finished run directory's plots in place, drawing them on the
+    /// first request (a run is written without them: they are most of its
+    /// bytes and most are never looked at). Drawing is long CPU work: call
+    /// it on a blocking thread. An engine that writes its plots with the
+    /// run has nothing to do.
+    fn render_plots(&self, _run_dir: &Path) -> Result<(), String> {
+        Ok(())
+    }
 }
 
 /// One entry of `GET /v1/objectives`.

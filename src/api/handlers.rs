@@ -614,6 +614,15 @@ pub(crate) async fn job_plot(
         .ok_or_else(unknown)?;
     let job = load_job(&state, &id).await?;
     let dir = run_dir(&state, &id)?;
+    if job.status == JobStatus::Succeeded {
+        let engine = state.engine.clone();
+        let at = dir.clone();
+        // A run directory that cannot be drawn from (tampered with, or
+        // deleted meanwhile) has no such plot: the read below says so.
+        if let Err(e) = blocking("drawing plots", move || engine.render_plots(&at)).await? {
+            tracing::warn!("job {id}: cannot draw its plots: {e}");
+        }
+    }
     let file = format!("{name}.png");
     let rel: Vec<String> = match q.get("scenario") {
         None => vec![file],

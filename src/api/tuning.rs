@@ -32,6 +32,10 @@ pub struct TuningEngine {
 /// default.
 pub const DEFAULT_MAX_FLIGHTS: u64 = 200_000;
 
+/// A job's `history.csv` longer than this is kept gzipped (and served
+/// decompressed): about 700 evaluations of a three-gain objective.
+pub const HISTORY_GZIP_OVER: u64 = 64 * 1024;
+
 static NAMES: std::sync::LazyLock<Vec<&'static str>> = std::sync::LazyLock::new(|| {
     ["convergence", "pareto", "hypervolume"]
         .into_iter()
@@ -231,7 +235,12 @@ impl Engine for TuningEngine {
         if outcome.stop == Stop::Cancelled {
             return Ok(RunOutcome::Cancelled);
         }
-        rundir::write_run_dir(run_dir, &objective, &outcome).map_err(|e| e.to_string())?;
+        // Without its figures (drawn on their first request, render_plots)
+        // and with a long history gzipped: a finished job keeps about 3 %
+        // of what it would.
+        rundir::write_run_dir_with(run_dir, &objective, &outcome, rundir::Plots::Skip)
+            .and_then(|_| rundir::compress_history(run_dir, HISTORY_GZIP_OVER))
+            .map_err(|e| e.to_string())?;
         Ok(RunOutcome::Succeeded {
             best_cost: outcome.best_cost,
         })
@@ -338,7 +347,11 @@ impl Engine for TuningEngine {
     }
 
     fn history_csv(&self, run_dir: &Path) -> Result<String, String> {
-        artefact::read_to_string(run_dir, &["history.csv"]).map_err(|e| e.to_string())
+        rundir::read_history(|name| artefact::read(run_dir, &[name])).map_err(|e| e.to_string())
+    }
+
+    fn render_plots(&self, run_dir: &Path) -> Result<(), String> {
+        rundir::render_figures(run_dir).map_err(|e| e.to_string())
     }
 
     fn plot_names(&self) -> &'static [&'static str] {

@@ -95,6 +95,9 @@ pub enum RunDirError {
     },
     #[error(transparent)]
     Report(#[from] report::ReportError),
+    /// A file of a run directory that does not parse.
+    #[error("{path}: {message}")]
+    Unreadable { path: PathBuf, message: String },
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RunDirError + '_ {
@@ -272,40 +275,205 @@ pub fn write_run_dir_with(
         write(&dir.join("pareto.json"), &format!("{json}\n"))?;
         write(&dir.join("pareto.csv"), &pareto_csv(objective, p))?;
     }
-    if plots == Plots::Skip {
-        return Ok(summary);
-    }
-    if let Some(p) = &outcome.pareto {
-        write_front_plot(&dir.join("pareto.png"), p, objective.name())?;
+    if plots == Plots::Write {
+        let costs: Vec<f64> = outcome.history.iter().map(|r| r.cost).collect();
         let hv: Vec<f64> = outcome
             .history
             .iter()
             .map(|r| r.hypervolume.unwrap_or(f64::NAN))
             .collect();
+        let figures = Figures {
+            objective,
+            optimizer: &outcome.options.optimizer.to_string(),
+            best: &outcome.best_gains,
+            costs: &costs,
+            front: outcome.pareto.as_ref().map(|p| (p, &hv[..])),
+        };
+        write_figures(dir, &figures)?;
+    }
+    Ok(summary)
+}
+
+/// What a run's figures are drawn from; the eager path takes it from the
+/// outcome, [`render_figures`] from the files of the run directory, so the
+/// two draw the same pixels.
+struct Figures<'a> {
+    objective: &'a Objective,
+    optimizer: &'a str,
+    best: &'a Gains,
+    /// Every evaluation's cost, in order.
+    costs: &'a [f64],
+    /// A trade-off run's front and the hypervolume after each evaluation.
+    front: Option<(&'a Pareto, &'a [f64])>,
+}
+
+/// `convergence.png`, a trade-off run's `pareto.png` and `hypervolume.png`,
+/// and `plots/`, into `dir`.
+fn write_figures(dir: &Path, f: &Figures) -> Result<(), RunDirError> {
+    let name = f.objective.name();
+    if let Some((p, hv)) = f.front {
+        write_front_plot(&dir.join("pareto.png"), p, name)?;
         report::plot_hypervolume(
             &dir.join("hypervolume.png"),
             &format!(
-                "{} / {}: hypervolume against {:?}",
-                objective.name(),
-                outcome.options.optimizer,
-                p.reference
+                "{name} / {}: hypervolume against {:?}",
+                f.optimizer, p.reference
             ),
-            &hv,
+            hv,
         )?;
     }
-    let costs: Vec<f64> = outcome.history.iter().map(|r| r.cost).collect();
     report::plot_convergence(
         &dir.join("convergence.png"),
-        &format!("{} / {}", objective.name(), outcome.options.optimizer),
-        &costs,
+        &format!("{name} / {}", f.optimizer),
+        f.costs,
     )?;
-    write_before_after_plots(
-        &dir.join("plots"),
-        objective,
-        &objective.start,
-        &outcome.best_gains,
-    )?;
-    Ok(summary)
+    write_before_after_plots(&dir.join("plots"), f.objective, &f.objective.start, f.best)
+}
+
+/// Whether the figures of the run in `dir` are on disk: `plots/` is the
+/// last thing [`render_figures`] puts in place (and `write_run_dir` writes
+/// it last too).
+pub fn figures_rendered(dir: &Path) -> bool {
+    std::fs::symlink_metadata(dir.join("plots")).is_ok_and(|m| m.is_dir())
+}
+
+/// The figures of a finished run written without them (`Plots::Skip`),
+/// drawn from its files (`objective.json`, `summary.json`, the history,
+/// `pareto.json`): byte for byte what [`write_run_dir`] would have drawn.
+/// Each is drawn into a private directory and renamed into place, `plots/`
+/// last, so a reader sees a whole file or none; calls in this process take
+/// turns, so concurrent first requests draw once, and another process that
+/// races one only draws the same bytes again. Nothing is done if the
+/// figures are there.
+pub fn render_figures(dir: &Path) -> Result<(), RunDirError> {
+    static TURN: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    if figures_rendered(dir) {
+        return Ok(());
+    }
+    let _turn = TURN
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    if figures_rendered(dir) {
+        return Ok(());
+    }
+    let unreadable = |path: &Path, message: String| RunDirError::Unreadable {
+        path: path.to_path_buf(),
+        message,
+    };
+    let read = |name: &str| {
+        let path = dir.join(name);
+        std::fs::read_to_string(&path).map_err(io(&path))
+    };
+    let objective = Objective::from_json(&read("objective.json")?)
+        .map_err(|e| unreadable(&dir.join("objective.json"), e.to_string()))?;
+    let summary: Summary = serde_json::from_str(&read("summary.json")?)
+        .map_err(|e| unreadable(&dir.join("summary.json"), e.to_string()))?;
+    let history =
+        read_history(|name| std::fs::read(dir.join(name))).map_err(io(&dir.join(HISTORY)))?;
+    let costs = history_column(&history, "cost")
+        .ok_or_else(|| unreadable(&dir.join(HISTORY), "no cost column".into()))?;
+    let front = if dir.join("pareto.json").exists() {
+        let p = read_front(dir).map_err(|e| unreadable(&dir.join("pareto.json"), e.to_string()))?;
+        let hv = history_column(&history, "hypervolume")
+            .ok_or_else(|| unreadable(&dir.join(HISTORY), "no hypervolume column".into()))?;
+        Some((p, hv))
+    } else {
+        None
+    };
+    let figures = Figures {
+        objective: &objective,
+        optimizer: &summary.optimizer,
+        best: &summary.gains,
+        costs: &costs,
+        front: front.as_ref().map(|(p, hv)| (p, &hv[..])),
+    };
+    // A leftover of a render that was interrupted goes first; create_dir
+    // (not _all) fails if the run directory itself was deleted meanwhile.
+    let tmp = dir.join(format!(".figures-{}", std::process::id()));
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
+    }
+    std::fs::create_dir(&tmp).map_err(io(&tmp))?;
+    let drawn = write_figures(&tmp, &figures).and_then(|()| {
+        for name in ["pareto.png", "hypervolume.png", "convergence.png", "plots"] {
+            let from = tmp.join(name);
+            if !from.exists() {
+                continue;
+            }
+            match std::fs::rename(&from, dir.join(name)) {
+                // Another process put its `plots/` first: the same figures.
+                Err(_) if name == "plots" && figures_rendered(dir) => {}
+                r => r.map_err(io(&dir.join(name)))?,
+            }
+        }
+        Ok(())
+    });
+    let cleaned = std::fs::remove_dir_all(&tmp).map_err(io(&tmp));
+    drawn.and(cleaned)
+}
+
+/// The file a run's history is in, and its gzipped form (see
+/// [`compress_history`]).
+pub const HISTORY: &str = "history.csv";
+pub const HISTORY_GZ: &str = "history.csv.gz";
+
+/// A run's `history.csv`, plain or gzipped, through `read` (given a file
+/// name in the run directory), so that the service reads it with its own
+/// reader, which follows no link.
+pub fn read_history(read: impl Fn(&str) -> std::io::Result<Vec<u8>>) -> std::io::Result<String> {
+    use std::io::Read as _;
+    let bytes = match read(HISTORY) {
+        Ok(plain) => plain,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            let gz = read(HISTORY_GZ)?;
+            let mut plain = Vec::new();
+            flate2::read::GzDecoder::new(&gz[..]).read_to_end(&mut plain)?;
+            plain
+        }
+        Err(e) => return Err(e),
+    };
+    String::from_utf8(bytes).map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidData, e))
+}
+
+/// Replaces the run's `history.csv` by `history.csv.gz` when it holds more
+/// than `over` bytes (the service's run directories; the command line's stay
+/// plain, for people and spreadsheets). The gzipped file is whole before the
+/// plain one goes. Returns whether it compressed.
+pub fn compress_history(dir: &Path, over: u64) -> Result<bool, RunDirError> {
+    let plain = dir.join(HISTORY);
+    let len = std::fs::metadata(&plain).map_err(io(&plain))?.len();
+    if len <= over {
+        return Ok(false);
+    }
+    let bytes = std::fs::read(&plain).map_err(io(&plain))?;
+    let tmp = dir.join(format!(".{HISTORY_GZ}.tmp"));
+    let mut gz = flate2::write::GzEncoder::new(
+        std::fs::File::create(&tmp).map_err(io(&tmp))?,
+        flate2::Compression::default(),
+    );
+    gz.write_all(&bytes).map_err(io(&tmp))?;
+    gz.finish().and_then(|f| f.sync_all()).map_err(io(&tmp))?;
+    let dest = dir.join(HISTORY_GZ);
+    std::fs::rename(&tmp, &dest).map_err(io(&dest))?;
+    std::fs::remove_file(&plain).map_err(io(&plain))?;
+    Ok(true)
+}
+
+/// The values of column `name` of a history, as `write_history` wrote them
+/// (`{:?}`, so exactly; an empty cell is NaN).
+fn history_column(csv: &str, name: &str) -> Option<Vec<f64>> {
+    let mut lines = csv.lines();
+    let col = lines.next()?.split(',').position(|h| h == name)?;
+    lines
+        .map(|line| {
+            let cell = line.split(',').nth(col)?;
+            if cell.is_empty() {
+                Some(f64::NAN)
+            } else {
+                cell.parse().ok()
+            }
+        })
+        .collect()
 }
 
 /// The points a pick rule names without parameters: the knee and each
@@ -628,6 +796,186 @@ mod tests {
         let chained = format!("{:#}", anyhow::Error::from(e));
         let once = format!("{}: {}", path.display(), std::io::Error::from(kind));
         assert_eq!(chained, once);
+    }
+
+    /// Every file under `dir`, by its path relative to `dir`.
+    fn files(dir: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
+        let mut out = std::collections::BTreeMap::new();
+        let mut stack = vec![dir.to_path_buf()];
+        while let Some(d) = stack.pop() {
+            for e in std::fs::read_dir(&d).unwrap() {
+                let p = e.unwrap().path();
+                if p.is_dir() {
+                    stack.push(p);
+                } else {
+                    let rel = p.strip_prefix(dir).unwrap().to_string_lossy().into_owned();
+                    out.insert(rel, std::fs::read(&p).unwrap());
+                }
+            }
+        }
+        out
+    }
+
+    /// A short run of `objective` written twice: with its figures, and
+    /// without them, its history gzipped, the figures drawn afterwards.
+    fn eager_and_lazy(objective: serde_json::Value, optimizer: &str, seed: u64) {
+        let objective = Objective::from_value(&objective).unwrap();
+        let options = super::super::TuneOptions {
+            optimizer: optimizer.parse().unwrap(),
+            budget: 12,
+            seed,
+        };
+        let cancel = std::sync::atomic::AtomicBool::new(false);
+        let outcome = super::super::tune(&objective, &options, &mut |_| {}, &cancel).unwrap();
+        let tmp = tempfile::tempdir().unwrap();
+        let (eager, lazy) = (tmp.path().join("eager"), tmp.path().join("lazy"));
+        write_run_dir_with(&eager, &objective, &outcome, Plots::Write).unwrap();
+        write_run_dir_with(&lazy, &objective, &outcome, Plots::Skip).unwrap();
+        assert!(!figures_rendered(&lazy));
+        assert!(compress_history(&lazy, 0).unwrap());
+        assert!(!lazy.join(HISTORY).exists());
+        render_figures(&lazy).unwrap();
+        assert!(figures_rendered(&lazy));
+
+        let mut eager = files(&eager);
+        let mut lazy = files(&lazy);
+        let plain = eager.remove(HISTORY).unwrap();
+        let gz = lazy.remove(HISTORY_GZ).unwrap();
+        assert!(
+            gz.len() < plain.len() / 2,
+            "{} of {}",
+            gz.len(),
+            plain.len()
+        );
+        let read = read_history(|name| match name {
+            HISTORY => Err(std::io::ErrorKind::NotFound.into()),
+            _ => Ok(gz.clone()),
+        });
+        assert_eq!(read.unwrap().as_bytes(), &plain[..]);
+        let pngs = eager.keys().filter(|k| k.ends_with(".png")).count();
+        assert!(pngs >= 8, "{:?}", eager.keys());
+        assert_eq!(
+            eager.keys().collect::<Vec<_>>(),
+            lazy.keys().collect::<Vec<_>>()
+        );
+        for (name, bytes) in &eager {
+            if name != "summary.json" && name != "result.json" {
+                assert!(lazy[name] == *bytes, "{name} differs");
+            }
+        }
+    }
+
+    #[test]
+    fn figures_drawn_later_are_the_figures_drawn_with_the_run() {
+        // Two scenario entries, one drawn twice (a plot set per entry).
+        eager_and_lazy(
+            serde_json::json!({
+                "name": "lazy",
+                "scenarios": [
+                    {"name": "nominal", "duration": 1.5},
+                    {"name": "gusty", "duration": 1.5, "draws": 2,
+                     "inertia_scale": [{"uniform": [0.9, 1.1]}, 1, 1]}
+                ],
+                "space": [{"path": "fpid.kp", "axes": ["z"], "low": 0.5, "high": 50, "scale": "log"},
+                          {"path": "attitude.eps", "low": 0.001, "high": 0.5}]
+            }),
+            "de",
+            5,
+        );
+    }
+
+    #[test]
+    fn a_trade_off_runs_figures_drawn_later_are_the_same_too() {
+        eager_and_lazy(
+            serde_json::json!({
+                "name": "lazy_front",
+                "scenarios": [{"name": "nominal", "duration": 1.5}],
+                "objectives": [{"metric": "ise_pos"}, {"metric": "tv_att"}],
+                "space": [{"path": "fpid.kp", "low": 0.5, "high": 50, "scale": "log"},
+                          {"path": "fpid.kd", "axes": ["z"], "low": 0.3, "high": 40}]
+            }),
+            "nsga2",
+            2,
+        );
+    }
+
+    #[test]
+    fn drawing_waits_its_turn_and_draws_once() {
+        let objective = Objective::from_value(&serde_json::json!({
+            "name": "turns",
+            "scenarios": [{"name": "nominal", "duration": 1}],
+            "space": [{"path": "fpid.kp", "axes": ["z"], "low": 0.5, "high": 50}]
+        }))
+        .unwrap();
+        let options = super::super::TuneOptions {
+            optimizer: "random".parse().unwrap(),
+            budget: 4,
+            seed: 1,
+        };
+        let cancel = std::sync::atomic::AtomicBool::new(false);
+        let outcome = super::super::tune(&objective, &options, &mut |_| {}, &cancel).unwrap();
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("run");
+        write_run_dir_with(&dir, &objective, &outcome, Plots::Skip).unwrap();
+        // A render interrupted by a crash left its private directory.
+        let stale = dir.join(format!(".figures-{}", std::process::id()));
+        std::fs::create_dir_all(stale.join("plots/half")).unwrap();
+        // While some threads draw, others keep reading: a file is either
+        // absent or whole, never half written.
+        let whole = std::sync::Mutex::new(Vec::new());
+        std::thread::scope(|s| {
+            for _ in 0..4 {
+                s.spawn(|| render_figures(&dir).unwrap());
+            }
+            s.spawn(|| {
+                while !figures_rendered(&dir) {
+                    if let Ok(b) = std::fs::read(dir.join("convergence.png")) {
+                        whole.lock().unwrap().push(b);
+                    }
+                }
+            });
+        });
+        let final_png = std::fs::read(dir.join("convergence.png")).unwrap();
+        for b in whole.into_inner().unwrap() {
+            assert!(
+                b == final_png,
+                "a reader saw {} of {} bytes",
+                b.len(),
+                final_png.len()
+            );
+        }
+        assert!(!stale.exists(), "the leftover is gone");
+        let names: Vec<String> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        assert!(!names.iter().any(|n| n.starts_with('.')), "{names:?}");
+        // Once there, nothing is drawn again: the files keep their times.
+        let before = std::fs::metadata(dir.join("convergence.png"))
+            .unwrap()
+            .modified()
+            .unwrap();
+        render_figures(&dir).unwrap();
+        let after = std::fs::metadata(dir.join("convergence.png"))
+            .unwrap()
+            .modified()
+            .unwrap();
+        assert_eq!(before, after);
+        // A run directory deleted before its figures is not created again.
+        let gone = tmp.path().join("gone");
+        assert!(render_figures(&gone).is_err());
+        assert!(!gone.exists());
+    }
+
+    #[test]
+    fn a_short_history_stays_plain() {
+        let tmp = tempfile::tempdir().unwrap();
+        std::fs::write(tmp.path().join(HISTORY), "index,cost\n0,1.0\n").unwrap();
+        assert!(!compress_history(tmp.path(), 64).unwrap());
+        assert!(tmp.path().join(HISTORY).exists() && !tmp.path().join(HISTORY_GZ).exists());
+        let read = read_history(|n| std::fs::read(tmp.path().join(n))).unwrap();
+        assert_eq!(read, "index,cost\n0,1.0\n");
+        assert_eq!(history_column(&read, "cost"), Some(vec![1.0]));
     }
 
     #[test]
