@@ -320,17 +320,25 @@ paths:
             value of ise_pos, ise_att, tv_att, tv_thr, max_pos, iae_pos or
             iae_att). The point's cost and held-out validation are computed
             again, and its rule and objectives are in the provenance (`pick`).
-            A malformed rule is `400`; a job without a front is
-            `409 no_front`; an index past the front or conditions no point
-            satisfies are `422 no_point`, naming the field.
-          schema: {type: string, minLength: 1}
+            A rule that does not match the pattern is `400`; a job without a
+            front is `409 no_front`; an index past the front or conditions no
+            point satisfies are `422 no_point`, naming the field.
+          schema:
+            type: string
+            pattern: '^(knee|index:[0-9]{1,18}|min:(ise_pos|ise_att|tv_att|tv_thr|max_pos|iae_pos|iae_att))$'
         - name: where
           in: query
           required: false
           description: |
             With `pick=min:METRIC`: only points with `METRIC<=VALUE`; several
-            conditions separated by commas (`tv_att<=500,max_pos<=0.2`).
-          schema: {type: string, minLength: 1}
+            conditions separated by commas (`tv_att<=500,max_pos<=0.2`), no
+            spaces; VALUE a decimal number (at most 15 digits either side of
+            the point, a two-digit exponent). Not matching the pattern is
+            `400`; conditions without `pick=min:METRIC` are
+            `422 invalid_parameter` (field `where`).
+          schema:
+            type: string
+            pattern: '^(ise_pos|ise_att|tv_att|tv_thr|max_pos|iae_pos|iae_att)<=-?[0-9]{1,15}(\.[0-9]{1,15})?([eE][+-]?[0-9]{1,2})?(,(ise_pos|ise_att|tv_att|tv_thr|max_pos|iae_pos|iae_att)<=-?[0-9]{1,15}(\.[0-9]{1,15})?([eE][+-]?[0-9]{1,2})?)*$'
       responses:
         '200':
           description: "The export, with its content type and `Content-Disposition: attachment; filename=…`."

@@ -131,6 +131,18 @@ fn check_budget(budget: u64, field: &str) -> Result<(), ApiError> {
     Ok(())
 }
 
+/// `export?pick=` as the contract's pattern says it (`api/openapi.yaml`,
+/// checked by a test): an index of at most 18 digits fits a `usize`.
+pub(crate) const PICK_PATTERN: &str =
+    "^(knee|index:[0-9]{1,18}|min:(ise_pos|ise_att|tv_att|tv_thr|max_pos|iae_pos|iae_att))$";
+/// `export?where=`: numbers with at most 15 digits either side of the point
+/// and a two-digit exponent are finite, so every match parses.
+pub(crate) const WHERE_PATTERN: &str = "^(ise_pos|ise_att|tv_att|tv_thr|max_pos|iae_pos|iae_att)<=-?[0-9]{1,15}(\\.[0-9]{1,15})?([eE][+-]?[0-9]{1,2})?(,(ise_pos|ise_att|tv_att|tv_thr|max_pos|iae_pos|iae_att)<=-?[0-9]{1,15}(\\.[0-9]{1,15})?([eE][+-]?[0-9]{1,2})?)*$";
+static PICK_RE: std::sync::LazyLock<regex::Regex> =
+    std::sync::LazyLock::new(|| regex::Regex::new(PICK_PATTERN).expect("pick pattern"));
+static WHERE_RE: std::sync::LazyLock<regex::Regex> =
+    std::sync::LazyLock::new(|| regex::Regex::new(WHERE_PATTERN).expect("where pattern"));
+
 /// The service's limits on what one evaluation may cost.
 fn check_evaluation_limits(p: &PreparedJob) -> Result<(), ApiError> {
     if p.scenarios > limits::MAX_SCENARIOS {
@@ -480,19 +492,43 @@ pub(crate) async fn job_export(
         .get("where")
         .map(|w| w.split(',').map(str::to_owned).collect())
         .unwrap_or_default();
+    // The contract's patterns first: what they let through parses.
+    for (name, pattern, form) in [
+        ("pick", &*PICK_RE, "knee, index:N or min:METRIC"),
+        ("where", &*WHERE_RE, "METRIC<=NUMBER[,METRIC<=NUMBER…]"),
+    ] {
+        if let Some(v) = q.get(name)
+            && !pattern.is_match(v)
+        {
+            return Err(ApiError::bad_request(
+                "invalid_parameter",
+                format!(
+                    "{name} must read {form}, METRIC one of {}",
+                    <crate::tune::objective::Metric as crate::names::Named>::name_list()
+                ),
+            )
+            .with_field(name));
+        }
+    }
     match &pick {
         Some(rule) => {
             crate::tune::pareto::Pick::parse(rule, &conditions).map_err(|e| {
-                let field = if e.field == "where" || e.field.starts_with("--where") {
-                    "where"
+                if e.field == "where" {
+                    // Well-formed, but conditions select among points of
+                    // min:METRIC only: unprocessable, as no_point is.
+                    ApiError::unprocessable("invalid_parameter", e.message).with_field("where")
                 } else {
-                    "pick"
-                };
-                ApiError::bad_request("invalid_parameter", e.to_string()).with_field(field)
+                    let field = if e.field.starts_with("--where") {
+                        "where"
+                    } else {
+                        "pick"
+                    };
+                    ApiError::bad_request("invalid_parameter", e.to_string()).with_field(field)
+                }
             })?;
         }
         None if !conditions.is_empty() => {
-            return Err(ApiError::bad_request(
+            return Err(ApiError::unprocessable(
                 "invalid_parameter",
                 "where applies only with pick=min:METRIC",
             )
@@ -940,5 +976,59 @@ mod tests {
             ObjectiveRef::Inline(_)
         ));
         assert_eq!(objective_ref(json!(3)).unwrap_err().status.as_u16(), 422);
+    }
+}
+
+#[cfg(test)]
+mod pattern_tests {
+    use super::*;
+
+    #[test]
+    fn the_contract_has_the_patterns_the_server_checks() {
+        let yaml = include_str!("../../api/openapi.yaml");
+        for p in [PICK_PATTERN, WHERE_PATTERN] {
+            assert!(
+                yaml.contains(&format!("pattern: '{p}'")),
+                "{p} not in the contract"
+            );
+        }
+        for m in <crate::tune::objective::Metric as crate::names::Named>::name_list().split(", ") {
+            assert!(PICK_PATTERN.contains(m) && WHERE_PATTERN.contains(m), "{m}");
+        }
+        for ok in ["knee", "index:0", "index:999999999999999999", "min:tv_att"] {
+            assert!(PICK_RE.is_match(ok), "{ok}");
+            assert!(crate::tune::pareto::Pick::parse(ok, &[]).is_ok(), "{ok}");
+        }
+        for bad in [
+            "",
+            "knee\n",
+            "index:+1",
+            "index:",
+            "min:TV_ATT",
+            " knee",
+            "á",
+        ] {
+            assert!(!PICK_RE.is_match(bad), "{bad:?}");
+        }
+        for ok in [
+            "tv_att<=500",
+            "tv_att<=-1.5e-12,max_pos<=999999999999999.999999999999999E99",
+        ] {
+            assert!(WHERE_RE.is_match(ok), "{ok}");
+            let conds: Vec<String> = ok.split(',').map(str::to_owned).collect();
+            assert!(
+                crate::tune::pareto::Pick::parse("min:ise_pos", &conds).is_ok(),
+                "{ok}"
+            );
+        }
+        for bad in [
+            "tv_att <= 5",
+            "tv_att<=inf",
+            "tv_att<=1e999",
+            "tv_att<=5,",
+            "tv_att<5",
+        ] {
+            assert!(!WHERE_RE.is_match(bad), "{bad:?}");
+        }
     }
 }
