@@ -170,6 +170,7 @@ async function errorBody(r) {
 const api = {
   get: (path, opts) => request('GET', path, opts),
   post: (path, body, opts) => request('POST', path, Object.assign({ body }, opts)),
+  del: (path, opts) => request('DELETE', path, opts),
 };
 
 function setupLogin() {
@@ -653,7 +654,33 @@ function jobView(id) {
         ' · seed ', String(job.seed), ' · budget ', String(job.budget),
         job.attempt > 1 ? ' · attempt ' + job.attempt : ''),
       facts([['Created', when(job.created_at)], ['Started', when(job.started_at)], ['Finished', when(job.finished_at)]]),
-      job.error ? h('p', { class: 'error-box', id: 'job-error' }, job.error) : '');
+      job.error ? h('p', { class: 'error-box', id: 'job-error' }, job.error) : '',
+      TERMINAL.has(job.status) ? h('div', { class: 'toolbar' }, deleteButton(job)) : '');
+  }
+
+  // Only a finished job can go (the server refuses a queued or running one):
+  // after a confirmation, its row and files, then back to the list.
+  function deleteButton(job) {
+    const btn = h('button', { type: 'button', class: 'danger', id: 'delete-job' }, 'Delete job');
+    btn.addEventListener('click', async () => {
+      const what = 'Delete job ' + id.slice(0, 8) + ' (' + job.status + ', ' + (job.objective || '') +
+        ')? Its result, history, plots and exports are removed from the server; this cannot be undone.';
+      if (!window.confirm(what)) return;
+      btn.disabled = true;
+      try {
+        await api.del('/v1/jobs/' + id);
+      } catch (e) {
+        // Already gone (another tab, retention) is what was asked for.
+        if (!(e instanceof ApiError && e.status === 404)) {
+          showError(head, e);
+          btn.disabled = false;
+          return;
+        }
+      }
+      say('Deleted job ' + id.slice(0, 8));
+      location.hash = '#/jobs';
+    });
+    return btn;
   }
 
   async function running(job) {

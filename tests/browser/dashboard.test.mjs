@@ -528,6 +528,43 @@ test('compare two finished jobs', async () => {
   await page.close();
 });
 
+test('delete a finished job from its page: asked first, then gone from the list and the server', async () => {
+  const { json } = await apiCall(base, 'POST', '/v1/jobs', { objective: smallObjective('del'), budget: 5, seed: 4 });
+  const id = json.id;
+  await waitStatus(base, id, ['succeeded']);
+  const page = await newPage();
+  const asked = [];
+  let answer = false;
+  page.on('dialog', (d) => { asked.push(d.message()); return answer ? d.accept() : d.dismiss(); });
+  await page.goto(base + '/#/job/' + id);
+  await page.waitForSelector('#table-4 tbody tr');
+  await page.click('#delete-job');
+  await waitFor('the confirmation', () => asked.length === 1, 5000, 20);
+  assert.match(asked[0], new RegExp('^Delete job ' + id.slice(0, 8) + ' \\(succeeded, del\\)\\?'));
+  // Dismissed: nothing happens.
+  await page.waitForTimeout(300);
+  assert.equal((await apiCall(base, 'GET', '/v1/jobs/' + id)).status, 200);
+  assert.ok(page.url().endsWith('#/job/' + id));
+  answer = true;
+  await page.click('#delete-job');
+  await page.waitForURL(/#\/jobs$/);
+  await page.waitForSelector('#jobs-table:not([data-count=""])');
+  assert.equal(await page.$(`#jobs-table tr[data-id="${id}"]`), null, 'the row is gone');
+  assert.ok(await page.$('#jobs-table tbody tr[data-id]'), 'other jobs are listed');
+  assert.equal((await apiCall(base, 'GET', '/v1/jobs/' + id)).status, 404);
+  assert.equal(asked.length, 2);
+  await shot(page, '11-after-delete');
+  // A job that has not finished offers no delete.
+  const busy = await apiCall(base, 'POST', '/v1/jobs', { objective: smallObjective('busy', 5), budget: 100000, seed: 5 });
+  await page.goto(base + '/#/job/' + busy.json.id);
+  await page.waitForSelector('#cancel');
+  assert.equal(await page.$('#delete-job'), null);
+  await apiCall(base, 'POST', '/v1/jobs/' + busy.json.id + '/cancel');
+  await waitStatus(base, busy.json.id, ['cancelled']);
+  await page.waitForSelector('#delete-job');
+  await page.close();
+});
+
 test('keyboard alone: reach the form, submit, and land on the job', async () => {
   const page = await newPage();
   await page.goto(base + '/#/jobs');
