@@ -407,6 +407,9 @@ paths:
       operationId: getJobHistory
       tags: [jobs]
       summary: The convergence history, as CSV.
+      description: |
+        One row per evaluation. A long history is kept gzipped on the
+        server; it is served decompressed, the bytes as written.
       parameters:
         - $ref: '#/components/parameters/JobId'
       responses:
@@ -429,7 +432,11 @@ paths:
         Without `scenario`, a plot of the whole run (e.g. `convergence`; a
         trade-off job also has `pareto`, its front on log-log axes, and
         `hypervolume`, the front's hypervolume after each evaluation); with
-        it, one of that scenario's figures (start against tuned).
+        it, one of that scenario's figures (start against tuned). A
+        finished job keeps no figures: the first request of one of a
+        succeeded job's plots draws them all (a second or so; concurrent
+        first requests wait for the same drawing) and they are kept in the
+        job's directory, so later requests read them.
       parameters:
         - $ref: '#/components/parameters/JobId'
         - name: name
