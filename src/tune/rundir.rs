@@ -387,12 +387,15 @@ pub fn render_figures(dir: &Path) -> Result<(), RunDirError> {
         costs: &costs,
         front: front.as_ref().map(|(p, hv)| (p, &hv[..])),
     };
-    // A leftover of a render that was interrupted goes first; create_dir
-    // (not _all) fails if the run directory itself was deleted meanwhile.
-    let tmp = dir.join(format!(".figures-{}", std::process::id()));
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
+    // Leftovers of drawings that were interrupted (a crash, SIGKILL) go
+    // first; create_dir (not _all) fails if the run directory itself was
+    // deleted meanwhile.
+    for e in std::fs::read_dir(dir).map_err(io(dir))?.flatten() {
+        if e.file_name().to_string_lossy().starts_with(".figures-") {
+            std::fs::remove_dir_all(e.path()).map_err(io(&e.path()))?;
+        }
     }
+    let tmp = dir.join(format!(".figures-{}", std::process::id()));
     std::fs::create_dir(&tmp).map_err(io(&tmp))?;
     let drawn = write_figures(&tmp, &figures).and_then(|()| {
         for name in ["pareto.png", "hypervolume.png", "convergence.png", "plots"] {
@@ -917,8 +920,9 @@ mod tests {
         let tmp = tempfile::tempdir().unwrap();
         let dir = tmp.path().join("run");
         write_run_dir_with(&dir, &objective, &outcome, Plots::Skip).unwrap();
-        // A render interrupted by a crash left its private directory.
-        let stale = dir.join(format!(".figures-{}", std::process::id()));
+        // A drawing interrupted by a crash (of an earlier process) left its
+        // private directory.
+        let stale = dir.join(".figures-1");
         std::fs::create_dir_all(stale.join("plots/half")).unwrap();
         // While some threads draw, others keep reading: a file is either
         // absent or whole, never half written.
