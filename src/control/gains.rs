@@ -245,13 +245,24 @@ impl Gains {
         for (section, v) in obj.iter() {
             // Before the type check: `{"bogus": 1}` is wrong for its key.
             if !SECTIONS.contains(&section.as_str()) {
-                return Err(GainsError {
-                    field: section.clone(),
-                    message: format!(
-                        "unknown field `{section}`, expected one of {} (or `provenance`, \
-                         which is ignored)",
-                        SECTIONS.map(|s| format!("`{s}`")).join(", ")
-                    ),
+                let expected = SECTIONS.map(|s| format!("`{s}`")).join(", ");
+                // An empty key names no field: the object holding it is one.
+                return Err(if section.is_empty() {
+                    GainsError {
+                        field: "gains".into(),
+                        message: format!(
+                            "has a field with an empty name; fields are {expected} (or \
+                             `provenance`, which is ignored)"
+                        ),
+                    }
+                } else {
+                    GainsError {
+                        field: section.clone(),
+                        message: format!(
+                            "unknown field `{section}`, expected one of {expected} (or \
+                             `provenance`, which is ignored)"
+                        ),
+                    }
                 });
             }
             if !v.is_object() {
@@ -377,6 +388,20 @@ fn strip_position(message: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Found by `.ci/fuzz` (gains_file): a key "" sorts first and was
+    /// reported with an empty field name.
+    #[test]
+    fn an_empty_key_is_named_by_the_object_holding_it() {
+        for text in [
+            r#"{"fppid": {"kp": [5,5,10]}, "": {"omega_f": 20}}"#,
+            r#"{"": 1}"#,
+        ] {
+            let e = Gains::from_json(text).unwrap_err();
+            assert_eq!(e.field, "gains", "{text}: {e:?}");
+            assert!(e.message.contains("empty name"), "{text}: {e:?}");
+        }
+    }
 
     /// The error quotes an unknown key; one holding a newline stays one line.
     #[test]
