@@ -141,7 +141,6 @@ const LEADERS: usize = 8;
 
 /// The flight order of the batch being evaluated, and what the next one's
 /// comes from.
-#[derive(Default)]
 struct RaceOrder {
     /// `(cost, x, flight costs)` of the best complete evaluations so far,
     /// best first, ties by `x`: a set that depends only on which
@@ -181,9 +180,7 @@ impl Problem<'_> {
         let race = self.race.lock().unwrap_or_else(|e| e.into_inner());
         race.order.clone()
     }
-}
 
-impl Problem<'_> {
     fn gains_of(&self, x: &[f64]) -> Gains {
         if x == self.x0.as_slice() {
             self.objective.start
