@@ -250,7 +250,8 @@ pub(crate) fn run_multi<O: BoxCosts + ?Sized>(
         settings.x0.clone(),
         settings.budget,
         settings.seed,
-    )?;
+    )?
+    .with_spacing(obj.spacing());
     let mut all: Vec<Costs> = Vec::new();
     let mut record = |t: &Trial<Costs>| {
         all.push(t.cost.clone());

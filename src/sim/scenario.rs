@@ -141,7 +141,7 @@ pub struct Disturbance {
 }
 
 impl Disturbance {
-    /// The `gusty` set of spec section 7: sinusoidal roll/pitch torques, a
+    /// The `gusty` set of docs/model.md §7: sinusoidal roll/pitch torques, a
     /// yaw step at 5 s, and two raised-cosine force gusts (x at 15–17 s, y
     /// at 30–32 s).
     pub fn gusty() -> Self {
@@ -285,7 +285,7 @@ pub enum Actuation {
     Rotors { omega_max_ratio: f64, tau_m: f64 },
 }
 
-/// Scales on the default measurement σ of spec section 7, per component group.
+/// Scales on the default measurement σ of docs/model.md §7.1, per component group.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct NoiseScale {

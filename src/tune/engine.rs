@@ -299,6 +299,13 @@ impl crate::optim::pareto::BoxCosts for Problem<'_> {
         self.objective.file.objectives.len()
     }
 
+    /// Every run metric is a magnitude (ISE, TV, IAE, maximum error) and a
+    /// front of them spans decades: NSGA-II spaces its points in logs, as
+    /// `pareto.png` plots them.
+    fn spacing(&self) -> crate::optim::pareto::Spacing {
+        crate::optim::pareto::Spacing::Log
+    }
+
     fn costs(&self, x: &[f64]) -> Costs {
         let (eval, costs) = self.objective.evaluate_multi(&self.gains_of(x));
         let key = x.iter().map(|v| v.to_bits()).collect();

@@ -20,7 +20,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::Costs;
-use super::front::{contributions, crowding_distance, non_dominated_sort};
+use super::front::{Spacing, contributions, crowding_distance, non_dominated_sort};
 use crate::optim::OptimError;
 
 /// The state the solver runs on: argmin's population state; the
@@ -60,6 +60,7 @@ pub struct Emoa {
     size: usize,
     variation: Variation,
     survival: Survival,
+    spacing: Spacing,
     rng: ChaCha8Rng,
     population: Vec<(Vec<f64>, Costs)>,
     /// Rank and crowding of each member, for the tournaments.
@@ -68,11 +69,15 @@ pub struct Emoa {
 }
 
 impl Emoa {
-    /// Default population: 100 (the size the bookkeeping is measured at),
-    /// fewer for small budgets so that there are at least 4 generations;
-    /// even, and at least 8.
+    /// Default population: one fiftieth of the budget, so that a run has
+    /// 50 generations (40 at the budget of 2000); at least 8, at most 100,
+    /// even. Evaluations here are whole flights, so budgets are small, and
+    /// pymoo's 100 would leave 20 generations at 2000: on `pareto.json`
+    /// (seeds 3, 4, 5) 40 gave a larger hypervolume than 100 and fronts
+    /// that reach further into both corners; 20 a larger hypervolume still
+    /// but narrower fronts (docs/performance.md, "Trade-off runs").
     pub fn default_size(budget: usize) -> usize {
-        let s = (budget / 5).clamp(8, 100);
+        let s = (budget / 50).clamp(8, 100);
         s + s % 2
     }
 
@@ -102,11 +107,19 @@ impl Emoa {
             size,
             variation,
             survival,
+            spacing: Spacing::Linear,
             rng: ChaCha8Rng::seed_from_u64(seed),
             population: Vec::new(),
             rank: Vec::new(),
             crowding: Vec::new(),
         })
+    }
+
+    /// Measures the crowding distance as `spacing` says (linear unless set).
+    #[must_use]
+    pub fn with_spacing(mut self, spacing: Spacing) -> Self {
+        self.spacing = spacing;
+        self
     }
 
     fn uniform(&mut self) -> Vec<f64> {
@@ -218,7 +231,7 @@ impl Emoa {
             if room == 0 {
                 break;
             }
-            let crowd = crowding_distance(&costs, front);
+            let crowd = crowding_distance(&costs, front, self.spacing);
             if front.len() <= room {
                 keep.extend(front.iter().zip(&crowd).map(|(&i, &d)| (i, rank, d)));
                 continue;

@@ -70,12 +70,27 @@ pub fn non_dominated_sort(points: &[Costs]) -> Vec<Vec<usize>> {
     fronts
 }
 
+/// How distances between objective values are measured when a front is
+/// thinned out.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Spacing {
+    /// Differences of the values (NSGA-II as published).
+    #[default]
+    Linear,
+    /// Differences of their logarithms, for magnitudes that span decades
+    /// (an ISE from 1e-4 to 1): the points spread evenly on a log-log plot,
+    /// and the low end of such an objective is not squeezed into a sliver
+    /// of its range. An objective with a value `<= 0` on the front falls
+    /// back to linear.
+    Log,
+}
+
 /// Crowding distance of each member of one front (`front` indexes
 /// `points`), in the order of `front`: the sum over objectives of the gap
-/// between a point's neighbours, over that objective's range; the two ends
-/// of each objective get `∞`. An objective whose values are all equal adds
-/// nothing.
-pub fn crowding_distance(points: &[Costs], front: &[usize]) -> Vec<f64> {
+/// between a point's neighbours, over that objective's range, both measured
+/// as `spacing` says; the two ends of each objective get `∞`. An objective
+/// whose values are all equal adds nothing.
+pub fn crowding_distance(points: &[Costs], front: &[usize], spacing: Spacing) -> Vec<f64> {
     let m = front.len();
     let mut distance = vec![0.0; m];
     if m == 0 {
@@ -84,7 +99,11 @@ pub fn crowding_distance(points: &[Costs], front: &[usize]) -> Vec<f64> {
     let objectives = points[front[0]].values.len();
     let mut order: Vec<usize> = (0..m).collect();
     for k in 0..objectives {
-        let value = |i: usize| points[front[i]].values[k];
+        let log = spacing == Spacing::Log && front.iter().all(|&i| points[i].values[k] > 0.0);
+        let value = |i: usize| {
+            let v = points[front[i]].values[k];
+            if log { v.ln() } else { v }
+        };
         // Stable by value, then by position: equal values keep their order.
         order.sort_by(|&a, &b| value(a).total_cmp(&value(b)).then(a.cmp(&b)));
         let (lo, hi) = (value(order[0]), value(order[m - 1]));
@@ -327,7 +346,7 @@ mod tests {
             c(&[1.0, 2.0]),
             c(&[4.0, 0.0]),
         ];
-        let d = crowding_distance(&p, &[0, 1, 2, 3]);
+        let d = crowding_distance(&p, &[0, 1, 2, 3], Spacing::Linear);
         assert_eq!(d[0], f64::INFINITY);
         assert_eq!(d[3], f64::INFINITY);
         assert!(
@@ -336,8 +355,35 @@ mod tests {
         );
         // A flat objective adds nothing; two points are both ends.
         let q = [c(&[0.0, 1.0]), c(&[1.0, 1.0]), c(&[2.0, 1.0])];
-        assert_eq!(crowding_distance(&q, &[0, 1, 2])[1], 1.0);
-        assert_eq!(crowding_distance(&q, &[0, 2]), vec![f64::INFINITY; 2]);
+        assert_eq!(crowding_distance(&q, &[0, 1, 2], Spacing::Linear)[1], 1.0);
+        assert_eq!(
+            crowding_distance(&q, &[0, 2], Spacing::Linear),
+            vec![f64::INFINITY; 2]
+        );
+    }
+
+    #[test]
+    fn log_spacing_measures_ratios() {
+        // Front (1,1000) (10,100) (100,10) (1000,1): linear gaps of the
+        // second point are (100-1)/999 and (1000-10)/999: 1.09009…; in logs
+        // every gap is 2 decades of 3: 4/3 for both inner points.
+        let p = [
+            c(&[1.0, 1000.0]),
+            c(&[10.0, 100.0]),
+            c(&[100.0, 10.0]),
+            c(&[1000.0, 1.0]),
+        ];
+        let all = [0, 1, 2, 3];
+        let lin = crowding_distance(&p, &all, Spacing::Linear);
+        assert!((lin[1] - 1089.0 / 999.0).abs() < 1e-12, "{lin:?}");
+        let log = crowding_distance(&p, &all, Spacing::Log);
+        assert_eq!((log[0], log[3]), (f64::INFINITY, f64::INFINITY));
+        assert!((log[1] - 4.0 / 3.0).abs() < 1e-12 && (log[2] - 4.0 / 3.0).abs() < 1e-12);
+        // A value of 0 makes that objective linear again: f1 (0, 10, 100,
+        // 1000) gives the second point (100-0)/1000, f2 stays in logs (2/3).
+        let z = [c(&[0.0, 1000.0]), p[1].clone(), p[2].clone(), p[3].clone()];
+        let d = crowding_distance(&z, &all, Spacing::Log);
+        assert!((d[1] - (0.1 + 2.0 / 3.0)).abs() < 1e-12, "{d:?}");
     }
 
     #[test]

@@ -20,6 +20,7 @@ pub mod emoa;
 pub mod front;
 
 pub use emoa::{Emoa, EmoaState, Survival, Variation};
+pub use front::Spacing;
 
 use std::sync::atomic::AtomicBool;
 
@@ -51,6 +52,12 @@ pub trait BoxCosts: Sync {
     fn objectives(&self) -> usize;
     /// The objectives and violation of `x` (in `[0, 1]^n`); deterministic.
     fn costs(&self, x: &[f64]) -> Costs;
+    /// How the solver compares distances between objective values when it
+    /// thins out a front (NSGA-II's crowding distance): linear unless the
+    /// objectives are magnitudes that span decades.
+    fn spacing(&self) -> Spacing {
+        Spacing::Linear
+    }
 }
 
 /// Result of a multi-objective run.
