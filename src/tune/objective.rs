@@ -419,13 +419,32 @@ impl Objective {
         }
         let file: ObjectiveFile = serde_path_to_error::deserialize(value).map_err(|e| {
             let path = e.path().to_string();
+            let message = e.inner().to_string();
+            // Every object of the file is a struct with named fields, so a
+            // key "" is an unknown field, the path's last segment, and names
+            // nothing (the path read "" or "optimizer."): the object holding
+            // it is named instead, as for gains files.
+            let empty_key = matches!(
+                e.path().iter().next_back(),
+                Some(serde_path_to_error::Segment::Map { key }) if key.is_empty()
+            );
+            let (field, message) = if empty_key {
+                let holder = path.strip_suffix('.').unwrap_or(&path).to_owned();
+                let message = match message.strip_prefix("unknown field ``, ") {
+                    Some(expected) => format!("has a field with an empty name; {expected}"),
+                    None => format!("has a field with an empty name: {message}"),
+                };
+                (holder, message)
+            } else {
+                (path, message)
+            };
             oerr(
-                if path == "." {
+                if field == "." || field.is_empty() {
                     "objective".into()
                 } else {
-                    path
+                    field
                 },
-                e.inner().to_string(),
+                message,
             )
         })?;
         Self::from_file(file)
@@ -1192,6 +1211,32 @@ mod tests {
         );
         assert_eq!(e.field, "optimizer.budget");
         assert!(e.message.contains("a whole number"), "{e}");
+    }
+
+    /// Found by `.ci/fuzz` (objective_file): a key "" was reported with an
+    /// empty field name (the file's top level) or a field ending in `.`.
+    #[test]
+    fn an_empty_key_is_named_by_the_object_holding_it() {
+        let base = r#""name": "x", "scenarios": [{"name": "nominal"}], "space": [{"path": "fpid.kp", "low": 1, "high": 20}]"#;
+        for (text, field) in [
+            (format!(r#"{{{base}, "": {{"seed": 4}}}}"#), "objective"),
+            (format!(r#"{{"": 1, {base}}}"#), "objective"),
+            (
+                format!(r#"{{{base}, "optimizer": {{"name": "de", "": 2}}}}"#),
+                "optimizer",
+            ),
+            (
+                r#"{"name": "x", "scenarios": [{"name": "nominal"}], "space": [{"path": "fpid.kp", "low": 1, "high": 20, "": 0}]}"#.to_owned(),
+                "space[0]",
+            ),
+        ] {
+            let e = err(&text);
+            assert_eq!(e.field, field, "{text}: {e:?}");
+            assert!(
+                e.message.starts_with("has a field with an empty name; expected one of `"),
+                "{text}: {e:?}"
+            );
+        }
     }
 
     #[test]
