@@ -293,12 +293,12 @@ paths:
           description: |
             An export format, spelt as `quadtune export --format` takes it:
             json, toml, yaml, c, rust, matlab, markdown or csv, in any case,
-            or a file extension (`h`, `rs`, `m`, `md`, `yml`), spaces around
-            it ignored. Anything else
+            or a file extension (`h`, `rs`, `m`, `md`, `yml`), ASCII
+            whitespace (space, tab, CR, LF, VT, FF) around it ignored. Anything else
             is `400 unknown_format` (an empty value too).
           schema:
             type: string
-            pattern: '^\s*([jJ][sS][oO][nN]|[tT][oO][mM][lL]|[yY][aA][mM][lL]|[yY][mM][lL]|[cC]|[hH]|[rR][uU][sS][tT]|[rR][sS]|[mM][aA][tT][lL][aA][bB]|[mM]|[mM][aA][rR][kK][dD][oO][wW][nN]|[mM][dD]|[cC][sS][vV])\s*$'
+            pattern: '^[ \t\n\v\f\r]*([jJ][sS][oO][nN]|[tT][oO][mM][lL]|[yY][aA][mM][lL]|[yY][mM][lL]|[cC]|[hH]|[rR][uU][sS][tT]|[rR][sS]|[mM][aA][tT][lL][aA][bB]|[mM]|[mM][aA][rR][kK][dD][oO][wW][nN]|[mM][dD]|[cC][sS][vV])[ \t\n\v\f\r]*$'
         - name: allow_unvalidated
           in: query
           required: false

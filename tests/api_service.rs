@@ -1536,10 +1536,29 @@ async fn an_empty_status_filter_is_400_as_its_enum_says() {
         let r = s.get(&format!("/v1/jobs?cursor={good}")).await;
         assert_eq!(r.status(), StatusCode::OK, "cursor {good:?}");
     }
+    // The format's pattern allows ASCII whitespace around a name, not the
+    // Unicode whitespace `str::trim` would also take (U+0085, U+00A0) nor
+    // JSON Schema's `\s` (U+FEFF). Refused before the job is looked up.
+    for format in [
+        "",
+        "%C2%85json",
+        "%C2%A0json",
+        "%EF%BB%BFjson",
+        "json%C2%85",
+    ] {
+        let r = s
+            .get(&format!(
+                "/v1/jobs/0123456789abcdef0123456789abcdef/export?format={format}"
+            ))
+            .await;
+        assert_eq!(r.status(), StatusCode::BAD_REQUEST, "format={format}");
+        assert_error(&r.json().await.unwrap(), "unknown_format");
+    }
+    // ASCII whitespace is ignored: the format is fine, the job unknown.
     let r = s
-        .get("/v1/jobs/0123456789abcdef0123456789abcdef/export?format=")
+        .get("/v1/jobs/0123456789abcdef0123456789abcdef/export?format=%20json%09")
         .await;
-    assert_eq!(r.status(), StatusCode::BAD_REQUEST);
-    assert_error(&r.json().await.unwrap(), "unknown_format");
+    assert_eq!(r.status(), StatusCode::NOT_FOUND);
+    assert_error(&r.json().await.unwrap(), "job_not_found");
     s.shutdown().await;
 }

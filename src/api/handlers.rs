@@ -138,6 +138,14 @@ pub(crate) const PICK_PATTERN: &str =
 /// `export?where=`: numbers with at most 15 digits either side of the point
 /// and a two-digit exponent are finite, so every match parses.
 pub(crate) const WHERE_PATTERN: &str = "^(ise_pos|ise_att|tv_att|tv_thr|max_pos|iae_pos|iae_att)<=-?[0-9]{1,15}(\\.[0-9]{1,15})?([eE][+-]?[0-9]{1,2})?(,(ise_pos|ise_att|tv_att|tv_thr|max_pos|iae_pos|iae_att)<=-?[0-9]{1,15}(\\.[0-9]{1,15})?([eE][+-]?[0-9]{1,2})?)*$";
+/// `export?format=`: a format's name or extension in any case, ASCII
+/// whitespace around it. Spelt out rather than `\s`, which is Unicode
+/// whitespace in JSON Schema (U+FEFF too), in Python (U+0085 too) and in
+/// Rust's `str::trim` (U+0085, not U+FEFF): checked first, so the server
+/// takes exactly what the contract's pattern says.
+pub(crate) const FORMAT_PATTERN: &str = "^[ \\t\\n\\v\\f\\r]*([jJ][sS][oO][nN]|[tT][oO][mM][lL]|[yY][aA][mM][lL]|[yY][mM][lL]|[cC]|[hH]|[rR][uU][sS][tT]|[rR][sS]|[mM][aA][tT][lL][aA][bB]|[mM]|[mM][aA][rR][kK][dD][oO][wW][nN]|[mM][dD]|[cC][sS][vV])[ \\t\\n\\v\\f\\r]*$";
+static FORMAT_RE: std::sync::LazyLock<regex::Regex> =
+    std::sync::LazyLock::new(|| regex::Regex::new(FORMAT_PATTERN).expect("format pattern"));
 static PICK_RE: std::sync::LazyLock<regex::Regex> =
     std::sync::LazyLock::new(|| regex::Regex::new(PICK_PATTERN).expect("pick pattern"));
 static WHERE_RE: std::sync::LazyLock<regex::Regex> =
@@ -463,12 +471,17 @@ pub(crate) async fn job_export(
         )
         .with_field("format")
     })?;
-    // The parser of `quadtune export --format`, so that the URL takes the
-    // same spellings (any case, an extension such as `h`). The engine is
+    // The contract's pattern, then the parser of `quadtune export --format`,
+    // so that the URL takes the same spellings (any case, an extension such
+    // as `h`; only ASCII whitespace around it, as the pattern says). The engine is
     // given the format's canonical name, a fixed string: nothing from the
     // request reaches it.
-    let format: &'static str = given
-        .parse::<Format>()
+    let format: &'static str = Some(given)
+        .filter(|g| FORMAT_RE.is_match(g))
+        .ok_or_else(|| UnknownFormat {
+            given: given.to_owned(),
+        })
+        .and_then(str::parse::<Format>)
         .map_err(|e: UnknownFormat| {
             ApiError::bad_request("unknown_format", e.to_string()).with_field("format")
         })?
@@ -986,11 +999,40 @@ mod pattern_tests {
     #[test]
     fn the_contract_has_the_patterns_the_server_checks() {
         let yaml = include_str!("../../api/openapi.yaml");
-        for p in [PICK_PATTERN, WHERE_PATTERN] {
+        for p in [FORMAT_PATTERN, PICK_PATTERN, WHERE_PATTERN] {
             assert!(
                 yaml.contains(&format!("pattern: '{p}'")),
                 "{p} not in the contract"
             );
+        }
+        // Every spelling the pattern lets through is a format, and every
+        // name and extension is let through, in any case, padded with ASCII
+        // whitespace; other whitespace is not (`str::trim` would take
+        // U+0085, JSON Schema's `\s` U+FEFF).
+        for f in Format::ALL {
+            for word in [f.name(), f.extension()] {
+                for spelt in [
+                    word.to_owned(),
+                    word.to_ascii_uppercase(),
+                    format!(" \t{word}\r\n\u{b}\u{c}"),
+                ] {
+                    assert!(FORMAT_RE.is_match(&spelt), "{spelt:?}");
+                    assert_eq!(spelt.parse::<Format>().unwrap(), f, "{spelt:?}");
+                }
+            }
+        }
+        assert!(FORMAT_RE.is_match("YmL") && "YmL".parse::<Format>().is_ok());
+        for bad in [
+            "",
+            " ",
+            "pdf",
+            "jsonx",
+            "j son",
+            "\u{85}json",
+            "\u{feff}json",
+            "json\u{a0}",
+        ] {
+            assert!(!FORMAT_RE.is_match(bad), "{bad:?}");
         }
         for m in <crate::tune::objective::Metric as crate::names::Named>::name_list().split(", ") {
             assert!(PICK_PATTERN.contains(m) && WHERE_PATTERN.contains(m), "{m}");
