@@ -1396,7 +1396,13 @@ async fn data_run_directories_and_database_are_private() {
     let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
     let dir = tmp();
     let data = dir.path().join("data");
+    // Left world-readable by an older version: tightened at start.
+    std::fs::create_dir_all(data.join("jobs")).unwrap();
+    for d in [data.clone(), data.join("jobs")] {
+        std::fs::set_permissions(&d, std::fs::Permissions::from_mode(0o755)).unwrap();
+    }
     let s = start(&data, engine(1)).await;
+    assert_eq!(mode(&data.join("jobs")), 0o700, "jobs directory at start");
     let id = s.submit(json!({"objective": "quick"})).await;
     s.wait_status(&id, "succeeded").await;
     assert_eq!(mode(&data), 0o700, "data directory");
@@ -1405,6 +1411,30 @@ async fn data_run_directories_and_database_are_private() {
     for db in ["quadtune.db", "quadtune.db-wal", "quadtune.db-shm"] {
         assert_eq!(mode(&data.join(db)), 0o600, "{db}");
     }
+    s.shutdown().await;
+}
+
+/// `--store` elsewhere (a SQLite file in another directory, or
+/// PostgreSQL): the data directory, which holds the run directories, is
+/// still made private.
+#[cfg(unix)]
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_data_directory_is_private_when_the_store_is_elsewhere() {
+    use std::os::unix::fs::PermissionsExt as _;
+    let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
+    let dir = tmp();
+    let data = dir.path().join("data");
+    std::fs::create_dir_all(&data).unwrap();
+    std::fs::set_permissions(&data, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let db = dir.path().join("store").join("jobs.db");
+    let s = start_with(&data, engine(1), |c| {
+        c.store = Some(quadtune::store::StoreSpec::Sqlite(db.clone()));
+    })
+    .await;
+    assert_eq!(mode(&data), 0o700, "data directory");
+    assert_eq!(mode(&data.join("jobs")), 0o700, "jobs directory");
+    assert!(!data.join("quadtune.db").exists(), "the store is elsewhere");
+    assert_eq!(mode(&db), 0o600, "the store's file");
     s.shutdown().await;
 }
 

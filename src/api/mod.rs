@@ -404,12 +404,16 @@ pub async fn serve_with_store(
         config.max_attempts >= 1,
         "--max-attempts must be at least 1"
     );
+    // The data directory and `jobs/` are private (0700), also when they
+    // were made by an older version or the store lives elsewhere.
     let jobs_dir = config.data_dir.join("jobs");
-    let dir = jobs_dir.clone();
-    tokio::task::spawn_blocking(move || crate::store::private_dir(&dir))
-        .await
-        .context("creating the jobs directory")?
-        .with_context(|| format!("creating {}", jobs_dir.display()))?;
+    for dir in [config.data_dir.clone(), jobs_dir.clone()] {
+        let d = dir.clone();
+        tokio::task::spawn_blocking(move || crate::store::private_dir(&d))
+            .await
+            .context("creating the data directory")?
+            .with_context(|| format!("creating {}", dir.display()))?;
+    }
 
     let s = store.clone();
     let max_attempts = config.max_attempts;
