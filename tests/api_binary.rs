@@ -1104,17 +1104,19 @@ fn cancelling_a_queued_job_cancels_it_at_once_and_it_never_runs() {
 }
 
 #[test]
-fn max_queue_must_be_at_least_one() {
+fn max_queue_max_attempts_and_jobs_must_be_at_least_one() {
     let dir = TestDir::new();
-    let (status, out, err) = refused_start(&dir, &["--max-queue", "0"], None);
-    assert_eq!(status.code(), Some(2), "{status:?}, stderr {err:?}");
-    assert_eq!(out, "", "it must not listen");
-    assert_eq!(err.lines().count(), 1, "one line: {err:?}");
-    assert!(
-        err.starts_with("error: ") && err.contains("--max-queue"),
-        "{err:?}"
-    );
-    assert!(!dir.data().join("quadtune.db").exists());
+    for flag in ["--max-queue", "--max-attempts", "--jobs"] {
+        let (status, out, err) = refused_start(&dir, &[flag, "0"], None);
+        assert_eq!(status.code(), Some(2), "{flag}: {status:?}, stderr {err:?}");
+        assert_eq!(out, "", "{flag}: it must not listen");
+        assert_eq!(err.lines().count(), 1, "{flag}: one line: {err:?}");
+        assert!(
+            err.starts_with("error: ") && err.contains(flag) && err.contains("at least 1"),
+            "{err:?}"
+        );
+        assert!(!dir.data().join("quadtune.db").exists(), "{flag}");
+    }
 }
 
 // ------------------------------------------------------------------ bad input

@@ -1302,6 +1302,14 @@ fn binding_beyond_loopback_needs_a_token() {
         })
     );
     assert_eq!(check_bind(a("127.0.0.1:8080"), Some("t")), Ok(()));
+    assert_eq!(
+        check_bind(a("0.0.0.0:8080"), Some(&"é".repeat(31))),
+        Err(BindError::ShortToken {
+            addr: a("0.0.0.0:8080"),
+            len: 31
+        }),
+        "31 characters (62 bytes) are one short"
+    );
     assert_eq!(check_bind(a("0.0.0.0:8080"), Some(&"t".repeat(32))), Ok(()));
     assert_eq!(
         check_bind(a("127.0.0.1:8080"), Some("")),
