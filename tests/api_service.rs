@@ -1302,6 +1302,14 @@ fn binding_beyond_loopback_needs_a_token() {
         })
     );
     assert_eq!(check_bind(a("127.0.0.1:8080"), Some("t")), Ok(()));
+    assert_eq!(
+        check_bind(a("0.0.0.0:8080"), Some(&"é".repeat(31))),
+        Err(BindError::ShortToken {
+            addr: a("0.0.0.0:8080"),
+            len: 31
+        }),
+        "31 characters (62 bytes) are one short"
+    );
     assert_eq!(check_bind(a("0.0.0.0:8080"), Some(&"t".repeat(32))), Ok(()));
     assert_eq!(
         check_bind(a("127.0.0.1:8080"), Some("")),
@@ -1396,7 +1404,13 @@ async fn data_run_directories_and_database_are_private() {
     let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
     let dir = tmp();
     let data = dir.path().join("data");
+    // Left world-readable by an older version: tightened at start.
+    std::fs::create_dir_all(data.join("jobs")).unwrap();
+    for d in [data.clone(), data.join("jobs")] {
+        std::fs::set_permissions(&d, std::fs::Permissions::from_mode(0o755)).unwrap();
+    }
     let s = start(&data, engine(1)).await;
+    assert_eq!(mode(&data.join("jobs")), 0o700, "jobs directory at start");
     let id = s.submit(json!({"objective": "quick"})).await;
     s.wait_status(&id, "succeeded").await;
     assert_eq!(mode(&data), 0o700, "data directory");
@@ -1405,6 +1419,30 @@ async fn data_run_directories_and_database_are_private() {
     for db in ["quadtune.db", "quadtune.db-wal", "quadtune.db-shm"] {
         assert_eq!(mode(&data.join(db)), 0o600, "{db}");
     }
+    s.shutdown().await;
+}
+
+/// `--store` elsewhere (a SQLite file in another directory, or
+/// PostgreSQL): the data directory, which holds the run directories, is
+/// still made private.
+#[cfg(unix)]
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_data_directory_is_private_when_the_store_is_elsewhere() {
+    use std::os::unix::fs::PermissionsExt as _;
+    let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
+    let dir = tmp();
+    let data = dir.path().join("data");
+    std::fs::create_dir_all(&data).unwrap();
+    std::fs::set_permissions(&data, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let db = dir.path().join("store").join("jobs.db");
+    let s = start_with(&data, engine(1), |c| {
+        c.store = Some(quadtune::store::StoreSpec::Sqlite(db.clone()));
+    })
+    .await;
+    assert_eq!(mode(&data), 0o700, "data directory");
+    assert_eq!(mode(&data.join("jobs")), 0o700, "jobs directory");
+    assert!(!data.join("quadtune.db").exists(), "the store is elsewhere");
+    assert_eq!(mode(&db), 0o600, "the store's file");
     s.shutdown().await;
 }
 
@@ -1536,10 +1574,29 @@ async fn an_empty_status_filter_is_400_as_its_enum_says() {
         let r = s.get(&format!("/v1/jobs?cursor={good}")).await;
         assert_eq!(r.status(), StatusCode::OK, "cursor {good:?}");
     }
+    // The format's pattern allows ASCII whitespace around a name, not the
+    // Unicode whitespace `str::trim` would also take (U+0085, U+00A0) nor
+    // JSON Schema's `\s` (U+FEFF). Refused before the job is looked up.
+    for format in [
+        "",
+        "%C2%85json",
+        "%C2%A0json",
+        "%EF%BB%BFjson",
+        "json%C2%85",
+    ] {
+        let r = s
+            .get(&format!(
+                "/v1/jobs/0123456789abcdef0123456789abcdef/export?format={format}"
+            ))
+            .await;
+        assert_eq!(r.status(), StatusCode::BAD_REQUEST, "format={format}");
+        assert_error(&r.json().await.unwrap(), "unknown_format");
+    }
+    // ASCII whitespace is ignored: the format is fine, the job unknown.
     let r = s
-        .get("/v1/jobs/0123456789abcdef0123456789abcdef/export?format=")
+        .get("/v1/jobs/0123456789abcdef0123456789abcdef/export?format=%20json%09")
         .await;
-    assert_eq!(r.status(), StatusCode::BAD_REQUEST);
-    assert_error(&r.json().await.unwrap(), "unknown_format");
+    assert_eq!(r.status(), StatusCode::NOT_FOUND);
+    assert_error(&r.json().await.unwrap(), "job_not_found");
     s.shutdown().await;
 }
