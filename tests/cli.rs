@@ -2,36 +2,10 @@
 
 use std::process::{Command, Output};
 
-fn quadtune(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_quadtune"))
-        .args(args)
-        .output()
-        .expect("run quadtune")
-}
+#[path = "common/cli.rs"]
+mod cli_support;
 
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-/// Bad input: exit code 2, one line that says what is wrong, no panic.
-fn assert_usage_error(args: &[&str], mentions: &[&str]) {
-    let o = quadtune(args);
-    let err = stderr(&o);
-    assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
-    assert!(
-        !err.contains("panicked") && !err.contains("backtrace"),
-        "{err}"
-    );
-    assert_eq!(
-        err.trim_end().lines().count(),
-        1,
-        "{args:?}: not one line: {err}"
-    );
-    for m in mentions {
-        assert!(err.contains(m), "{args:?}: '{err}' does not mention '{m}'");
-    }
-    assert!(o.stdout.is_empty());
-}
+use cli_support::{assert_usage_error, quadtune, stderr};
 
 #[test]
 fn simulate_prints_one_json_object_with_the_promised_keys() {

@@ -7,48 +7,13 @@
 //! gains) and an explicit seed.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
 
 use serde_json::{Value, json};
 
-const BIN: &str = env!("CARGO_BIN_EXE_quadtune");
+#[path = "common/cli.rs"]
+mod cli_support;
 
-fn quadtune(args: &[&str]) -> Output {
-    Command::new(BIN)
-        .args(args)
-        .stdin(Stdio::null())
-        .output()
-        .expect("run quadtune")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-fn success(o: &Output, what: &str) -> String {
-    let err = stderr(o);
-    assert!(o.status.success(), "{what}: {:?}: {err}", o.status);
-    assert!(!err.contains("panicked"), "{what}: {err}");
-    String::from_utf8(o.stdout.clone()).expect("stdout is UTF-8")
-}
-
-/// Asserts exit code 2 with one line on stderr and returns it.
-fn usage_error(o: &Output, what: &str) -> String {
-    let err = stderr(o);
-    assert_eq!(o.status.code(), Some(2), "{what}: {err}");
-    assert!(!err.contains("panicked"), "{what}: {err}");
-    assert_eq!(err.trim_end().lines().count(), 1, "{what}: {err}");
-    err
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("UTF-8 path")
-}
-
-fn read_json(p: &Path) -> Value {
-    let text = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
-    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
-}
+use cli_support::{f, path_str as s, quadtune, read_json, success, usage_error};
 
 fn objective(controller: &str) -> Value {
     let first = if controller == "asmc" {
@@ -83,10 +48,6 @@ fn tune(obj: &Path, out: &Path, extra: &[&str]) -> Value {
     args.extend_from_slice(extra);
     let stdout = success(&quadtune(&args), "tune");
     serde_json::from_str(&stdout).expect("--json prints JSON")
-}
-
-fn f(v: &Value) -> f64 {
-    v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
 }
 
 #[test]

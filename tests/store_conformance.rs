@@ -11,11 +11,11 @@ mod pg;
 
 use std::collections::HashSet;
 use std::sync::Arc;
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::Duration;
 
 use quadtune::store::{
     CancelOutcome, Created, DeleteOutcome, Finish, JobProgress, JobRecord, JobStatus, JobStore,
-    ListQuery, NewJob, StoreError, StoreSpec,
+    ListQuery, NewJob, StoreError, StoreSpec, now_ms,
 };
 
 /// One backend's store, reopenable, with raw SQL access for set-ups that
@@ -111,13 +111,6 @@ fn created(c: Created) -> JobRecord {
         Created::New(j) => j,
         other => panic!("expected a new job, got {other:?}"),
     }
-}
-
-fn now_ms() -> i64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .unwrap()
-        .as_millis() as i64
 }
 
 fn progress(evaluations: u64, best_cost: Option<f64>) -> JobProgress {

@@ -6,14 +6,19 @@
 //! 3-second scenarios, five searched gains, a deliberately detuned start) and
 //! an explicit seed, so the whole file runs in seconds in release.
 
-use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
 
-const BIN: &str = env!("CARGO_BIN_EXE_quadtune");
+#[path = "common/cli.rs"]
+mod cli_support;
+
+use cli_support::{
+    BIN, assert_usage_error, f, path_str, quadtune, quadtune_env, quadtune_stdin, read_json,
+    stderr, success, write_json,
+};
 
 const OPTIMIZERS: [&str; 6] = ["cmaes", "nelder-mead", "pso", "sa", "de", "random"];
 const FORMATS: [&str; 8] = [
@@ -22,63 +27,6 @@ const FORMATS: [&str; 8] = [
 const DURATION: f64 = 3.0;
 
 // ---------------------------------------------------------------- helpers
-
-fn quadtune_env(args: &[&str], env: &[(&str, &str)]) -> Output {
-    Command::new(BIN)
-        .args(args)
-        .envs(env.iter().copied())
-        .stdin(Stdio::null())
-        .output()
-        .expect("run quadtune")
-}
-
-fn quadtune(args: &[&str]) -> Output {
-    quadtune_env(args, &[])
-}
-
-fn quadtune_stdin(args: &[&str], input: &str) -> Output {
-    let mut child = Command::new(BIN)
-        .args(args)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn quadtune");
-    let mut stdin = child.stdin.take().unwrap();
-    let input = input.to_owned();
-    // Write from another thread so that a large answer cannot deadlock us.
-    let writer = std::thread::spawn(move || stdin.write_all(input.as_bytes()));
-    let out = child.wait_with_output().expect("wait for quadtune");
-    writer.join().unwrap().expect("write stdin");
-    out
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-/// Asserts success without a panic and returns stdout.
-fn success(o: &Output, what: &str) -> String {
-    let err = stderr(o);
-    assert!(o.status.success(), "{what}: {:?}: {err}", o.status);
-    assert!(!err.contains("panicked"), "{what}: {err}");
-    String::from_utf8(o.stdout.clone()).expect("stdout is UTF-8")
-}
-
-fn path_str(p: &Path) -> &str {
-    p.to_str().expect("UTF-8 temp path")
-}
-
-fn write_json(dir: &Path, name: &str, v: &Value) -> PathBuf {
-    let p = dir.join(name);
-    std::fs::write(&p, serde_json::to_string_pretty(v).unwrap()).unwrap();
-    p
-}
-
-fn read_json(p: &Path) -> Value {
-    let text = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
-    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
-}
 
 /// The detuned starting point: sluggish x/y position loops (kp, kd far below
 /// the paper's 5 and 4) so that every optimiser has room to improve.
@@ -222,10 +170,6 @@ fn gains_of_row(h: &History, row: usize, first_param: usize) -> Value {
         g[&section][&name][axis] = json!(h.rows[row][c].expect("parameter cell"));
     }
     g
-}
-
-fn f(v: &Value) -> f64 {
-    v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
 }
 
 fn close(a: f64, b: f64, rel: f64) -> bool {
@@ -1091,26 +1035,7 @@ fn export_unknown_format_is_one_line_listing_the_valid_names() {
 /// Bad input: exit 2, one line on stderr naming `mentions`, nothing on
 /// stdout, no panic, no run directory.
 fn assert_rejected(args: &[&str], out: Option<&Path>, mentions: &[&str]) {
-    let o = quadtune(args);
-    let err = stderr(&o);
-    assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
-    assert!(
-        !err.contains("panicked") && !err.contains("backtrace"),
-        "{err}"
-    );
-    assert_eq!(
-        err.trim_end().lines().count(),
-        1,
-        "{args:?}: not one line: {err}"
-    );
-    for m in mentions {
-        assert!(err.contains(m), "{args:?}: {err:?} does not mention {m:?}");
-    }
-    assert!(
-        o.stdout.is_empty(),
-        "{args:?}: stdout {:?}",
-        String::from_utf8_lossy(&o.stdout)
-    );
+    assert_usage_error(args, mentions);
     if let Some(out) = out {
         assert!(!out.exists(), "{args:?}: created {}", out.display());
     }

@@ -94,7 +94,7 @@ pub struct Migration {
 
 /// Milliseconds since the Unix epoch: the API's clock, and SQLite's.
 /// (PostgreSQL uses the database server's clock, in the same unit.)
-pub(crate) fn now_ms() -> i64 {
+pub fn now_ms() -> i64 {
     std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map(|d| d.as_millis() as i64)

@@ -1,6 +1,20 @@
 use std::collections::BTreeSet;
 use std::time::Instant;
 
+use std::path::{Path, PathBuf};
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use crate::report::{ReportError, Series};
+use crate::sim::sink::StepRecord;
+
+use super::legend::*;
+use super::reduce::*;
+use super::run::*;
+use super::stroke::*;
+use super::style::*;
+use super::tuning::*;
 use super::*;
 
 const DT: f64 = 1e-3;

@@ -1,0 +1,113 @@
+//! `GET /v1/jobs/{id}/events`: a job's progress as server-sent events.
+
+use std::convert::Infallible;
+use std::sync::Arc;
+use std::time::Duration;
+
+use axum::extract::State;
+use axum::response::sse::{Event, KeepAlive, Sse};
+use axum::response::{IntoResponse, Response};
+use serde_json::{Value, json};
+use tokio::sync::{broadcast, mpsc};
+use tokio_stream::wrappers::ReceiverStream;
+
+use super::super::error::ApiError;
+use super::super::extract::{ApiPath, NoQueryParams};
+use super::super::hub::{JobEvent, Subscription};
+use super::super::time::now_ms;
+use super::super::views::{job_json, progress_json};
+use super::super::{AppState, wait_shutdown};
+use super::{AppStateRef, check_job_id, db, load_job};
+use crate::store::{JobRecord, JobStatus};
+
+fn sse_event(name: &str, data: &Value) -> Result<Event, Infallible> {
+    Ok(Event::default().event(name).data(data.to_string()))
+}
+
+pub(crate) async fn job_events(
+    State(state): AppStateRef,
+    ApiPath(id): ApiPath<String>,
+    _q: NoQueryParams,
+) -> Result<Response, ApiError> {
+    check_job_id(&id)?;
+    // Subscribe before reading, so the end cannot slip between the two.
+    let sub = state.hub.subscribe(&id);
+    let job = load_job(&state, &id).await?;
+    let (tx, rx) = mpsc::channel(16);
+    tokio::spawn(pump_events(state.clone(), sub, job, tx));
+    Ok(Sse::new(ReceiverStream::new(rx))
+        .keep_alive(KeepAlive::default())
+        .into_response())
+}
+
+/// Feeds one SSE connection: a `status` event with the job, `progress` events
+/// while it runs, `status` on changes, and `end` with the final job, after
+/// which the stream closes. Ends early (without `end`) on server shutdown.
+async fn pump_events(
+    state: Arc<AppState>,
+    mut sub: Subscription,
+    job: JobRecord,
+    tx: mpsc::Sender<Result<Event, Infallible>>,
+) {
+    let id = job.id.clone();
+    let mut shutdown = state.shutdown.clone();
+    let first = job_json(&job, now_ms());
+    if job.status.is_terminal() {
+        let _ = tx.send(sse_event("status", &first)).await;
+        let _ = tx.send(sse_event("end", &first)).await;
+        return;
+    }
+    if tx.send(sse_event("status", &first)).await.is_err() {
+        return;
+    }
+    let mut last_status = job.status;
+    // Events are hints; a slow re-read also catches changes made elsewhere.
+    let mut poll = tokio::time::interval(Duration::from_secs(2));
+    poll.tick().await;
+    loop {
+        let reread = tokio::select! {
+            _ = wait_shutdown(&mut shutdown) => return,
+            _ = tx.closed() => return,
+            _ = poll.tick() => true,
+            ev = sub.recv() => match ev {
+                Ok(JobEvent::Progress { evaluations, budget, best_cost, hypervolume, elapsed_seconds, recent }) => {
+                    let mut data = progress_json(
+                        JobStatus::Running, evaluations, budget, best_cost, Some(elapsed_seconds),
+                    );
+                    data["id"] = Value::String(id.clone());
+                    if let Some(hv) = hypervolume {
+                        data["hypervolume"] = json!(hv);
+                    }
+                    data["recent"] = json!(recent.iter().map(|&(n, c)| json!([n, c])).collect::<Vec<_>>());
+                    if tx.send(sse_event("progress", &data)).await.is_err() {
+                        return;
+                    }
+                    false
+                }
+                Ok(JobEvent::Status | JobEvent::End) => true,
+                Err(broadcast::error::RecvError::Lagged(_)) => true,
+                Err(broadcast::error::RecvError::Closed) => return,
+            },
+        };
+        if !reread {
+            continue;
+        }
+        let key = id.clone();
+        let job = match db(&state, move |s| s.get(&key)).await {
+            Ok(Some(job)) => job,
+            Ok(None) => return,
+            Err(_) => continue,
+        };
+        let data = job_json(&job, now_ms());
+        if job.status.is_terminal() {
+            let _ = tx.send(sse_event("end", &data)).await;
+            return;
+        }
+        if job.status != last_status {
+            last_status = job.status;
+            if tx.send(sse_event("status", &data)).await.is_err() {
+                return;
+            }
+        }
+    }
+}
