@@ -346,8 +346,18 @@ paths:
             Content-Disposition:
               schema: {type: string}
           content:
-            application/octet-stream:
-              schema: {type: string, format: binary}
+            # The format's own media type (with `charset=utf-8` on text).
+            application/json:
+              schema:
+                type: object
+                description: The gains file with its `provenance` (`format=json`).
+            application/toml: {schema: {type: string}}
+            application/yaml: {schema: {type: string}}
+            text/x-c: {schema: {type: string}}
+            text/x-rust: {schema: {type: string}}
+            text/x-matlab: {schema: {type: string}}
+            text/markdown: {schema: {type: string}}
+            text/csv: {schema: {type: string}}
         '400': {$ref: '#/components/responses/BadRequest'}
         '401': {$ref: '#/components/responses/Unauthorized'}
         '404': {$ref: '#/components/responses/NotFound'}

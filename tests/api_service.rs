@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use quadtune::api::{BindError, ServeConfig, check_bind, serve};
+use quadtune::api::{BindError, EngineError, ServeConfig, check_bind, serve};
 use quadtune::store::{JobStatus, JobStore, SqliteStore};
 use reqwest::StatusCode;
 use serde_json::{Value, json};
@@ -228,7 +228,7 @@ async fn submit_poll_and_fetch_every_artefact() {
     );
     assert_eq!(
         c.headers()["content-disposition"],
-        "attachment; filename=\"quadtune_gains.h\""
+        "attachment; filename=\"quadtune-quick.h\""
     );
     let c = c.text().await.unwrap();
     assert!(c.contains("#define"));
@@ -974,8 +974,6 @@ async fn every_bad_input_is_a_clear_4xx() {
         case("GET", format!("/v1/jobs/{done}/export"), None, 400, "missing_parameter", Some("format")),
         case("GET", format!("/v1/jobs/{done}/export?format=pdf"), None, 400, "unknown_format", Some("format")),
         case("GET", format!("/v1/jobs/{done}/export?format=..%2Fbest.json"), None, 400, "unknown_format", Some("format")),
-        // A format `quadtune export` knows but the fake engine does not write.
-        case("GET", format!("/v1/jobs/{done}/export?format=Matlab"), None, 400, "unknown_format", Some("format")),
         case("GET", format!("/v1/jobs/{done}/plots/secret.png"), None, 404, "unknown_plot", Some("name")),
         case("GET", format!("/v1/jobs/{done}/plots/convergence"), None, 404, "unknown_plot", Some("name")),
         case("GET", format!("/v1/jobs/{done}/plots/..%2F..%2Fquadtune.db"), None, 404, "unknown_plot", Some("name")),
@@ -1346,6 +1344,10 @@ fn inverted_bounds_are_invalid_objective_in_both_engines() {
             })))
             .unwrap_err()
     };
+    let invalid = |e: EngineError| match e {
+        EngineError::Invalid(f) => f,
+        other => panic!("expected invalid input, got {other:?}"),
+    };
     let fake = |low: f64, high: f64| {
         FakeEngine::new()
             .prepare(&inline(json!({
@@ -1355,7 +1357,7 @@ fn inverted_bounds_are_invalid_objective_in_both_engines() {
             .unwrap_err()
     };
     for (low, high) in [(5.0, 1.0), (3.0, 3.0)] {
-        let (r, f) = (real(low, high), fake(low, high));
+        let (r, f) = (invalid(real(low, high)), invalid(fake(low, high)));
         assert_eq!(r.code, "invalid_objective", "{r}");
         assert_eq!(r.field.as_deref(), Some("objective.space[0].low[0]"));
         assert_eq!(f.code, r.code, "{f}");
@@ -1369,22 +1371,30 @@ fn the_fake_accepts_the_real_optimisers() {
     use quadtune::api::{Engine, JobRequest, ObjectiveRef};
     use quadtune::optim::OptimizerKind;
     let e = FakeEngine::new();
-    let with = |name: &str| JobRequest {
-        objective: ObjectiveRef::Named("quick".into()),
-        optimizer: Some(name.into()),
+    let with = |objective: ObjectiveRef, optimizer: Option<OptimizerKind>| JobRequest {
+        objective,
+        optimizer,
         budget: None,
         seed: None,
     };
     for kind in OptimizerKind::ALL {
         let p = e
-            .prepare(&with(kind.name()))
+            .prepare(&with(ObjectiveRef::Named("quick".into()), Some(kind)))
             .unwrap_or_else(|err| panic!("{kind}: {err}"));
-        assert_eq!(p.optimizer, kind.name());
+        assert_eq!(p.optimizer, kind);
+        // And as an objective's own optimiser, by name.
+        let own =
+            json!({"scenarios": [{"name": "hover", "duration_s": 1.0}], "optimizer": kind.name()});
+        let p = e.prepare(&with(ObjectiveRef::Inline(own), None)).unwrap();
+        assert_eq!(p.optimizer, kind);
     }
-    assert_eq!(
-        e.prepare(&with("bfgs")).unwrap_err().code,
-        "unknown_optimizer"
-    );
+    // A request's unknown name never reaches an engine (the service parses
+    // it); an objective's own is the fake's to refuse.
+    let own = json!({"scenarios": [{"name": "hover", "duration_s": 1.0}], "optimizer": "bfgs"});
+    match e.prepare(&with(ObjectiveRef::Inline(own), None)) {
+        Err(EngineError::Invalid(f)) => assert_eq!(f.code, "unknown_optimizer"),
+        other => panic!("expected unknown_optimizer, got {other:?}"),
+    }
 }
 
 // ------------------------------------------------------------------ files

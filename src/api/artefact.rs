@@ -11,8 +11,9 @@
 use std::io::{self, Read as _};
 use std::path::Path;
 
-/// In the message of every refusal: how an engine's `String` error says
-/// "exists, but is not served" (a 404 for the client, not a 500).
+/// In the message of every refusal: what
+/// [`super::engine::EngineError::io`] tells a refused file by ("exists,
+/// but is not served": a 404 for the client, not a 500).
 pub const NOT_SERVED: &str = "not served";
 
 /// The contents of `run_dir/<rel[0]>/…/<rel[n]>`: every `rel` component but

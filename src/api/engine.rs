@@ -16,16 +16,33 @@ use std::sync::atomic::AtomicBool;
 
 use serde::{Deserialize, Serialize};
 
+use super::artefact::NOT_SERVED;
+use crate::control::Gains;
+pub use crate::export::Format;
+pub use crate::optim::OptimizerKind;
+pub use crate::tune::objective::Evaluation;
+pub use crate::tune::pareto::{Pareto, Pick};
+pub use crate::tune::rundir::ResultFile;
+
 /// What the service needs from the tuning engine. Implemented by the real
 /// engine ([`super::tuning::TuningEngine`]) and by a fake in the tests.
+///
+/// What crosses it is typed: the optimiser, the export format and the pick
+/// rule arrive parsed (the service parses the request's spelling, so no
+/// request string reaches an engine), and results are the documents of a run
+/// directory ([`ResultFile`], [`Pareto`], [`Evaluation`]). Only objectives
+/// stay JSON: their schema is the engine's own (the fake's is not the real
+/// one). Every failure is an [`EngineError`], whose HTTP status
+/// [`super::error::ApiError::engine`] decides in one place.
 pub trait Engine: Send + Sync + 'static {
     /// The objectives available by name (the files in `objectives/`).
     fn objectives(&self) -> Vec<ObjectiveSummary>;
     /// The objective file of that name. The service only passes identifiers
     /// (`[a-z0-9_-]{1,64}`).
     fn objective(&self, name: &str) -> Option<serde_json::Value>;
-    /// Resolve and validate a submission (named or inline objective + overrides) without running it.
-    fn prepare(&self, req: &JobRequest) -> Result<PreparedJob, FieldError>;
+    /// Resolve and validate a submission (named or inline objective +
+    /// overrides) without running it; a refusal is [`EngineError::Invalid`].
+    fn prepare(&self, req: &JobRequest) -> Result<PreparedJob, EngineError>;
     /// Run a job to the end on the calling (blocking, non-async) thread, writing its run directory `run_dir`.
     /// Calls `progress` after every generation/evaluation batch; polls `cancel` and returns early with Cancelled.
     fn run(
@@ -34,54 +51,51 @@ pub trait Engine: Send + Sync + 'static {
         run_dir: &Path,
         progress: &(dyn Fn(RunProgress) + Sync),
         cancel: &AtomicBool,
-    ) -> Result<RunOutcome, String>;
-    /// One gains set on one objective, synchronous (the caller runs it on spawn_blocking).
+    ) -> Result<RunOutcome, EngineError>;
+    /// One gains set on one (prepared) objective, synchronous (the caller
+    /// runs it on spawn_blocking).
     fn evaluate(
         &self,
         objective: &serde_json::Value,
-        gains: &serde_json::Value,
-    ) -> Result<serde_json::Value, FieldError>;
-    /// Artefacts of a finished run directory:
-    /// `{gains, table (markdown), scenarios:[{name, before, after}], best_cost, baseline_cost, ...}`.
-    fn result(&self, run_dir: &Path) -> Result<serde_json::Value, String>;
-    /// One export of a finished run directory. `format` is the canonical
-    /// name of a [`crate::export::Format`] (the service parses the request's
-    /// spelling); one the engine cannot write is
-    /// `FieldError { field: Some("format"), .. }`. Gains that failed their
+        gains: &Gains,
+    ) -> Result<Evaluation, EngineError>;
+    /// A finished run directory's `result.json`, without the server's own
+    /// path in it (`summary.run_dir` empty, so not served).
+    fn result(&self, run_dir: &Path) -> Result<ResultFile, EngineError>;
+    /// One export of a finished run directory. Gains that failed their
     /// run's validation are refused in a firmware format (C, Rust, MATLAB)
     /// unless `allow_unvalidated`, as `quadtune export` refuses them:
-    /// `FieldError { code: "unvalidated_gains", field: Some("allow_unvalidated"), .. }`.
+    /// [`EngineError::Conflict`] with code [`UNVALIDATED_GAINS`] and field
+    /// `allow_unvalidated`.
     fn export(
         &self,
         run_dir: &Path,
-        format: &str,
+        format: Format,
         allow_unvalidated: bool,
-    ) -> Result<Export, FieldError>;
+    ) -> Result<Export, EngineError>;
     /// A trade-off run's front (`pareto.json`); `None` for a run of one cost.
-    fn pareto(&self, _run_dir: &Path) -> Result<Option<serde_json::Value>, String> {
+    fn pareto(&self, _run_dir: &Path) -> Result<Option<Pareto>, EngineError> {
         Ok(None)
     }
-    /// [`Engine::export`] of the point of a trade-off run's front that the
-    /// rule `pick` (`knee`, `index:N`, `min:METRIC`, with `METRIC<=VALUE`
-    /// conditions) names. A run without a front is
-    /// `FieldError { code: "no_front", field: Some("pick"), .. }`; a rule no
-    /// point satisfies is `code: "no_point"`.
+    /// [`Engine::export`] of the point of a trade-off run's front that
+    /// `pick` names. A run without a front is [`EngineError::Conflict`] with
+    /// code [`NO_FRONT`] and field `pick`; a rule no point satisfies is
+    /// [`EngineError::Invalid`] with code `no_point`.
     fn export_pick(
         &self,
         _run_dir: &Path,
-        _format: &str,
+        _format: Format,
         _allow_unvalidated: bool,
-        _pick: &str,
-        _conditions: &[String],
-    ) -> Result<Export, FieldError> {
-        Err(FieldError::new(
+        _pick: &Pick,
+    ) -> Result<Export, EngineError> {
+        Err(EngineError::conflict(
             NO_FRONT,
             "this engine keeps no fronts",
             Some("pick"),
         ))
     }
     /// The convergence history of a run directory, as CSV.
-    fn history_csv(&self, run_dir: &Path) -> Result<String, String>;
+    fn history_csv(&self, run_dir: &Path) -> Result<String, EngineError>;
     /// Fixed set of PNG names a run dir may hold, e.g. "convergence". The
     /// service serves `<run_dir>/<name>.png`, and with `?scenario=S`
     /// `<run_dir>/plots/<S>/<name>.png` (S must be a directory there).
@@ -91,7 +105,7 @@ pub trait Engine: Send + Sync + 'static {
     /// bytes and most are never looked at). Drawing is long CPU work: call
     /// it on a blocking thread. An engine that writes its plots with the
     /// run has nothing to do.
-    fn render_plots(&self, _run_dir: &Path) -> Result<(), String> {
+    fn render_plots(&self, _run_dir: &Path) -> Result<(), EngineError> {
         Ok(())
     }
 }
@@ -116,7 +130,7 @@ pub enum ObjectiveRef {
 #[derive(Debug, Clone, PartialEq)]
 pub struct JobRequest {
     pub objective: ObjectiveRef,
-    pub optimizer: Option<String>,
+    pub optimizer: Option<OptimizerKind>,
     pub budget: Option<u64>,
     pub seed: Option<u64>,
 }
@@ -130,7 +144,7 @@ pub struct PreparedJob {
     pub objective: serde_json::Value,
     /// The objective's name (for an inline objective, whatever the engine calls it).
     pub objective_name: String,
-    pub optimizer: String,
+    pub optimizer: OptimizerKind,
     /// Objective evaluations the optimiser may spend.
     pub budget: u64,
     pub seed: u64,
@@ -177,6 +191,65 @@ pub enum RunOutcome {
     Cancelled,
 }
 
+/// Why an engine call failed. Which HTTP status each variant is, is decided
+/// in one place, [`super::error::ApiError::engine`]; a job's `error` is its
+/// text.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EngineError {
+    /// A request the engine cannot carry out as asked: an unknown objective,
+    /// one it refuses (bounds, scenarios, paths), gains that do not parse, an
+    /// optimiser that does not fit, too many flights, a pick no point
+    /// satisfies. A 422 with the error's code and field.
+    #[error(transparent)]
+    Invalid(FieldError),
+    /// A request that the job's run cannot satisfy: gains that failed their
+    /// validation to firmware ([`UNVALIDATED_GAINS`]), a pick from a run of
+    /// one cost ([`NO_FRONT`]). A 409.
+    #[error(transparent)]
+    Conflict(FieldError),
+    /// A file of the run directory that exists but is not served (a link
+    /// planted there, say): a 404 to the client, logged.
+    #[error("{0}")]
+    NotServed(String),
+    /// Anything else: the run failed, or its directory is broken. A 500
+    /// whose details are logged, not sent.
+    #[error("{0}")]
+    Failed(String),
+}
+
+impl EngineError {
+    pub fn invalid(
+        code: impl Into<String>,
+        message: impl Into<String>,
+        field: Option<&str>,
+    ) -> Self {
+        Self::Invalid(FieldError::new(code, message, field))
+    }
+
+    pub fn conflict(
+        code: impl Into<String>,
+        message: impl Into<String>,
+        field: Option<&str>,
+    ) -> Self {
+        Self::Conflict(FieldError::new(code, message, field))
+    }
+
+    pub fn failed(e: impl std::fmt::Display) -> Self {
+        Self::Failed(e.to_string())
+    }
+
+    /// An error of reading a run directory through [`super::artefact`]: a
+    /// refusal of its reader is [`EngineError::NotServed`].
+    pub fn io(e: std::io::Error) -> Self {
+        let text = e.to_string();
+        if e.kind() == std::io::ErrorKind::InvalidInput && text.contains(NOT_SERVED) {
+            Self::NotServed(text)
+        } else {
+            Self::Failed(text)
+        }
+    }
+}
+
 /// [`FieldError::code`] of an export refused because the gains failed their
 /// run's validation (the service answers 409).
 pub const UNVALIDATED_GAINS: &str = "unvalidated_gains";
@@ -185,7 +258,8 @@ pub const UNVALIDATED_GAINS: &str = "unvalidated_gains";
 pub const NO_FRONT: &str = "no_front";
 
 /// A rejected input, reported to the client as
-/// `{"error": {"code", "message", "field"}}` with a 4xx status.
+/// `{"error": {"code", "message", "field"}}` with a 4xx status (the status
+/// is the [`EngineError`] variant's).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, thiserror::Error)]
 #[error("{code}: {message}")]
 pub struct FieldError {

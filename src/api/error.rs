@@ -11,7 +11,7 @@ use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde_json::json;
 
-use super::engine::FieldError;
+use super::engine::{EngineError, FieldError};
 use crate::store::StoreError;
 
 /// An error answer of the API.
@@ -72,13 +72,32 @@ impl ApiError {
     }
 
     /// An engine's verdict on a request: `status` with the engine's code and field.
-    pub fn from_field_error(status: StatusCode, e: FieldError) -> Self {
+    fn from_field_error(status: StatusCode, e: FieldError) -> Self {
         Self {
             status,
             code: e.code,
             message: super::words::api_words(&e.message),
             field: e.field,
             retry_after: None,
+        }
+    }
+
+    /// What the client is told of an engine's failure: the one place that
+    /// maps an [`EngineError`] to a status. `job` is the job whose run
+    /// directory was read, `context` what was being done (both for the log).
+    pub fn engine(e: EngineError, job: Option<&str>, context: &str) -> Self {
+        match e {
+            EngineError::Invalid(f) => Self::from_field_error(StatusCode::UNPROCESSABLE_ENTITY, f),
+            EngineError::Conflict(f) => Self::from_field_error(StatusCode::CONFLICT, f),
+            // An artefact that exists but is not a regular file inside the
+            // job's directory (a planted link, say): logged, and to the
+            // client as absent.
+            EngineError::NotServed(detail) => {
+                let id = job.unwrap_or_default();
+                tracing::warn!("job {id}: refused to serve an artefact: {detail}");
+                Self::not_found("not_available", format!("job {id} has no such artefact"))
+            }
+            EngineError::Failed(detail) => Self::internal(context, detail),
         }
     }
 }

@@ -101,8 +101,8 @@ use tokio::net::TcpListener;
 use tokio::sync::{Semaphore, watch};
 
 pub use engine::{
-    Engine, Export, FieldError, JobProgress, JobRequest, ObjectiveRef, ObjectiveSummary,
-    PreparedJob, RunOutcome, RunProgress,
+    Engine, EngineError, Export, FieldError, JobProgress, JobRequest, ObjectiveRef,
+    ObjectiveSummary, PreparedJob, RunOutcome, RunProgress,
 };
 pub use error::ApiError;
 

@@ -6,12 +6,12 @@ use std::sync::atomic::AtomicBool;
 
 use super::artefact;
 use super::engine::{
-    Engine, Export, FieldError, JobRequest, NO_FRONT, ObjectiveRef, ObjectiveSummary, PreparedJob,
-    RunOutcome, RunProgress, UNVALIDATED_GAINS,
+    Engine, EngineError, Evaluation, Export, JobRequest, NO_FRONT, ObjectiveRef, ObjectiveSummary,
+    Pareto, PreparedJob, ResultFile, RunOutcome, RunProgress, UNVALIDATED_GAINS,
 };
 use crate::control::Gains;
 use crate::export::{self, Format};
-use crate::optim::{OptimizerKind, Stop};
+use crate::optim::Stop;
 use crate::tune::objective::{BUILTIN, builtin, is_identifier};
 use crate::tune::pareto::Pick;
 use crate::tune::rundir::{self, PLOT_NAMES};
@@ -50,9 +50,9 @@ fn export_gains(
     provenance: &export::Provenance,
     format: Format,
     allow_unvalidated: bool,
-) -> Result<Export, FieldError> {
+) -> Result<Export, EngineError> {
     if format.is_firmware() && provenance.failed_validation() && !allow_unvalidated {
-        return Err(FieldError::new(
+        return Err(EngineError::conflict(
             UNVALIDATED_GAINS,
             format!(
                 "these gains did not pass their run's validation ({}); refusing to export \
@@ -70,14 +70,8 @@ fn export_gains(
     })
 }
 
-fn parse_format(format: &str) -> Result<Format, FieldError> {
-    format.parse().map_err(|e: export::UnknownFormat| {
-        FieldError::new("unknown_format", e.to_string(), Some("format"))
-    })
-}
-
-fn invalid(e: impl std::fmt::Display, field: String) -> FieldError {
-    FieldError::new("invalid_objective", e.to_string(), Some(&field))
+fn invalid(e: impl std::fmt::Display, field: String) -> EngineError {
+    EngineError::invalid("invalid_objective", e.to_string(), Some(&field))
 }
 
 impl TuningEngine {
@@ -93,9 +87,9 @@ impl TuningEngine {
         builtin(name).map(str::to_string)
     }
 
-    fn named_objective(&self, name: &str) -> Result<Objective, FieldError> {
+    fn named_objective(&self, name: &str) -> Result<Objective, EngineError> {
         let value = self.objective(name).ok_or_else(|| {
-            FieldError::new(
+            EngineError::invalid(
                 "unknown_objective",
                 format!("no objective named {name:?}"),
                 Some("objective"),
@@ -104,7 +98,7 @@ impl TuningEngine {
         Self::parse_objective(&value, "objective")
     }
 
-    fn parse_objective(value: &serde_json::Value, prefix: &str) -> Result<Objective, FieldError> {
+    fn parse_objective(value: &serde_json::Value, prefix: &str) -> Result<Objective, EngineError> {
         Objective::from_value(value).map_err(|e| {
             let field = if e.field == "objective" {
                 prefix.to_string()
@@ -150,23 +144,21 @@ impl Engine for TuningEngine {
         serde_json::from_str(&self.objective_text(name)?).ok()
     }
 
-    fn prepare(&self, req: &JobRequest) -> Result<PreparedJob, FieldError> {
+    fn prepare(&self, req: &JobRequest) -> Result<PreparedJob, EngineError> {
         let objective = match &req.objective {
             ObjectiveRef::Named(name) => self.named_objective(name)?,
             ObjectiveRef::Inline(value) => Self::parse_objective(value, "objective")?,
         };
         let mut options = TuneOptions::defaults_of(&objective);
-        if let Some(name) = &req.optimizer {
-            options.optimizer = name.parse::<OptimizerKind>().map_err(|e| {
-                FieldError::new("unknown_optimizer", e.to_string(), Some("optimizer"))
-            })?;
+        if let Some(kind) = req.optimizer {
+            options.optimizer = kind;
             options
                 .check(&objective)
-                .map_err(|m| FieldError::new("invalid_optimizer", m, Some("optimizer")))?;
+                .map_err(|m| EngineError::invalid("invalid_optimizer", m, Some("optimizer")))?;
         }
         if let Some(b) = req.budget {
             if b == 0 {
-                return Err(FieldError::new(
+                return Err(EngineError::invalid(
                     "invalid_budget",
                     "budget must be at least 1 evaluation",
                     Some("budget"),
@@ -179,7 +171,7 @@ impl Engine for TuningEngine {
         }
         let flights = (options.budget as u64).saturating_mul(objective.runs.len() as u64);
         if flights > self.max_flights {
-            return Err(FieldError::new(
+            return Err(EngineError::invalid(
                 "too_many_flights",
                 format!(
                     "budget × flights per evaluation (objective.scenarios, with their draws) is {} × {} = {flights}, above this server's cap of {} (serve --max-flights): lower the budget or the draws",
@@ -193,7 +185,7 @@ impl Engine for TuningEngine {
         Ok(PreparedJob {
             objective: objective.resolved_json(),
             objective_name: objective.name().to_string(),
-            optimizer: options.optimizer.to_string(),
+            optimizer: options.optimizer,
             budget: options.budget as u64,
             seed: options.seed,
             scenarios: objective.runs.len(),
@@ -207,13 +199,10 @@ impl Engine for TuningEngine {
         run_dir: &Path,
         progress: &(dyn Fn(RunProgress) + Sync),
         cancel: &AtomicBool,
-    ) -> Result<RunOutcome, String> {
-        let objective = Objective::from_value(&job.objective).map_err(|e| e.to_string())?;
+    ) -> Result<RunOutcome, EngineError> {
+        let objective = Objective::from_value(&job.objective).map_err(EngineError::failed)?;
         let options = TuneOptions {
-            optimizer: job
-                .optimizer
-                .parse()
-                .map_err(|e: crate::optim::OptimError| e.to_string())?,
+            optimizer: job.optimizer,
             budget: job.budget as usize,
             seed: job.seed,
         };
@@ -231,7 +220,7 @@ impl Engine for TuningEngine {
             },
             cancel,
         )
-        .map_err(|e| e.to_string())?;
+        .map_err(EngineError::failed)?;
         if outcome.stop == Stop::Cancelled {
             return Ok(RunOutcome::Cancelled);
         }
@@ -240,7 +229,7 @@ impl Engine for TuningEngine {
         // of what it would.
         rundir::write_run_dir_with(run_dir, &objective, &outcome, rundir::Plots::Skip)
             .and_then(|_| rundir::compress_history(run_dir, HISTORY_GZIP_OVER))
-            .map_err(|e| e.to_string())?;
+            .map_err(EngineError::failed)?;
         Ok(RunOutcome::Succeeded {
             best_cost: outcome.best_cost,
         })
@@ -249,109 +238,89 @@ impl Engine for TuningEngine {
     fn evaluate(
         &self,
         objective: &serde_json::Value,
-        gains: &serde_json::Value,
-    ) -> Result<serde_json::Value, FieldError> {
+        gains: &Gains,
+    ) -> Result<Evaluation, EngineError> {
         let objective = match objective {
             serde_json::Value::String(name) => self.named_objective(name)?,
             v => Self::parse_objective(v, "objective")?,
         };
-        let gains = Gains::from_value(gains).map_err(|e| {
-            let field = if e.field == "gains" {
-                "gains".to_string()
-            } else {
-                format!("gains.{}", e.field)
-            };
-            FieldError::new("invalid_gains", e.message, Some(&field))
-        })?;
-        serde_json::to_value(objective.evaluate(&gains, None))
-            .map_err(|e| FieldError::new("internal", e.to_string(), None))
+        Ok(objective.evaluate(gains, None))
     }
 
-    fn result(&self, run_dir: &Path) -> Result<serde_json::Value, String> {
-        let text =
-            artefact::read_to_string(run_dir, &["result.json"]).map_err(|e| e.to_string())?;
-        let mut value: serde_json::Value =
-            serde_json::from_str(&text).map_err(|e| format!("result.json: {e}"))?;
+    fn result(&self, run_dir: &Path) -> Result<ResultFile, EngineError> {
+        let text = artefact::read_to_string(run_dir, &["result.json"]).map_err(EngineError::io)?;
+        let mut result: ResultFile = serde_json::from_str(&text)
+            .map_err(|e| EngineError::Failed(format!("result.json: {e}")))?;
         // The server's own file system is none of the client's business.
-        if let Some(summary) = value.get_mut("summary").and_then(|s| s.as_object_mut()) {
-            summary.remove("run_dir");
-        }
-        Ok(value)
+        result.summary.run_dir = PathBuf::new();
+        Ok(result)
     }
 
     fn export(
         &self,
         run_dir: &Path,
-        format: &str,
+        format: Format,
         allow_unvalidated: bool,
-    ) -> Result<Export, FieldError> {
-        let format = parse_format(format)?;
-        let text = artefact::read_to_string(run_dir, &["best.json"])
-            .map_err(|e| FieldError::new("not_available", e.to_string(), None))?;
-        let file = export::parse(&text, Format::Json)
-            .map_err(|e| FieldError::new("not_available", e.to_string(), None))?;
+    ) -> Result<Export, EngineError> {
+        let text = artefact::read_to_string(run_dir, &["best.json"]).map_err(EngineError::io)?;
+        let file = export::parse(&text, Format::Json).map_err(EngineError::failed)?;
         let provenance = file
             .provenance
             .unwrap_or_else(|| export::Provenance::new("unknown", "unknown"));
         export_gains(&file.gains, &provenance, format, allow_unvalidated)
     }
 
-    fn pareto(&self, run_dir: &Path) -> Result<Option<serde_json::Value>, String> {
+    fn pareto(&self, run_dir: &Path) -> Result<Option<Pareto>, EngineError> {
         match artefact::read_to_string(run_dir, &["pareto.json"]) {
             Ok(text) => serde_json::from_str(&text)
                 .map(Some)
-                .map_err(|e| format!("pareto.json: {e}")),
+                .map_err(|e| EngineError::Failed(format!("pareto.json: {e}"))),
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
-            Err(e) => Err(e.to_string()),
+            Err(e) => Err(EngineError::io(e)),
         }
     }
 
     fn export_pick(
         &self,
         run_dir: &Path,
-        format: &str,
+        format: Format,
         allow_unvalidated: bool,
-        pick: &str,
-        conditions: &[String],
-    ) -> Result<Export, FieldError> {
-        let format = parse_format(format)?;
-        let rule = Pick::parse(pick, conditions)
-            .map_err(|e| FieldError::new("invalid_parameter", e.to_string(), Some("pick")))?;
+        pick: &Pick,
+    ) -> Result<Export, EngineError> {
         // pareto.json is read through the artefact reader first, so that a
         // link planted in the run directory is refused like everywhere else.
         match artefact::read_to_string(run_dir, &["pareto.json"]) {
             Ok(_) => {}
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-                return Err(FieldError::new(
+                return Err(EngineError::conflict(
                     NO_FRONT,
                     "this job tuned a single cost; it has no front to pick from",
                     Some("pick"),
                 ));
             }
-            Err(e) => return Err(FieldError::new("not_available", e.to_string(), None)),
+            Err(e) => return Err(EngineError::io(e)),
         }
-        let (gains, provenance, _) =
-            rundir::pick_from_run(run_dir, &rule).map_err(|e| match e {
-                rundir::PickRunError::Pick(p) => FieldError::new(
-                    "no_point",
-                    p.to_string(),
-                    Some(if p.field.contains("where") {
-                        "where"
-                    } else {
-                        "pick"
-                    }),
-                ),
-                other => FieldError::new("not_available", other.to_string(), None),
-            })?;
+        let (gains, provenance, _) = rundir::pick_from_run(run_dir, pick).map_err(|e| match e {
+            rundir::PickRunError::Pick(p) => EngineError::invalid(
+                "no_point",
+                p.to_string(),
+                Some(if p.field.contains("where") {
+                    "where"
+                } else {
+                    "pick"
+                }),
+            ),
+            other => EngineError::failed(other),
+        })?;
         export_gains(&gains, &provenance, format, allow_unvalidated)
     }
 
-    fn history_csv(&self, run_dir: &Path) -> Result<String, String> {
-        rundir::read_history(|name| artefact::read(run_dir, &[name])).map_err(|e| e.to_string())
+    fn history_csv(&self, run_dir: &Path) -> Result<String, EngineError> {
+        rundir::read_history(|name| artefact::read(run_dir, &[name])).map_err(EngineError::io)
     }
 
-    fn render_plots(&self, run_dir: &Path) -> Result<(), String> {
-        rundir::render_figures(run_dir).map_err(|e| e.to_string())
+    fn render_plots(&self, run_dir: &Path) -> Result<(), EngineError> {
+        rundir::render_figures(run_dir).map_err(EngineError::failed)
     }
 
     fn plot_names(&self) -> &'static [&'static str] {
@@ -387,7 +356,9 @@ mod tests {
         };
         let ok = engine.prepare(&request(10, 100)).unwrap();
         assert_eq!(ok.scenarios, 10);
-        let e = engine.prepare(&request(10, 101)).unwrap_err();
+        let EngineError::Invalid(e) = engine.prepare(&request(10, 101)).unwrap_err() else {
+            panic!("too many flights is invalid input");
+        };
         assert_eq!(e.code, "too_many_flights");
         assert_eq!(e.field.as_deref(), Some("budget"));
         assert!(
@@ -400,7 +371,9 @@ mod tests {
         if let ObjectiveRef::Inline(v) = &mut bad.objective {
             v["scenarios"][0]["draws"] = 2000.into();
         }
-        let e = engine.prepare(&bad).unwrap_err();
+        let EngineError::Invalid(e) = engine.prepare(&bad).unwrap_err() else {
+            panic!("a bad draw count is invalid input");
+        };
         assert_eq!(
             e.field.as_deref(),
             Some("objective.scenarios[0].draws"),

@@ -356,7 +356,9 @@ fn run_job(state: &AppState, job: JobRecord, handle: &RunningJob) {
         Ok(Ok(RunOutcome::Cancelled)) => Decision::Finish(Finish::Failed {
             error: "the engine stopped without being asked to".to_owned(),
         }),
-        Ok(Err(error)) => Decision::Finish(Finish::Failed { error }),
+        Ok(Err(error)) => Decision::Finish(Finish::Failed {
+            error: error.to_string(),
+        }),
         Err(panic) => Decision::Finish(Finish::Failed {
             error: format!("the engine panicked: {}", panic_message(panic.as_ref())),
         }),

@@ -312,11 +312,30 @@ pub fn answer_line(objective: &Objective, n: usize, line: &str) -> serde_json::V
     match Gains::from_json(line) {
         Ok(gains) => serde_json::to_value(objective.evaluate(&gains, None))
             .expect("an evaluation serialises"),
-        Err(e) => serde_json::json!({
-            "line": n,
-            "error": {"field": e.field, "message": e.message},
-        }),
+        Err(e) => serde_json::to_value(BadLine {
+            line: n,
+            error: LineError {
+                field: e.field,
+                message: e.message,
+            },
+        })
+        .expect("an error serialises"),
     }
+}
+
+/// `evaluate --stdin`'s answer to a line it cannot read.
+#[derive(serde::Serialize)]
+struct BadLine {
+    line: usize,
+    error: LineError,
+}
+
+/// What is wrong with a line: the field (`fpid.kp`, or `gains` for the
+/// whole line) and why.
+#[derive(serde::Serialize)]
+struct LineError {
+    field: String,
+    message: String,
 }
 
 /// Picks a point of a run's front, or says in one line why not.

@@ -32,7 +32,7 @@ use crate::control::Gains;
 use crate::export::{self, Format, Provenance};
 use crate::metrics::PerAxis;
 use crate::report::{self, Series};
-use crate::sim::{Trace, simulate};
+use crate::sim::{RunResult, Trace, simulate};
 
 /// The file names a run directory may hold under `plots/`, and
 /// `convergence`: the fixed set the service serves.
@@ -61,6 +61,9 @@ pub struct Summary {
     pub improvement: f64,
     pub stop: String,
     pub gains: Gains,
+    /// Empty, and then not written, where the service serves a summary: the
+    /// server's own file system is none of the client's business.
+    #[serde(default, skip_serializing_if = "no_path")]
     pub run_dir: PathBuf,
     pub quadtune_version: String,
     /// Start and tuned gains on flights the optimiser never saw.
@@ -68,6 +71,80 @@ pub struct Summary {
     /// A trade-off run's front in brief; `best.json` is its knee.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub front: Option<FrontSummary>,
+}
+
+fn no_path(p: &Path) -> bool {
+    p.as_os_str().is_empty()
+}
+
+/// `result.json`: the summary, the tuned and the start gains with their
+/// table, and each scenario's metrics before and after; what
+/// `GET /v1/jobs/{id}/result` serves. It is written through a
+/// [`serde_json::Value`], whose maps are sorted, so its keys are in
+/// alphabetical order at every level (as they have always been).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ResultFile {
+    pub summary: Summary,
+    pub gains: Gains,
+    pub baseline_gains: Gains,
+    /// The tuned table beside the start's, Markdown.
+    pub table: String,
+    pub best_cost: f64,
+    pub baseline_cost: f64,
+    pub validation: Validation,
+    pub scenarios: Vec<ScenarioChange>,
+}
+
+/// One flight of a run's objective, flown with the start and the tuned gains.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ScenarioChange {
+    /// The flight's label (its scenario, with `#seed` when listed twice).
+    pub name: String,
+    pub weight: f64,
+    pub before: RunResult,
+    pub after: RunResult,
+}
+
+impl ResultFile {
+    pub fn new(objective: &Objective, outcome: &TuneOutcome, summary: Summary) -> Self {
+        Self {
+            summary,
+            gains: outcome.best_gains,
+            baseline_gains: objective.start,
+            table: export::comparison_table(&outcome.best_gains, &objective.start),
+            best_cost: outcome.best_cost,
+            baseline_cost: outcome.baseline_cost,
+            validation: outcome.validation.clone(),
+            scenarios: outcome
+                .baseline
+                .scenarios
+                .iter()
+                .zip(&outcome.best.scenarios)
+                .map(|(b, a)| ScenarioChange {
+                    name: b.label.clone(),
+                    weight: b.weight,
+                    before: b.result.clone(),
+                    after: a.result.clone(),
+                })
+                .collect(),
+        }
+    }
+
+    /// The file's text: keys sorted, pretty, with a final newline.
+    pub fn to_json(&self) -> String {
+        let value = serde_json::to_value(self).expect("a result serialises");
+        let json = serde_json::to_string_pretty(&value).expect("json");
+        format!("{json}\n")
+    }
+}
+
+/// The `optimizer` section of a run directory's `objective.json`: what the
+/// run actually used.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+struct OptimizerUsed {
+    name: crate::optim::OptimizerKind,
+    budget: usize,
+    seed: u64,
 }
 
 /// A trade-off run's front, in `summary.json` and `--json`.
@@ -230,11 +307,12 @@ pub fn write_run_dir_with(
     // The objective as run: with the optimiser, budget and seed actually
     // used, so that `tune DIR/objective.json` reproduces the run.
     let mut resolved = objective.resolved_json();
-    resolved["optimizer"] = serde_json::json!({
-        "name": outcome.options.optimizer,
-        "budget": outcome.options.budget,
-        "seed": outcome.options.seed,
-    });
+    resolved["optimizer"] = serde_json::to_value(OptimizerUsed {
+        name: outcome.options.optimizer,
+        budget: outcome.options.budget,
+        seed: outcome.options.seed,
+    })
+    .expect("json");
     let resolved = serde_json::to_string_pretty(&resolved).expect("json");
     write(&dir.join("objective.json"), &format!("{resolved}\n"))?;
     write_history(&dir.join("history.csv"), objective, outcome)?;
@@ -256,20 +334,8 @@ pub fn write_run_dir_with(
     let json = serde_json::to_string_pretty(&summary).expect("json");
     write(&dir.join("summary.json"), &format!("{json}\n"))?;
     write(&dir.join("report.md"), &report_markdown(objective, outcome))?;
-    let result = serde_json::json!({
-        "summary": &summary,
-        "gains": outcome.best_gains,
-        "baseline_gains": objective.start,
-        "table": export::comparison_table(&outcome.best_gains, &objective.start),
-        "best_cost": outcome.best_cost,
-        "baseline_cost": outcome.baseline_cost,
-        "validation": &outcome.validation,
-        "scenarios": outcome.baseline.scenarios.iter().zip(&outcome.best.scenarios).map(|(b, a)| {
-            serde_json::json!({"name": b.label, "weight": b.weight, "before": b.result, "after": a.result})
-        }).collect::<Vec<_>>(),
-    });
-    let json = serde_json::to_string_pretty(&result).expect("json");
-    write(&dir.join("result.json"), &format!("{json}\n"))?;
+    let result = ResultFile::new(objective, outcome, summary.clone());
+    write(&dir.join("result.json"), &result.to_json())?;
     if let Some(p) = &outcome.pareto {
         let json = serde_json::to_string_pretty(p).expect("json");
         write(&dir.join("pareto.json"), &format!("{json}\n"))?;

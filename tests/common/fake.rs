@@ -38,15 +38,17 @@ use std::time::Duration;
 use serde_json::{Value, json};
 
 use quadtune::api::engine::{
-    Engine, Export, FieldError, JobRequest, ObjectiveRef, ObjectiveSummary, PreparedJob,
-    RunOutcome, RunProgress,
+    Engine, EngineError, Evaluation, Export, Format, JobRequest, ObjectiveRef, ObjectiveSummary,
+    OptimizerKind, PreparedJob, ResultFile, RunOutcome, RunProgress,
 };
+use quadtune::control::ControllerKind;
 use quadtune::control::gains::Gains;
-use quadtune::optim::OptimizerKind;
-use quadtune::tune::objective::is_identifier;
-
-/// The export formats the fake knows.
-pub const EXPORT_FORMATS: &[&str] = &["json", "c", "csv"];
+use quadtune::export::Provenance;
+use quadtune::metrics::{PerAxis, RunMetrics};
+use quadtune::sim::{RunResult, ScenarioName};
+use quadtune::tune::objective::{ScenarioOutcome, is_identifier};
+use quadtune::tune::rundir::{ScenarioChange, Summary};
+use quadtune::tune::validation::{Validation, ValidationStats};
 const PLOTS: &[&str] = &["convergence", "attitude"];
 
 /// A valid 1×1 PNG.
@@ -139,16 +141,16 @@ impl FakeEngine {
         self.runs.load(Ordering::SeqCst)
     }
 
-    fn validate(&self, objective: &Value) -> Result<(usize, f64), FieldError> {
+    fn validate(&self, objective: &Value) -> Result<(usize, f64), EngineError> {
         let obj = objective.as_object().ok_or_else(|| {
-            FieldError::new("invalid_objective", "not an object", Some("objective"))
+            EngineError::invalid("invalid_objective", "not an object", Some("objective"))
         })?;
         let scenarios = obj
             .get("scenarios")
             .and_then(Value::as_array)
             .filter(|s| !s.is_empty())
             .ok_or_else(|| {
-                FieldError::new(
+                EngineError::invalid(
                     "invalid_objective",
                     "scenarios must be a non-empty array",
                     Some("objective.scenarios"),
@@ -160,7 +162,7 @@ impl FakeEngine {
             match d {
                 Some(d) if d.is_finite() && d > 0.0 => seconds += d,
                 _ => {
-                    return Err(FieldError::new(
+                    return Err(EngineError::invalid(
                         "invalid_objective",
                         "duration_s must be a positive number",
                         Some(&format!("objective.scenarios[{i}].duration_s")),
@@ -170,7 +172,7 @@ impl FakeEngine {
         }
         if let Some(space) = obj.get("search_space") {
             let space = space.as_object().ok_or_else(|| {
-                FieldError::new(
+                EngineError::invalid(
                     "invalid_objective",
                     "search_space must be an object",
                     Some("objective.search_space"),
@@ -183,12 +185,16 @@ impl FakeEngine {
                     .filter(|a| a.len() == 2)
                     .and_then(|a| Some((a[0].as_f64()?, a[1].as_f64()?)))
                     .ok_or_else(|| {
-                        FieldError::new("invalid_objective", "bounds are [low, high]", Some(&field))
+                        EngineError::invalid(
+                            "invalid_objective",
+                            "bounds are [low, high]",
+                            Some(&field),
+                        )
                     })?;
                 // The real engine's code for every objective it refuses,
                 // bounds included: clients match on one code either way.
                 if bounds.0 >= bounds.1 {
-                    return Err(FieldError::new(
+                    return Err(EngineError::invalid(
                         "invalid_objective",
                         format!("low {} is not below high {}", bounds.0, bounds.1),
                         Some(&field),
@@ -208,8 +214,62 @@ fn cost_after(evaluations: u64, seed: u64) -> f64 {
     0.1 + (seed % 10) as f64 * 0.001 + (BASELINE_COST - 0.1) / (1.0 + evaluations as f64 / 20.0)
 }
 
-fn io_err(what: &str, e: std::io::Error) -> String {
-    format!("{what}: {e}")
+fn io_err(what: &str, e: std::io::Error) -> EngineError {
+    EngineError::Failed(format!("{what}: {e}"))
+}
+
+/// A flight's result in the real engine's shape, of which only the cost
+/// means anything.
+fn flight(cost: f64, duration: f64) -> RunResult {
+    RunResult {
+        scenario: ScenarioName::Nominal,
+        controller: ControllerKind::Iasmc,
+        seed: 0,
+        duration,
+        metrics: RunMetrics {
+            steps: (duration * 1000.0) as usize,
+            t_f: duration,
+            diverged: false,
+            ise_pos: cost,
+            ise_att: 0.0,
+            tv_att: 0.0,
+            tv_thr: 0.0,
+            cost,
+            iae: PerAxis::default(),
+            rms: PerAxis::default(),
+            max: PerAxis::default(),
+            k1_final: [0.0; 3],
+            max_tilt: 0.0,
+            saturation: 0.0,
+        },
+    }
+}
+
+/// The scenarios of a fake objective: (label, duration).
+fn flights(objective: &Value) -> Vec<(String, f64)> {
+    objective["scenarios"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .map(|s| {
+            (
+                s.get("name")
+                    .and_then(Value::as_str)
+                    .unwrap_or("")
+                    .to_owned(),
+                s.get("duration_s").and_then(Value::as_f64).unwrap_or(1.0),
+            )
+        })
+        .collect()
+}
+
+fn stats(cost: f64) -> ValidationStats {
+    ValidationStats {
+        mean: cost,
+        p90: cost,
+        worst: cost,
+        diverged: 0,
+    }
 }
 
 impl Engine for FakeEngine {
@@ -231,11 +291,11 @@ impl Engine for FakeEngine {
         self.objectives.get(name).cloned()
     }
 
-    fn prepare(&self, req: &JobRequest) -> Result<PreparedJob, FieldError> {
+    fn prepare(&self, req: &JobRequest) -> Result<PreparedJob, EngineError> {
         let (objective, default_name) = match &req.objective {
             ObjectiveRef::Named(name) => (
                 self.objectives.get(name).cloned().ok_or_else(|| {
-                    FieldError::new(
+                    EngineError::invalid(
                         "unknown_objective",
                         format!("no objective named {name:?}"),
                         Some("objective"),
@@ -246,22 +306,18 @@ impl Engine for FakeEngine {
             ObjectiveRef::Inline(v) => (v.clone(), "inline".to_owned()),
         };
         let (scenarios, sim_seconds_per_eval) = self.validate(&objective)?;
-        let optimizer = req
-            .optimizer
-            .clone()
-            .or_else(|| objective.get("optimizer")?.as_str().map(str::to_owned))
-            .unwrap_or_else(|| "cmaes".to_owned());
-        if optimizer.parse::<OptimizerKind>().is_err() {
-            let known: Vec<&str> = OptimizerKind::ALL.iter().map(|k| k.name()).collect();
-            return Err(FieldError::new(
-                "unknown_optimizer",
-                format!(
-                    "unknown optimizer {optimizer:?}; known: {}",
-                    known.join(", ")
-                ),
-                Some("optimizer"),
-            ));
-        }
+        let optimizer = match req.optimizer {
+            Some(kind) => kind,
+            None => {
+                let name = objective
+                    .get("optimizer")
+                    .and_then(Value::as_str)
+                    .unwrap_or("cmaes");
+                name.parse::<OptimizerKind>().map_err(|e| {
+                    EngineError::invalid("unknown_optimizer", e.to_string(), Some("optimizer"))
+                })?
+            }
+        };
         let budget = req
             .budget
             .or_else(|| objective.get("budget")?.as_u64())
@@ -288,7 +344,7 @@ impl Engine for FakeEngine {
         run_dir: &Path,
         progress: &(dyn Fn(RunProgress) + Sync),
         cancel: &AtomicBool,
-    ) -> Result<RunOutcome, String> {
+    ) -> Result<RunOutcome, EngineError> {
         self.runs.fetch_add(1, Ordering::SeqCst);
         let step = knob(&job.objective, "step_ms").map_or(self.step, Duration::from_millis);
         let fail_at = knob(&job.objective, "fail_at");
@@ -318,7 +374,9 @@ impl Engine for FakeEngine {
                 hypervolume: None,
             });
             if fail_at.is_some_and(|n| evaluations >= n) {
-                return Err(format!("fake failure after {evaluations} evaluations"));
+                return Err(EngineError::Failed(format!(
+                    "fake failure after {evaluations} evaluations"
+                )));
             }
             if panic_at.is_some_and(|n| evaluations >= n) {
                 panic!("fake panic after {evaluations} evaluations");
@@ -326,39 +384,66 @@ impl Engine for FakeEngine {
         }
         let mut gains = Gains::paper();
         gains.fpid.kp[0] += (job.seed % 5) as f64 * 0.1;
-        let gains_json = serde_json::to_value(gains).map_err(|e| e.to_string())?;
-        let scenarios: Vec<Value> = job.objective["scenarios"]
-            .as_array()
-            .into_iter()
-            .flatten()
-            .map(|s| {
-                json!({
-                    "name": s.get("name").cloned().unwrap_or(Value::Null),
-                    "before": {"cost": BASELINE_COST},
-                    "after": {"cost": best},
-                })
-            })
-            .collect();
-        let result = json!({
-            "gains": gains_json,
-            "table": format!(
+        let start = Gains::paper();
+        let result = ResultFile {
+            summary: Summary {
+                objective: job.objective_name.clone(),
+                controller: ControllerKind::Iasmc.to_string(),
+                optimizer: job.optimizer.to_string(),
+                seed: job.seed,
+                budget: job.budget as usize,
+                evaluations: evaluations as usize,
+                best_cost: best,
+                baseline_cost: BASELINE_COST,
+                improvement: 1.0 - best / BASELINE_COST,
+                stop: "budget-exhausted".to_owned(),
+                gains,
+                run_dir: run_dir.to_path_buf(),
+                quadtune_version: "fake".to_owned(),
+                validation: Validation {
+                    passed: true,
+                    start: stats(BASELINE_COST),
+                    tuned: stats(best),
+                    flights: 1,
+                    set: "stress".to_owned(),
+                },
+                front: None,
+            },
+            gains,
+            baseline_gains: start,
+            table: format!(
                 "| gain | before | after |\n|---|---|---|\n| fpid.kp[0] | {} | {} |\n",
-                Gains::paper().fpid.kp[0],
-                gains.fpid.kp[0]
+                start.fpid.kp[0], gains.fpid.kp[0]
             ),
-            "scenarios": scenarios,
-            "best_cost": best,
-            "baseline_cost": BASELINE_COST,
-            "evaluations": evaluations,
-            "optimizer": job.optimizer,
-            "seed": job.seed,
-        });
+            best_cost: best,
+            baseline_cost: BASELINE_COST,
+            validation: Validation {
+                passed: true,
+                start: stats(BASELINE_COST),
+                tuned: stats(best),
+                flights: 1,
+                set: "stress".to_owned(),
+            },
+            scenarios: flights(&job.objective)
+                .into_iter()
+                .map(|(name, duration)| ScenarioChange {
+                    name,
+                    weight: 1.0,
+                    before: flight(BASELINE_COST, duration),
+                    after: flight(best, duration),
+                })
+                .collect(),
+        };
         let write = |name: &str, bytes: &[u8]| {
             std::fs::write(run_dir.join(name), bytes).map_err(|e| io_err(name, e))
         };
         write("history.csv", history.as_bytes())?;
-        write("best.json", gains.to_json_pretty().as_bytes())?;
-        write("result.json", result.to_string().as_bytes())?;
+        let provenance = Provenance::new(job.objective_name.clone(), "iasmc");
+        write(
+            "best.json",
+            quadtune::export::export(&gains, &provenance, Format::Json).as_bytes(),
+        )?;
+        write("result.json", result.to_json().as_bytes())?;
         write("convergence.png", PNG_1X1)?;
         for s in job.objective["scenarios"].as_array().into_iter().flatten() {
             let Some(name) = s.get("name").and_then(Value::as_str) else {
@@ -374,79 +459,55 @@ impl Engine for FakeEngine {
         Ok(RunOutcome::Succeeded { best_cost: best })
     }
 
-    fn evaluate(&self, objective: &Value, gains: &Value) -> Result<Value, FieldError> {
+    fn evaluate(&self, objective: &Value, gains: &Gains) -> Result<Evaluation, EngineError> {
         self.validate(objective)?;
-        let gains = Gains::from_value(gains).map_err(|e| {
-            let field = if e.field == "gains" {
-                e.field.clone()
-            } else {
-                format!("gains.{}", e.field)
-            };
-            FieldError::new("invalid_gains", e.message, Some(&field))
-        })?;
         std::thread::sleep(self.step);
         let cost = 1.0 + (gains.fpid.kp[0] - 5.0).powi(2) * 0.01;
-        let scenarios: Vec<Value> = objective["scenarios"]
-            .as_array()
-            .into_iter()
-            .flatten()
-            .map(|s| json!({"name": s.get("name"), "cost": cost}))
-            .collect();
-        Ok(json!({"cost": cost, "scenarios": scenarios}))
-    }
-
-    fn result(&self, run_dir: &Path) -> Result<Value, String> {
-        let text = quadtune::api::artefact::read_to_string(run_dir, &["result.json"])
-            .map_err(|e| io_err("result.json", e))?;
-        serde_json::from_str(&text).map_err(|e| e.to_string())
-    }
-
-    fn export(
-        &self,
-        run_dir: &Path,
-        format: &str,
-        _allow_unvalidated: bool,
-    ) -> Result<Export, FieldError> {
-        if !EXPORT_FORMATS.contains(&format) {
-            return Err(FieldError::new(
-                "unknown_format",
-                format!(
-                    "unknown export format {format:?}; known: {}",
-                    EXPORT_FORMATS.join(", ")
-                ),
-                Some("format"),
-            ));
-        }
-        let text = std::fs::read_to_string(run_dir.join("best.json"))
-            .map_err(|e| FieldError::new("not_available", io_err("best.json", e), None))?;
-        let gains = Gains::from_json(&text)
-            .map_err(|e| FieldError::new("not_available", e.to_string(), None))?;
-        Ok(match format {
-            "json" => Export {
-                body: text.into_bytes(),
-                content_type: "application/json".into(),
-                file_name: "gains.json".into(),
-            },
-            "c" => Export {
-                body: format!(
-                    "/* quadtune gains (fake engine) */\n#define QT_FPID_KP_X {}\n",
-                    gains.fpid.kp[0]
-                )
-                .into_bytes(),
-                content_type: "text/x-c; charset=utf-8".into(),
-                file_name: "quadtune_gains.h".into(),
-            },
-            _ => Export {
-                body: format!("gain,value\nfpid.kp[0],{}\n", gains.fpid.kp[0]).into_bytes(),
-                content_type: "text/csv; charset=utf-8".into(),
-                file_name: "gains.csv".into(),
-            },
+        Ok(Evaluation {
+            cost,
+            scenarios: flights(objective)
+                .into_iter()
+                .map(|(label, duration)| ScenarioOutcome {
+                    label,
+                    weight: 1.0,
+                    result: flight(cost, duration),
+                })
+                .collect(),
+            complete: true,
+            feasible: true,
         })
     }
 
-    fn history_csv(&self, run_dir: &Path) -> Result<String, String> {
-        quadtune::api::artefact::read_to_string(run_dir, &["history.csv"])
-            .map_err(|e| io_err("history.csv", e))
+    fn result(&self, run_dir: &Path) -> Result<ResultFile, EngineError> {
+        let text = quadtune::api::artefact::read_to_string(run_dir, &["result.json"])
+            .map_err(EngineError::io)?;
+        let mut result: ResultFile = serde_json::from_str(&text).map_err(EngineError::failed)?;
+        result.summary.run_dir = std::path::PathBuf::new();
+        Ok(result)
+    }
+
+    /// The real exporter, of the gains in `best.json`.
+    fn export(
+        &self,
+        run_dir: &Path,
+        format: Format,
+        _allow_unvalidated: bool,
+    ) -> Result<Export, EngineError> {
+        let text = quadtune::api::artefact::read_to_string(run_dir, &["best.json"])
+            .map_err(EngineError::io)?;
+        let file = quadtune::export::parse(&text, Format::Json).map_err(EngineError::failed)?;
+        let provenance = file
+            .provenance
+            .unwrap_or_else(|| Provenance::new("unknown", "unknown"));
+        Ok(Export {
+            body: quadtune::export::export(&file.gains, &provenance, format).into_bytes(),
+            content_type: format.content_type().to_owned(),
+            file_name: format!("quadtune-{}.{}", provenance.objective, format.extension()),
+        })
+    }
+
+    fn history_csv(&self, run_dir: &Path) -> Result<String, EngineError> {
+        quadtune::api::artefact::read_to_string(run_dir, &["history.csv"]).map_err(EngineError::io)
     }
 
     fn plot_names(&self) -> &'static [&'static str] {
@@ -472,20 +533,15 @@ mod tests {
         let e = FakeEngine::new();
         let p = e.prepare(&named("paper")).unwrap();
         assert_eq!(
-            (p.scenarios, p.budget, p.optimizer.as_str()),
-            (4, 200, "cmaes")
+            (p.scenarios, p.budget, p.optimizer),
+            (4, 200, OptimizerKind::Cmaes)
         );
         assert_eq!(p.sim_seconds_per_eval, 85.0);
-        assert_eq!(
-            e.prepare(&named("nope")).unwrap_err().code,
-            "unknown_objective"
-        );
-        let mut r = named("paper");
-        r.optimizer = Some("gradient".into());
-        assert_eq!(
-            e.prepare(&r).unwrap_err().field.as_deref(),
-            Some("optimizer")
-        );
+        let invalid = |r: &JobRequest| match e.prepare(r) {
+            Err(EngineError::Invalid(f)) => f,
+            other => panic!("expected invalid input, got {other:?}"),
+        };
+        assert_eq!(invalid(&named("nope")).code, "unknown_objective");
         let inline = JobRequest {
             objective: ObjectiveRef::Inline(json!({
                 "scenarios": [{"name": "a", "duration_s": 1.0}],
@@ -495,7 +551,7 @@ mod tests {
             budget: None,
             seed: None,
         };
-        let err = e.prepare(&inline).unwrap_err();
+        let err = invalid(&inline);
         assert_eq!(err.code, "invalid_objective");
         assert_eq!(err.field.as_deref(), Some("objective.search_space.fpid.kp"));
     }
@@ -517,21 +573,15 @@ mod tests {
         assert!(matches!(out, RunOutcome::Succeeded { .. }));
         assert_eq!(*reports.lock().unwrap(), vec![10, 20, 30, 40]);
         let r = e.result(dir.path()).unwrap();
-        assert_eq!(r["evaluations"], 40);
+        assert_eq!(r.summary.evaluations, 40);
+        assert!(r.summary.run_dir.as_os_str().is_empty(), "not served");
         assert!(
             e.history_csv(dir.path())
                 .unwrap()
                 .starts_with("evaluation,best_cost\n")
         );
-        let c = e.export(dir.path(), "c", false).unwrap();
-        assert_eq!(c.file_name, "quadtune_gains.h");
-        assert_eq!(
-            e.export(dir.path(), "pdf", false)
-                .unwrap_err()
-                .field
-                .as_deref(),
-            Some("format")
-        );
+        let c = e.export(dir.path(), Format::C, false).unwrap();
+        assert_eq!(c.file_name, "quadtune-quick.h");
     }
 
     #[test]

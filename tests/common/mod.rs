@@ -2,4 +2,5 @@
 //! of them, hence the `dead_code` allowance.
 #![allow(dead_code)]
 
+pub mod contract;
 pub mod fake;

@@ -1,17 +1,18 @@
 //! A job's files: exports, history and plots.
 
 use axum::extract::State;
-use axum::http::{HeaderValue, StatusCode, header};
+use axum::http::{HeaderValue, header};
 use axum::response::{IntoResponse, Response};
 
 use super::super::artefact;
-use super::super::engine::{NO_FRONT, UNVALIDATED_GAINS};
+use super::super::engine::EngineError;
 use super::super::error::ApiError;
 use super::super::extract::{ApiPath, ExportQueryParams, NoQueryParams, PlotQueryParams};
 use super::super::views::is_identifier;
-use super::{AppStateRef, blocking, load_job, not_served, require_succeeded, run_dir};
+use super::{AppStateRef, blocking, load_job, require_succeeded, run_dir};
 use crate::export::{Format, UnknownFormat};
 use crate::store::JobStatus;
+use crate::tune::pareto::Pick;
 
 /// `export?pick=` as the contract's pattern says it (`api/openapi.yaml`,
 /// checked by a test): an index of at most 18 digits fits a `usize`.
@@ -60,14 +61,10 @@ pub(crate) async fn job_export(
     })?;
     // The parser of `quadtune export --format`, so that the URL takes the
     // same spellings (any case, an extension such as `h`). The engine is
-    // given the format's canonical name, a fixed string: nothing from the
-    // request reaches it.
-    let format: &'static str = given
-        .parse::<Format>()
-        .map_err(|e: UnknownFormat| {
-            ApiError::bad_request("unknown_format", e.to_string()).with_field("format")
-        })?
-        .name();
+    // given the parsed format: nothing from the request reaches it.
+    let format: Format = given.parse().map_err(|e: UnknownFormat| {
+        ApiError::bad_request("unknown_format", e.to_string()).with_field("format")
+    })?;
     let allow_unvalidated = match q.get("allow_unvalidated") {
         None | Some("false") => false,
         Some("true") => true,
@@ -82,7 +79,6 @@ pub(crate) async fn job_export(
     // A point of a trade-off run's front: `pick=knee|index:N|min:METRIC`,
     // `where=METRIC<=VALUE[,METRIC<=VALUE…]`. Checked here, so that a bad
     // rule is a 400 before the job is looked up.
-    let pick = q.get("pick").map(str::to_owned);
     let conditions: Vec<String> = q
         .get("where")
         .map(|w| w.split(',').map(str::to_owned).collect())
@@ -105,23 +101,21 @@ pub(crate) async fn job_export(
             .with_field(name));
         }
     }
-    match &pick {
-        Some(rule) => {
-            crate::tune::pareto::Pick::parse(rule, &conditions).map_err(|e| {
-                if e.field == "where" {
-                    // Well-formed, but conditions select among points of
-                    // min:METRIC only: unprocessable, as no_point is.
-                    ApiError::unprocessable("invalid_parameter", e.message).with_field("where")
+    let pick = match q.get("pick") {
+        Some(rule) => Some(Pick::parse(rule, &conditions).map_err(|e| {
+            if e.field == "where" {
+                // Well-formed, but conditions select among points of
+                // min:METRIC only: unprocessable, as no_point is.
+                ApiError::unprocessable("invalid_parameter", e.message).with_field("where")
+            } else {
+                let field = if e.field.starts_with("--where") {
+                    "where"
                 } else {
-                    let field = if e.field.starts_with("--where") {
-                        "where"
-                    } else {
-                        "pick"
-                    };
-                    ApiError::bad_request("invalid_parameter", e.to_string()).with_field(field)
-                }
-            })?;
-        }
+                    "pick"
+                };
+                ApiError::bad_request("invalid_parameter", e.to_string()).with_field(field)
+            }
+        })?),
         None if !conditions.is_empty() => {
             return Err(ApiError::unprocessable(
                 "invalid_parameter",
@@ -129,30 +123,18 @@ pub(crate) async fn job_export(
             )
             .with_field("where"));
         }
-        None => {}
-    }
+        None => None,
+    };
     let job = load_job(&state, &id).await?;
     require_succeeded(&job)?;
     let dir = run_dir(&state, &id)?;
     let engine = state.engine.clone();
     let export = blocking("engine export", move || match &pick {
-        Some(rule) => engine.export_pick(&dir, format, allow_unvalidated, rule, &conditions),
+        Some(rule) => engine.export_pick(&dir, format, allow_unvalidated, rule),
         None => engine.export(&dir, format, allow_unvalidated),
     })
     .await?
-    .map_err(|e| {
-        if e.code == UNVALIDATED_GAINS || e.code == NO_FRONT {
-            ApiError::from_field_error(StatusCode::CONFLICT, e)
-        } else if e.code == "no_point" || e.code == "invalid_parameter" {
-            ApiError::from_field_error(StatusCode::UNPROCESSABLE_ENTITY, e)
-        } else if e.field.as_deref() == Some("format") {
-            ApiError::from_field_error(StatusCode::BAD_REQUEST, e)
-        } else if e.message.contains(artefact::NOT_SERVED) {
-            not_served(&id, std::io::Error::other(e.message))
-        } else {
-            ApiError::internal("exporting", e)
-        }
-    })?;
+    .map_err(|e| ApiError::engine(e, Some(&id), "exporting"))?;
     let content_type = HeaderValue::from_str(&export.content_type)
         .unwrap_or(HeaderValue::from_static("application/octet-stream"));
     let disposition = HeaderValue::from_str(&format!(
@@ -186,11 +168,11 @@ pub(crate) async fn job_history(
     let engine = state.engine.clone();
     match blocking("engine history", move || engine.history_csv(&dir)).await? {
         Ok(csv) => Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], csv).into_response()),
-        Err(e) if e.contains(artefact::NOT_SERVED) => {
-            Err(not_served(&id, std::io::Error::other(e)))
+        Err(e @ EngineError::NotServed(_)) => {
+            Err(ApiError::engine(e, Some(&id), "reading the history"))
         }
         Err(e) if job.status == JobStatus::Succeeded => {
-            Err(ApiError::internal("reading the history", e))
+            Err(ApiError::engine(e, Some(&id), "reading the history"))
         }
         Err(_) => Err(ApiError::conflict(
             "no_result",
@@ -261,7 +243,12 @@ pub(crate) async fn job_plot(
             "not_available",
             format!("job {id} ({}) has no such plot", job.status),
         )),
-        Err(e) => Err(not_served(&id, e)),
+        // Not a regular file inside the job's directory (a planted link).
+        Err(e) => Err(ApiError::engine(
+            EngineError::NotServed(e.to_string()),
+            Some(&id),
+            "reading a plot",
+        )),
     }
 }
 

@@ -5,20 +5,34 @@ use std::time::{Duration, Instant};
 use axum::Json;
 use axum::extract::State;
 use axum::http::StatusCode;
-use serde::Deserialize;
-use serde_json::{Value, json};
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
 
-use super::super::engine::JobRequest;
+use super::super::engine::{EngineError, Evaluation, JobRequest};
 use super::super::error::ApiError;
 use super::super::extract::{ApiJson, NoQueryParams};
 use super::submit::{check_evaluation_limits, objective_ref};
-use super::{AppStateRef, blocking};
+use super::{AppStateRef, blocking, sorted_json};
+use crate::control::Gains;
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub(crate) struct EvaluateBody {
     objective: Value,
     gains: Value,
+}
+
+/// The answer of `POST /v1/evaluate`.
+#[derive(Debug, Serialize)]
+pub(crate) struct Evaluated {
+    /// The objective's name.
+    objective: String,
+    /// Flights one evaluation flies.
+    scenarios: usize,
+    /// Simulated seconds of one evaluation.
+    sim_seconds: f64,
+    elapsed_seconds: f64,
+    result: Evaluation,
 }
 
 /// How long a `/v1/evaluate` call waits for a free evaluation slot.
@@ -55,7 +69,7 @@ pub(crate) async fn evaluate(
         };
     let st = state.clone();
     let gains = body.gains;
-    let out = blocking("engine evaluate", move || -> Result<Value, ApiError> {
+    let out = blocking("engine evaluate", move || -> Result<Evaluated, ApiError> {
         let _permit = permit;
         let request = JobRequest {
             objective,
@@ -66,23 +80,36 @@ pub(crate) async fn evaluate(
         let prepared = st
             .engine
             .prepare(&request)
-            .map_err(|e| ApiError::from_field_error(StatusCode::UNPROCESSABLE_ENTITY, e))?;
+            .map_err(|e| ApiError::engine(e, None, "preparing an evaluation"))?;
         check_evaluation_limits(&prepared)?;
+        // After the objective and its limits, as the engine checked them.
+        let gains = Gains::from_value(&gains).map_err(|e| {
+            let field = if e.field == "gains" {
+                "gains".to_owned()
+            } else {
+                format!("gains.{}", e.field)
+            };
+            ApiError::engine(
+                EngineError::invalid("invalid_gains", e.message, Some(&field)),
+                None,
+                "parsing gains",
+            )
+        })?;
         let started = Instant::now();
         let result = st
             .engine
             .evaluate(&prepared.objective, &gains)
-            .map_err(|e| ApiError::from_field_error(StatusCode::UNPROCESSABLE_ENTITY, e))?;
+            .map_err(|e| ApiError::engine(e, None, "evaluating"))?;
         let elapsed = started.elapsed().as_secs_f64();
         st.metrics.evaluate_request.observe_n(elapsed, 1);
-        Ok(json!({
-            "objective": prepared.objective_name,
-            "scenarios": prepared.scenarios,
-            "sim_seconds": prepared.sim_seconds_per_eval,
-            "elapsed_seconds": elapsed,
-            "result": result,
-        }))
+        Ok(Evaluated {
+            objective: prepared.objective_name,
+            scenarios: prepared.scenarios,
+            sim_seconds: prepared.sim_seconds_per_eval,
+            elapsed_seconds: elapsed,
+            result,
+        })
     })
     .await??;
-    Ok(Json(out))
+    sorted_json(&out)
 }

@@ -16,6 +16,7 @@ mod submit;
 
 use std::sync::Arc;
 
+use axum::Json;
 use axum::extract::State;
 
 use super::AppState;
@@ -92,9 +93,13 @@ pub(super) fn require_succeeded(job: &JobRecord) -> Result<(), ApiError> {
     }
 }
 
-/// An artefact that exists but is not a regular file inside the job's
-/// directory (a planted link, say): logged, and to the client as absent.
-pub(super) fn not_served(id: &str, e: std::io::Error) -> ApiError {
-    tracing::warn!("job {id}: refused to serve an artefact: {e}");
-    ApiError::not_found("not_available", format!("job {id} has no such artefact"))
+/// A document as the body of an answer, its keys sorted at every level:
+/// the order these bodies had when they were built as `serde_json::Value`s
+/// (and `result.json`'s own).
+pub(super) fn sorted_json<T: serde::Serialize>(
+    doc: &T,
+) -> Result<Json<serde_json::Value>, ApiError> {
+    serde_json::to_value(doc)
+        .map(Json)
+        .map_err(|e| ApiError::internal("serialising an answer", e))
 }

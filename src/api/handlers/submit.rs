@@ -7,7 +7,7 @@ use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
 use serde_json::Value;
 
-use super::super::engine::{JobRequest, ObjectiveRef, PreparedJob};
+use super::super::engine::{EngineError, JobRequest, ObjectiveRef, OptimizerKind, PreparedJob};
 use super::super::error::ApiError;
 use super::super::extract::{ApiJson, NoQueryParams};
 use super::super::limits;
@@ -144,16 +144,31 @@ pub(crate) async fn submit_job(
     } else {
         "objective.optimizer.budget"
     };
+    let objective = objective_ref(body.objective)?;
+    // The optimiser's name, parsed here: no request string reaches the engine.
+    let optimizer = body
+        .optimizer
+        .as_deref()
+        .map(|name| {
+            name.parse::<OptimizerKind>().map_err(|e| {
+                ApiError::engine(
+                    EngineError::invalid("unknown_optimizer", e.to_string(), Some("optimizer")),
+                    None,
+                    "parsing the optimizer",
+                )
+            })
+        })
+        .transpose()?;
     let request = JobRequest {
-        objective: objective_ref(body.objective)?,
-        optimizer: body.optimizer,
+        objective,
+        optimizer,
         budget: body.budget,
         seed: body.seed,
     };
     let engine = state.engine.clone();
     let prepared = blocking("engine prepare", move || engine.prepare(&request))
         .await?
-        .map_err(|e| ApiError::from_field_error(StatusCode::UNPROCESSABLE_ENTITY, e))?;
+        .map_err(|e| ApiError::engine(e, None, "preparing a job"))?;
     check_budget(prepared.budget, budget_field)?;
     check_evaluation_limits(&prepared)?;
     // Through text and back, as the store keeps it, so that a retry compares
