@@ -385,6 +385,13 @@ impl Engine for FakeEngine {
         let mut gains = Gains::paper();
         gains.fpid.kp[0] += (job.seed % 5) as f64 * 0.1;
         let start = Gains::paper();
+        let validation = Validation {
+            passed: true,
+            start: stats(BASELINE_COST),
+            tuned: stats(best),
+            flights: 1,
+            set: "stress".to_owned(),
+        };
         let result = ResultFile {
             summary: Summary {
                 objective: job.objective_name.clone(),
@@ -400,13 +407,7 @@ impl Engine for FakeEngine {
                 gains,
                 run_dir: run_dir.to_path_buf(),
                 quadtune_version: "fake".to_owned(),
-                validation: Validation {
-                    passed: true,
-                    start: stats(BASELINE_COST),
-                    tuned: stats(best),
-                    flights: 1,
-                    set: "stress".to_owned(),
-                },
+                validation: validation.clone(),
                 front: None,
             },
             gains,
@@ -417,13 +418,7 @@ impl Engine for FakeEngine {
             ),
             best_cost: best,
             baseline_cost: BASELINE_COST,
-            validation: Validation {
-                passed: true,
-                start: stats(BASELINE_COST),
-                tuned: stats(best),
-                flights: 1,
-                set: "stress".to_owned(),
-            },
+            validation,
             scenarios: flights(&job.objective)
                 .into_iter()
                 .map(|(name, duration)| ScenarioChange {
