@@ -1,6 +1,7 @@
 //! What a job looks like on the wire, and the identifiers the API accepts.
 
-use serde_json::{Value, json};
+use serde::Serialize;
+use serde_json::Value;
 
 use super::time::rfc3339_ms;
 use crate::store::{JobRecord, JobStatus};
@@ -18,79 +19,157 @@ pub(crate) fn is_job_id(s: &str) -> bool {
 /// Objective names and export formats: `[a-z0-9_-]{1,64}`.
 pub(crate) use crate::tune::objective::is_identifier;
 
-/// Progress with rates: shared by `GET /v1/jobs/{id}` and the `progress` events.
-pub(crate) fn progress_json(
-    status: JobStatus,
-    evaluations: u64,
-    budget: u64,
-    best_cost: Option<f64>,
-    elapsed_seconds: Option<f64>,
-) -> Value {
-    let rate = match elapsed_seconds {
-        Some(t) if t > 0.0 && evaluations > 0 => Some(evaluations as f64 / t),
-        _ => None,
-    };
-    let seconds_left = match status {
-        JobStatus::Running => rate.map(|r| budget.saturating_sub(evaluations) as f64 / r),
-        JobStatus::Queued => None,
-        _ => Some(0.0),
-    };
-    let fraction = if budget == 0 {
-        0.0
-    } else {
-        (evaluations as f64 / budget as f64).min(1.0)
-    };
-    json!({
-        "evaluations": evaluations,
-        "budget": budget,
-        "fraction": fraction,
-        "best_cost": best_cost.filter(|c| c.is_finite()),
-        "elapsed_seconds": elapsed_seconds,
-        "evaluations_per_second": rate,
-        "seconds_left": seconds_left,
-    })
+/// Progress with rates: part of `GET /v1/jobs/{id}` and of the `progress`
+/// events (the contract's `Progress`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub(crate) struct ProgressView {
+    pub evaluations: u64,
+    pub budget: u64,
+    /// `evaluations / budget`, at most 1.
+    pub fraction: f64,
+    pub best_cost: Option<f64>,
+    pub elapsed_seconds: Option<f64>,
+    pub evaluations_per_second: Option<f64>,
+    pub seconds_left: Option<f64>,
 }
 
-/// The job as JSON. `now_ms` dates the rate of a running job.
-pub(crate) fn job_json(job: &JobRecord, now_ms: i64) -> Value {
-    let elapsed = job.started_at_ms.map(|start| {
-        let end = match job.status {
-            JobStatus::Running => now_ms,
-            _ => job.finished_at_ms.unwrap_or(now_ms),
+impl ProgressView {
+    pub(crate) fn new(
+        status: JobStatus,
+        evaluations: u64,
+        budget: u64,
+        best_cost: Option<f64>,
+        elapsed_seconds: Option<f64>,
+    ) -> Self {
+        let rate = match elapsed_seconds {
+            Some(t) if t > 0.0 && evaluations > 0 => Some(evaluations as f64 / t),
+            _ => None,
         };
-        (end.max(start) - start) as f64 / 1000.0
-    });
-    let elapsed = match job.status {
-        JobStatus::Queued => None,
-        _ => elapsed,
-    };
-    let req = &job.request;
-    let id = &job.id;
-    json!({
-        "id": id,
-        "status": job.status,
-        "objective": req.get("objective_name"),
-        "optimizer": req.get("optimizer"),
-        "budget": req.get("budget"),
-        "seed": req.get("seed"),
-        "scenarios": req.get("scenarios"),
-        "sim_seconds_per_eval": req.get("sim_seconds_per_eval"),
-        "created_at": rfc3339_ms(job.created_at_ms),
-        "started_at": job.started_at_ms.map(rfc3339_ms),
-        "finished_at": job.finished_at_ms.map(rfc3339_ms),
-        "attempt": job.attempt,
-        "cancel_requested": job.cancel_requested,
-        "error": job.error,
-        "best_cost": job.best_cost.filter(|c| c.is_finite()),
-        "progress": progress_json(job.status, job.evaluations, job.budget, job.best_cost, elapsed),
-        "links": {
-            "self": format!("/v1/jobs/{id}"),
-            "events": format!("/v1/jobs/{id}/events"),
-            "cancel": format!("/v1/jobs/{id}/cancel"),
-            "result": format!("/v1/jobs/{id}/result"),
-            "history": format!("/v1/jobs/{id}/history"),
-        },
-    })
+        let seconds_left = match status {
+            JobStatus::Running => rate.map(|r| budget.saturating_sub(evaluations) as f64 / r),
+            JobStatus::Queued => None,
+            _ => Some(0.0),
+        };
+        let fraction = if budget == 0 {
+            0.0
+        } else {
+            (evaluations as f64 / budget as f64).min(1.0)
+        };
+        Self {
+            evaluations,
+            budget,
+            fraction,
+            best_cost: best_cost.filter(|c| c.is_finite()),
+            elapsed_seconds,
+            evaluations_per_second: rate,
+            seconds_left,
+        }
+    }
+}
+
+/// A `progress` event: the job's id, its progress, the hypervolume of a
+/// trade-off run, and the costs of the latest evaluations.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub(crate) struct ProgressEvent<'a> {
+    pub id: &'a str,
+    #[serde(flatten)]
+    pub progress: ProgressView,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hypervolume: Option<f64>,
+    /// `[evaluation index, cost]` pairs.
+    pub recent: &'a [(u64, f64)],
+}
+
+/// A job on the wire (the contract's `Job`): `GET /v1/jobs/{id}`, an item of
+/// the list, the answer to a submission, and the `status`/`end` events.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub(crate) struct JobView<'a> {
+    pub id: &'a str,
+    pub status: JobStatus,
+    /// From the stored request, as submitted and resolved.
+    pub objective: Option<&'a Value>,
+    pub optimizer: Option<&'a Value>,
+    pub budget: Option<&'a Value>,
+    pub seed: Option<&'a Value>,
+    pub scenarios: Option<&'a Value>,
+    pub sim_seconds_per_eval: Option<&'a Value>,
+    pub created_at: String,
+    pub started_at: Option<String>,
+    pub finished_at: Option<String>,
+    pub attempt: u32,
+    pub cancel_requested: bool,
+    pub error: Option<&'a str>,
+    pub best_cost: Option<f64>,
+    pub progress: ProgressView,
+    pub links: JobLinks,
+}
+
+/// Where a job's resources are.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub(crate) struct JobLinks {
+    #[serde(rename = "self")]
+    pub this: String,
+    pub events: String,
+    pub cancel: String,
+    pub result: String,
+    pub history: String,
+}
+
+impl<'a> JobView<'a> {
+    /// The view of `job`; `now_ms` dates the rate of a running job.
+    pub(crate) fn new(job: &'a JobRecord, now_ms: i64) -> Self {
+        let elapsed = job.started_at_ms.map(|start| {
+            let end = match job.status {
+                JobStatus::Running => now_ms,
+                _ => job.finished_at_ms.unwrap_or(now_ms),
+            };
+            (end.max(start) - start) as f64 / 1000.0
+        });
+        let elapsed = match job.status {
+            JobStatus::Queued => None,
+            _ => elapsed,
+        };
+        let req = &job.request;
+        let id = job.id.as_str();
+        Self {
+            id,
+            status: job.status,
+            objective: req.get("objective_name"),
+            optimizer: req.get("optimizer"),
+            budget: req.get("budget"),
+            seed: req.get("seed"),
+            scenarios: req.get("scenarios"),
+            sim_seconds_per_eval: req.get("sim_seconds_per_eval"),
+            created_at: rfc3339_ms(job.created_at_ms),
+            started_at: job.started_at_ms.map(rfc3339_ms),
+            finished_at: job.finished_at_ms.map(rfc3339_ms),
+            attempt: job.attempt,
+            cancel_requested: job.cancel_requested,
+            error: job.error.as_deref(),
+            best_cost: job.best_cost.filter(|c| c.is_finite()),
+            progress: ProgressView::new(
+                job.status,
+                job.evaluations,
+                job.budget,
+                job.best_cost,
+                elapsed,
+            ),
+            links: JobLinks {
+                this: format!("/v1/jobs/{id}"),
+                events: format!("/v1/jobs/{id}/events"),
+                cancel: format!("/v1/jobs/{id}/cancel"),
+                result: format!("/v1/jobs/{id}/result"),
+                history: format!("/v1/jobs/{id}/history"),
+            },
+        }
+    }
+}
+
+/// A page of `GET /v1/jobs`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub(crate) struct JobPage<'a> {
+    pub jobs: Vec<JobView<'a>>,
+    pub next_cursor: Option<String>,
 }
 
 #[cfg(test)]
@@ -113,14 +192,41 @@ mod tests {
 
     #[test]
     fn rates_and_time_left() {
-        let p = progress_json(JobStatus::Running, 50, 200, Some(1.0), Some(10.0));
-        assert_eq!(p["evaluations_per_second"], 5.0);
-        assert_eq!(p["seconds_left"], 30.0);
-        assert_eq!(p["fraction"], 0.25);
-        let q = progress_json(JobStatus::Queued, 0, 200, None, None);
-        assert!(q["seconds_left"].is_null());
-        assert!(q["evaluations_per_second"].is_null());
-        let s = progress_json(JobStatus::Succeeded, 200, 200, Some(0.5), Some(4.0));
-        assert_eq!(s["seconds_left"], 0.0);
+        let p = ProgressView::new(JobStatus::Running, 50, 200, Some(1.0), Some(10.0));
+        assert_eq!(p.evaluations_per_second, Some(5.0));
+        assert_eq!(p.seconds_left, Some(30.0));
+        assert_eq!(p.fraction, 0.25);
+        let q = ProgressView::new(JobStatus::Queued, 0, 200, None, None);
+        assert_eq!((q.seconds_left, q.evaluations_per_second), (None, None));
+        let s = ProgressView::new(JobStatus::Succeeded, 200, 200, Some(0.5), Some(4.0));
+        assert_eq!(s.seconds_left, Some(0.0));
+        // A cost that is not finite is no cost; the wire has null for it.
+        let n = ProgressView::new(JobStatus::Running, 1, 2, Some(f64::INFINITY), Some(1.0));
+        let v = serde_json::to_value(&n).unwrap();
+        assert!(v["best_cost"].is_null() && v["seconds_left"] == 1.0, "{v}");
+    }
+
+    #[test]
+    fn a_progress_event_is_the_progress_with_its_id_and_recent_costs() {
+        let recent = [(3, 0.5), (4, 0.25)];
+        let ev = ProgressEvent {
+            id: "ab",
+            progress: ProgressView::new(JobStatus::Running, 4, 8, Some(0.25), Some(2.0)),
+            hypervolume: None,
+            recent: &recent,
+        };
+        let v = serde_json::to_value(&ev).unwrap();
+        assert_eq!(v["id"], "ab");
+        assert_eq!(v["evaluations"], 4);
+        assert_eq!(v["recent"], serde_json::json!([[3, 0.5], [4, 0.25]]));
+        assert!(
+            v.get("hypervolume").is_none(),
+            "absent unless a trade-off run: {v}"
+        );
+        let with = ProgressEvent {
+            hypervolume: Some(1.5),
+            ..ev
+        };
+        assert_eq!(serde_json::to_value(&with).unwrap()["hypervolume"], 1.5);
     }
 }

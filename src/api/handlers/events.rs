@@ -7,7 +7,6 @@ use std::time::Duration;
 use axum::extract::State;
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
-use serde_json::{Value, json};
 use tokio::sync::{broadcast, mpsc};
 use tokio_stream::wrappers::ReceiverStream;
 
@@ -15,13 +14,14 @@ use super::super::error::ApiError;
 use super::super::extract::{ApiPath, NoQueryParams};
 use super::super::hub::{JobEvent, Subscription};
 use super::super::time::now_ms;
-use super::super::views::{job_json, progress_json};
+use super::super::views::{JobView, ProgressEvent, ProgressView};
 use super::super::{AppState, wait_shutdown};
 use super::{AppStateRef, check_job_id, db, load_job};
 use crate::store::{JobRecord, JobStatus};
 
-fn sse_event(name: &str, data: &Value) -> Result<Event, Infallible> {
-    Ok(Event::default().event(name).data(data.to_string()))
+fn sse_event(name: &str, data: &impl serde::Serialize) -> Result<Event, Infallible> {
+    let text = serde_json::to_string(data).expect("a view serialises");
+    Ok(Event::default().event(name).data(text))
 }
 
 pub(crate) async fn job_events(
@@ -51,7 +51,7 @@ async fn pump_events(
 ) {
     let id = job.id.clone();
     let mut shutdown = state.shutdown.clone();
-    let first = job_json(&job, now_ms());
+    let first = JobView::new(&job, now_ms());
     if job.status.is_terminal() {
         let _ = tx.send(sse_event("status", &first)).await;
         let _ = tx.send(sse_event("end", &first)).await;
@@ -71,14 +71,14 @@ async fn pump_events(
             _ = poll.tick() => true,
             ev = sub.recv() => match ev {
                 Ok(JobEvent::Progress { evaluations, budget, best_cost, hypervolume, elapsed_seconds, recent }) => {
-                    let mut data = progress_json(
-                        JobStatus::Running, evaluations, budget, best_cost, Some(elapsed_seconds),
-                    );
-                    data["id"] = Value::String(id.clone());
-                    if let Some(hv) = hypervolume {
-                        data["hypervolume"] = json!(hv);
-                    }
-                    data["recent"] = json!(recent.iter().map(|&(n, c)| json!([n, c])).collect::<Vec<_>>());
+                    let data = ProgressEvent {
+                        id: &id,
+                        progress: ProgressView::new(
+                            JobStatus::Running, evaluations, budget, best_cost, Some(elapsed_seconds),
+                        ),
+                        hypervolume,
+                        recent: &recent,
+                    };
                     if tx.send(sse_event("progress", &data)).await.is_err() {
                         return;
                     }
@@ -98,7 +98,7 @@ async fn pump_events(
             Ok(None) => return,
             Err(_) => continue,
         };
-        let data = job_json(&job, now_ms());
+        let data = JobView::new(&job, now_ms());
         if job.status.is_terminal() {
             let _ = tx.send(sse_event("end", &data)).await;
             return;

@@ -4,20 +4,19 @@ use axum::Json;
 use axum::extract::State;
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
-use serde_json::{Value, json};
 
 use super::super::error::ApiError;
 use super::super::extract::{ApiPath, ListQueryParams, NoQueryParams};
 use super::super::hub::JobEvent;
 use super::super::time::now_ms;
-use super::super::views::job_json;
+use super::super::views::{JobPage, JobView};
 use super::{AppStateRef, check_job_id, db, load_job};
 use crate::store::{CancelOutcome, DeleteOutcome, JobStatus, ListQuery};
 
 pub(crate) async fn list_jobs(
     State(state): AppStateRef,
     ListQueryParams(q): ListQueryParams,
-) -> Result<Json<Value>, ApiError> {
+) -> Result<Response, ApiError> {
     let status = match q.get("status") {
         None => None,
         Some(s) => Some(JobStatus::parse(s).ok_or_else(|| {
@@ -65,19 +64,20 @@ pub(crate) async fn list_jobs(
     };
     let page = db(&state, move |s| s.list(&query)).await?;
     let now = now_ms();
-    Ok(Json(json!({
-        "jobs": page.jobs.iter().map(|j| job_json(j, now)).collect::<Vec<_>>(),
-        "next_cursor": page.next_cursor.map(|c| c.to_string()),
-    })))
+    Ok(Json(JobPage {
+        jobs: page.jobs.iter().map(|j| JobView::new(j, now)).collect(),
+        next_cursor: page.next_cursor.map(|c| c.to_string()),
+    })
+    .into_response())
 }
 
 pub(crate) async fn get_job(
     State(state): AppStateRef,
     ApiPath(id): ApiPath<String>,
     _q: NoQueryParams,
-) -> Result<Json<Value>, ApiError> {
+) -> Result<Response, ApiError> {
     let job = load_job(&state, &id).await?;
-    Ok(Json(job_json(&job, now_ms())))
+    Ok(Json(JobView::new(&job, now_ms())).into_response())
 }
 
 pub(crate) async fn cancel_job(
@@ -91,16 +91,16 @@ pub(crate) async fn cancel_job(
         CancelOutcome::NotFound => Err(ApiError::job_not_found(&id)),
         CancelOutcome::Cancelled(job) => {
             state.hub.publish(&id, JobEvent::End);
-            Ok((StatusCode::OK, Json(job_json(&job, now_ms()))).into_response())
+            Ok((StatusCode::OK, Json(JobView::new(&job, now_ms()))).into_response())
         }
         CancelOutcome::Requested(job) => {
             // Not running here means the thread is just starting: it re-reads
             // `cancel_requested` before running the engine.
             state.workers.cancel(&id);
-            Ok((StatusCode::ACCEPTED, Json(job_json(&job, now_ms()))).into_response())
+            Ok((StatusCode::ACCEPTED, Json(JobView::new(&job, now_ms()))).into_response())
         }
         CancelOutcome::AlreadyFinished(job) if job.status == JobStatus::Cancelled => {
-            Ok((StatusCode::OK, Json(job_json(&job, now_ms()))).into_response())
+            Ok((StatusCode::OK, Json(JobView::new(&job, now_ms()))).into_response())
         }
         CancelOutcome::AlreadyFinished(job) => Err(ApiError::conflict(
             "job_finished",

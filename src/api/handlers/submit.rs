@@ -12,7 +12,7 @@ use super::super::error::ApiError;
 use super::super::extract::{ApiJson, NoQueryParams};
 use super::super::limits;
 use super::super::time::now_ms;
-use super::super::views::{is_identifier, job_json, new_job_id};
+use super::super::views::{JobView, is_identifier, new_job_id};
 use super::{AppStateRef, blocking, db};
 use crate::store::{Created, JobRecord, NewJob};
 
@@ -115,7 +115,7 @@ fn idempotency_key(headers: &HeaderMap) -> Result<Option<String>, ApiError> {
 }
 
 fn accepted(job: &JobRecord, key: Option<&str>, replayed: bool) -> Response {
-    let mut resp = (StatusCode::ACCEPTED, Json(job_json(job, now_ms()))).into_response();
+    let mut resp = (StatusCode::ACCEPTED, Json(JobView::new(job, now_ms()))).into_response();
     let h = resp.headers_mut();
     if let Ok(loc) = HeaderValue::from_str(&format!("/v1/jobs/{}", job.id)) {
         h.insert(header::LOCATION, loc);
