@@ -758,21 +758,101 @@ fn evaluate_stdin_answers_every_line_in_order() {
     }
 }
 
+/// `evaluate --space` lists the box quadtune's optimisers search, and a
+/// JSON array on a `--stdin` line is a point of it: the start's point costs
+/// what the start gains cost (and what a run's first evaluation cost), and
+/// any other point costs what its gains, mapped by the listed bounds and
+/// scales, cost.
 #[test]
-fn evaluate_stdin_rejects_a_json_array_as_gains() {
+fn evaluate_stdin_reads_points_of_the_unit_box() {
     let tmp = tempfile::tempdir().unwrap();
     let obj = write_json(tmp.path(), "small.json", &small_objective());
-    let lines = "[]\n[{}, {}, {}]\n[1, 2, 3]\n";
-    let o = quadtune_stdin(&["evaluate", path_str(&obj), "--stdin"], lines);
+    let o = quadtune(&["evaluate", path_str(&obj), "--space"]);
+    let space: Value = serde_json::from_str(&success(&o, "evaluate --space")).unwrap();
+    assert_eq!(space["objective"], "small");
+    let labels: Vec<&str> = space["dimensions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|d| d["label"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        labels,
+        [
+            "fpid.kp[x]",
+            "fpid.kp[y]",
+            "fpid.kd[x]",
+            "fpid.kd[y]",
+            "attitude.eps[phi]"
+        ]
+    );
+    let d4 = &space["dimensions"][4];
+    assert_eq!((f(&d4["low"]), f(&d4["high"])), (0.001, 0.5));
+    assert_eq!(d4["scale"], "linear");
+    assert_eq!(space["dimensions"][0]["scale"], "log");
+    // The start's point, by the listed bounds: kp 0.7 in [0.5, 50] (log) …
+    let start: Vec<f64> = space["start"].as_array().unwrap().iter().map(f).collect();
+    assert!((start[0] - (0.7f64 / 0.5).ln() / 100f64.ln()).abs() < 1e-12);
+    assert!((start[4] - (0.005 - 0.001) / (0.5 - 0.001)).abs() < 1e-12);
+
+    let u = [0.25, 0.5, 0.75, 1.0, 0.0];
+    let point = serde_json::to_string(&u).unwrap();
+    let start_line = serde_json::to_string(&start).unwrap();
+    let n_coordinates = "[0.5, 0.5]";
+    let outside = "[0.5, 0.5, 1.5, 0.5, 0.5]";
+    let lines = [
+        start_line.as_str(),
+        point.as_str(),
+        "[]",
+        n_coordinates,
+        outside,
+        "[{}, {}, {}, {}, {}]",
+    ];
+    let o = quadtune_stdin(
+        &["evaluate", path_str(&obj), "--stdin"],
+        &(lines.join("\n") + "\n"),
+    );
     let out = success(&o, "evaluate --stdin");
     let answers: Vec<Value> = out
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
-    assert_eq!(answers.len(), 3, "{out}");
-    for (i, a) in answers.iter().enumerate() {
+    assert_eq!(answers.len(), lines.len(), "{out}");
+
+    let start_file = write_json(tmp.path(), "start.json", &start_gains());
+    assert_eq!(answers[0], evaluate_gains(&obj, &start_file));
+    let run = tmp.path().join("run");
+    let summary = tune(&obj, &run, &[]);
+    assert_eq!(f(&summary["baseline_cost"]), f(&answers[0]["cost"]));
+    assert_eq!(History::read(&run).cost(0), f(&answers[0]["cost"]));
+
+    // u = (0.25, 0.5, 0.75, 1, 0): kp = 0.5·100^u, kd = 0.3·(40/0.3)^u, eps = 0.001 + u·0.499.
+    let log = |low: f64, high: f64, u: f64| low * (high / low).powf(u);
+    let gains = json!({
+        "fpid": {"kp": [log(0.5, 50.0, 0.25), log(0.5, 50.0, 0.5), 10.0],
+                 "kd": [log(0.3, 40.0, 0.75), 40.0, 3.0]},
+        "attitude": {"eps": [0.001, 0.01, 0.02]}
+    });
+    let by_hand = evaluate_gains(&obj, &write_json(tmp.path(), "u.json", &gains));
+    let (a, b) = (f(&answers[1]["cost"]), f(&by_hand["cost"]));
+    assert!((a - b).abs() <= 1e-9 * b.abs(), "{a} vs {b}");
+    assert_ne!(answers[1]["cost"], answers[0]["cost"]);
+
+    for (i, field, message) in [
+        (2, "point", "has 0 coordinates; the search space has 5"),
+        (3, "point", "has 2 coordinates"),
+        (4, "point[2]", "must be in [0, 1], got 1.5"),
+        (5, "point", "array of 5 numbers"),
+    ] {
+        let a = &answers[i];
         assert_eq!(a["line"], i + 1, "{a}");
-        assert_eq!(a["error"]["field"], "gains", "line {}: {a}", i + 1);
+        assert_eq!(a["error"]["field"], field, "line {}: {a}", i + 1);
+        let m = a["error"]["message"].as_str().unwrap();
+        assert!(
+            m.contains(message),
+            "line {}: {m:?} lacks {message:?}",
+            i + 1
+        );
     }
 }
 

@@ -54,11 +54,38 @@ pub struct EvaluateArgs {
     /// An objective file, or the name of a shipped one.
     objective: String,
     /// The gains file to evaluate.
-    #[arg(long, conflicts_with = "stdin", required_unless_present = "stdin")]
+    #[arg(
+        long,
+        conflicts_with_all = ["stdin", "space"],
+        required_unless_present_any = ["stdin", "space"]
+    )]
     gains: Option<PathBuf>,
-    /// Read one gains object per line, answer one result object per line.
-    #[arg(long)]
+    /// Read one gains object, or one point of the search space's unit box
+    /// (a JSON array), per line; answer one result object per line.
+    #[arg(long, conflicts_with = "space")]
     stdin: bool,
+    /// Print the objective's search space as JSON: each dimension of its
+    /// unit box (label, bounds, scale) and the start's point in it.
+    #[arg(long)]
+    space: bool,
+}
+
+/// What `evaluate --space` prints: the box an external optimiser searches,
+/// the same one quadtune's optimisers search.
+#[derive(serde::Serialize)]
+struct SpaceView {
+    objective: String,
+    dimensions: Vec<DimensionView>,
+    /// The start gains as a point of the unit box.
+    start: Vec<f64>,
+}
+
+#[derive(serde::Serialize)]
+struct DimensionView {
+    label: String,
+    low: f64,
+    high: f64,
+    scale: crate::tune::space::Scale,
 }
 
 #[derive(Args)]
@@ -291,6 +318,24 @@ pub fn run_evaluate(args: EvaluateArgs) -> CliResult {
         let eval = objective.evaluate(&gains, None);
         return emit_line(&serde_json::to_string_pretty(&eval).map_err(anyhow::Error::from)?);
     }
+    if args.space {
+        let view = SpaceView {
+            objective: objective.file.name.clone(),
+            dimensions: objective
+                .space
+                .dims
+                .iter()
+                .map(|d| DimensionView {
+                    label: d.label(),
+                    low: d.low,
+                    high: d.high,
+                    scale: d.scale,
+                })
+                .collect(),
+            start: objective.space.unit_of(&objective.start),
+        };
+        return emit_line(&serde_json::to_string_pretty(&view).map_err(anyhow::Error::from)?);
+    }
     let stdin = std::io::stdin();
     for (n, line) in stdin.lock().lines().enumerate() {
         let line = line?;
@@ -307,19 +352,53 @@ pub fn run_evaluate(args: EvaluateArgs) -> CliResult {
 
 /// The answer of `evaluate --stdin` to its line number `n` (from 1): the
 /// evaluation, or `{"line", "error": {"field", "message"}}` for a bad line.
+/// A line is a gains object, or a JSON array: a point of the objective's
+/// unit box, evaluated as quadtune's optimisers evaluate it
+/// ([`Objective::gains_at`]).
 /// Separate from the reading loop so that the protocol can be fuzzed.
 pub fn answer_line(objective: &Objective, n: usize, line: &str) -> serde_json::Value {
-    match Gains::from_json(line) {
+    let gains = if line.trim_start().starts_with('[') {
+        unit_point(objective, line).map(|u| objective.gains_at(&u))
+    } else {
+        Gains::from_json(line).map_err(|e| LineError {
+            field: e.field,
+            message: e.message,
+        })
+    };
+    match gains {
         Ok(gains) => serde_json::to_value(objective.evaluate(&gains, None))
             .expect("an evaluation serialises"),
-        Err(e) => serde_json::to_value(BadLine {
-            line: n,
-            error: LineError {
-                field: e.field,
-                message: e.message,
-            },
-        })
-        .expect("an error serialises"),
+        Err(error) => {
+            serde_json::to_value(BadLine { line: n, error }).expect("an error serialises")
+        }
+    }
+}
+
+/// A line read as a point of the unit box: `n` numbers in `[0, 1]`.
+fn unit_point(objective: &Objective, line: &str) -> Result<Vec<f64>, LineError> {
+    let n = objective.space.len();
+    let bad = |field: String, message: String| LineError { field, message };
+    let u: Vec<f64> = serde_json::from_str(line).map_err(|e| {
+        bad(
+            "point".into(),
+            format!("must be an array of {n} numbers in [0, 1]: {e}"),
+        )
+    })?;
+    if u.len() != n {
+        return Err(bad(
+            "point".into(),
+            format!(
+                "has {} coordinates; the search space has {n} (evaluate --space lists them)",
+                u.len()
+            ),
+        ));
+    }
+    match u.iter().position(|v| !(0.0..=1.0).contains(v)) {
+        Some(i) => Err(bad(
+            format!("point[{i}]"),
+            format!("must be in [0, 1], got {}", u[i]),
+        )),
+        None => Ok(u),
     }
 }
 

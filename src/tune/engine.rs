@@ -128,9 +128,6 @@ struct Problem<'a> {
     /// A trade-off run's evaluations by the bits of x, likewise, until the
     /// ordered stream takes them.
     evaluations: Mutex<HashMap<PointKey, (Evaluation, usize)>>,
-    /// The start in the unit box, and the start itself: the unit-box round
-    /// trip of a log scale is not exact, so evaluation 0 uses the gains as given.
-    x0: Vec<f64>,
     /// Racing: the best complete evaluations so far, and the flight order
     /// they give the next batch (see [`Objective::race_order`]).
     race: Mutex<RaceOrder>,
@@ -150,12 +147,11 @@ struct RaceOrder {
 }
 
 impl Problem<'_> {
-    fn new(objective: &Objective, x0: Vec<f64>) -> Problem<'_> {
+    fn new(objective: &Objective) -> Problem<'_> {
         Problem {
             objective,
             parts: Mutex::new(HashMap::new()),
             evaluations: Mutex::new(HashMap::new()),
-            x0,
             race: Mutex::new(RaceOrder {
                 leaders: Vec::new(),
                 order: (0..objective.runs.len()).collect(),
@@ -182,11 +178,7 @@ impl Problem<'_> {
     }
 
     fn gains_of(&self, x: &[f64]) -> Gains {
-        if x == self.x0.as_slice() {
-            self.objective.start
-        } else {
-            self.objective.space.apply(&self.objective.start, x)
-        }
+        self.objective.gains_at(x)
     }
 
     /// Keeps the flights' costs of `x` for its history row (NaN where not
@@ -369,7 +361,7 @@ fn tune_multi(
     cancel: &AtomicBool,
 ) -> Result<TuneOutcome, TuneError> {
     let x0 = objective.space.unit_of(&objective.start);
-    let problem = Problem::new(objective, x0.clone());
+    let problem = Problem::new(objective);
     let (baseline, start_costs) = objective.evaluate_multi(&objective.start);
     let (reference, reference_source) = reference(objective, &start_costs)?;
     let settings = Settings {
@@ -480,7 +472,7 @@ pub fn tune(
         return tune_multi(objective, options, progress, cancel);
     }
     let x0 = objective.space.unit_of(&objective.start);
-    let problem = Problem::new(objective, x0.clone());
+    let problem = Problem::new(objective);
     let settings = Settings {
         kind: options.optimizer,
         budget: options.budget,

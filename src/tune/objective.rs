@@ -400,6 +400,18 @@ pub enum Raced {
 }
 
 impl Objective {
+    /// The gains at point `u` of the search space's unit box, as the
+    /// optimisers evaluate them: the start itself at the start's point (the
+    /// unit-box round trip of a log scale is not exact), the box point
+    /// applied to the start elsewhere.
+    pub fn gains_at(&self, u: &[f64]) -> Gains {
+        if u == self.space.unit_of(&self.start).as_slice() {
+            self.start
+        } else {
+            self.space.apply(&self.start, u)
+        }
+    }
+
     /// Parse and validate an objective file's text.
     pub fn from_json(text: &str) -> Result<Self, ObjectiveError> {
         let value: serde_json::Value = serde_json::from_str(text)
