@@ -233,7 +233,14 @@ fn emoa(kind: OptimizerKind, x0: Vec<f64>, budget: usize, seed: u64) -> Result<E
         OptimizerKind::Random => (Variation::Uniform, Survival::Crowding),
         _ => (Variation::Genetic, Survival::Crowding),
     };
-    Emoa::new(x0, Emoa::default_size(budget), variation, survival, seed)
+    let size = Emoa::default_size(budget);
+    let solver = Emoa::new(x0, size, variation, survival, seed)?;
+    // Edge searches for NSGA-II only: SMS-EMOA stays as published, since it
+    // was not measured with them.
+    Ok(match kind {
+        OptimizerKind::Nsga2 => solver.with_edges(Emoa::default_edges(size)),
+        _ => solver,
+    })
 }
 
 /// Runs a multi-objective solver; `settings` is already validated.

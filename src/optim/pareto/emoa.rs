@@ -18,6 +18,7 @@
 use argmin::core::{CostFunction, Error, KV, PopulationState, Problem, Solver, SyncAlias};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
 
 use super::Costs;
 use super::front::{Spacing, contributions, crowding_distance, non_dominated_sort};
@@ -53,6 +54,30 @@ pub const ETA_MUTATION: f64 = 20.0;
 /// Probability that a pair of parents is crossed.
 pub const P_CROSSOVER: f64 = 0.9;
 
+/// Initial step of the edge searches ([`Edge`]), in box units.
+pub const EDGE_SIGMA0: f64 = 0.1;
+/// Edge steps: never smaller (a converged search still moves) nor larger
+/// (a step of half the box is a uniform draw).
+const EDGE_SIGMA_RANGE: (f64, f64) = (1e-3, 0.5);
+
+/// The search along one objective's edge of the front: each generation a few
+/// offspring are Gaussian steps (of `sigma` in every coordinate) from the
+/// member that is best in that objective, and `sigma` follows Rechenberg's
+/// 1/5 rule: ×1.5 when one of them improved that objective, ×1.5^(−1/4)
+/// otherwise.
+///
+/// Why: crossover and mutation make children near their parents, and a
+/// tournament picks the best member of one objective as rarely as any other
+/// of the first front, so NSGA-II spreads along the front it has rather than
+/// extending it; on `pareto.json` its fronts stopped at a TV_att a third of
+/// the tracking corner's (docs/performance.md, "Trade-off runs").
+#[derive(Clone, Debug, PartialEq)]
+struct Edge {
+    sigma: f64,
+    /// The best value of the objective when the steps were made.
+    best: f64,
+}
+
 /// The solver.
 #[derive(Clone, Debug)]
 pub struct Emoa {
@@ -66,6 +91,10 @@ pub struct Emoa {
     /// Rank and crowding of each member, for the tournaments.
     rank: Vec<usize>,
     crowding: Vec<f64>,
+    /// Offspring per objective per generation spent on [`Edge`] searches
+    /// (genetic variation only).
+    edge_share: usize,
+    edges: Vec<Edge>,
 }
 
 impl Emoa {
@@ -79,6 +108,16 @@ impl Emoa {
     pub fn default_size(budget: usize) -> usize {
         let s = (budget / 50).clamp(8, 100);
         s + s % 2
+    }
+
+    /// Default edge offspring per objective and generation ([`Edge`]): a
+    /// fifth of the population (8 of 40, so 16 of a generation's 40
+    /// offspring with two objectives, at most half). On `pareto.json` at the
+    /// budget of 2000 (seeds 1–5) this took the median TV_att span of the
+    /// fronts from 7.1× to 11.7×, at 2 % less hypervolume; a tenth gave
+    /// 7.7×, a twentieth 8.0× (docs/performance.md, "Trade-off runs").
+    pub fn default_edges(size: usize) -> usize {
+        size / 5
     }
 
     /// A solver starting from `x0` (member 0 of the first population; the
@@ -112,7 +151,88 @@ impl Emoa {
             population: Vec::new(),
             rank: Vec::new(),
             crowding: Vec::new(),
+            edge_share: 0,
+            edges: Vec::new(),
         })
+    }
+
+    /// Spends `per_objective` offspring of each generation on each
+    /// objective's [`Edge`] search (none unless set; at most half the
+    /// population in all).
+    #[must_use]
+    pub fn with_edges(mut self, per_objective: usize) -> Self {
+        self.edge_share = per_objective;
+        self
+    }
+
+    /// The member best in objective `k`: feasible before infeasible, then
+    /// the lowest value (a tie to the first).
+    fn best_in(&self, k: usize) -> usize {
+        let key = |c: &Costs| (c.violation, c.values[k]);
+        let mut best = 0;
+        for (i, (_, c)) in self.population.iter().enumerate() {
+            let (v, b) = (key(c), key(&self.population[best].1));
+            if v.0 < b.0 || (v.0 == b.0 && v.1 < b.1) {
+                best = i;
+            }
+        }
+        best
+    }
+
+    /// Edge offspring per objective in a generation.
+    fn edge_count(&self) -> usize {
+        let m = self.population.first().map_or(0, |(_, c)| c.values.len());
+        if self.variation == Variation::Genetic && m > 1 {
+            self.edge_share.min(self.size / (2 * m))
+        } else {
+            0
+        }
+    }
+
+    /// The edge offspring of this generation, objective by objective.
+    fn edge_offspring(&mut self) -> Vec<Vec<f64>> {
+        let m = self.population.first().map_or(0, |(_, c)| c.values.len());
+        let per = self.edge_count();
+        if per == 0 {
+            return Vec::new();
+        }
+        if self.edges.len() != m {
+            self.edges = vec![
+                Edge {
+                    sigma: EDGE_SIGMA0,
+                    best: f64::INFINITY,
+                };
+                m
+            ];
+        }
+        let mut kids = Vec::with_capacity(per * m);
+        for k in 0..m {
+            let parent = self.best_in(k);
+            self.edges[k].best = self.population[parent].1.values[k];
+            let sigma = self.edges[k].sigma;
+            for _ in 0..per {
+                let x: Vec<f64> = self.population[parent]
+                    .0
+                    .iter()
+                    .map(|&v| reflect(v + sigma * self.rng.sample::<f64, _>(StandardNormal)))
+                    .collect();
+                kids.push(x);
+            }
+        }
+        kids
+    }
+
+    /// The 1/5 rule on a generation's evaluated offspring (`costs`, the edge
+    /// offspring first, as [`Self::offspring`] made them).
+    fn adapt_edges(&mut self, costs: &[Costs]) {
+        let per = self.edge_count();
+        for (k, edge) in self.edges.iter_mut().enumerate() {
+            let improved = costs[k * per..(k + 1) * per]
+                .iter()
+                .any(|c| c.feasible() && c.values[k] < edge.best);
+            let factor: f64 = if improved { 1.5 } else { 1.5f64.powf(-0.25) };
+            edge.sigma = (edge.sigma * factor).clamp(EDGE_SIGMA_RANGE.0, EDGE_SIGMA_RANGE.1);
+        }
     }
 
     /// Measures the crowding distance as `spacing` says (linear unless set).
@@ -199,8 +319,9 @@ impl Emoa {
         }
     }
 
+    /// A generation's offspring: the edge searches' first, then variation.
     fn offspring(&mut self) -> Vec<Vec<f64>> {
-        let mut kids = Vec::with_capacity(self.size);
+        let mut kids = self.edge_offspring();
         while kids.len() < self.size {
             match self.variation {
                 Variation::Uniform => kids.push(self.uniform()),
@@ -267,6 +388,13 @@ impl Emoa {
             None => state,
         }
     }
+}
+
+/// `v` reflected into `[0, 1]` (a step past a bound comes back the way it
+/// went, so a search along a bound keeps moving along it).
+fn reflect(v: f64) -> f64 {
+    let r = v.rem_euclid(2.0);
+    if r > 1.0 { 2.0 - r } else { r }
 }
 
 /// Which members of `front` (positions into it, increasing) remain after
@@ -356,6 +484,7 @@ where
     ) -> Result<(EmoaState, Option<KV>), Error> {
         let kids = self.offspring();
         let costs = problem.bulk_cost(&kids)?;
+        self.adapt_edges(&costs);
         let mut pool = std::mem::take(&mut self.population);
         pool.extend(kids.into_iter().zip(costs));
         self.survive(pool);
@@ -393,6 +522,147 @@ mod tests {
             let (a, b) = e.sbx(&[0.45], &[0.55]);
             if (0.0 < a[0] && a[0] < 1.0) && (0.0 < b[0] && b[0] < 1.0) {
                 assert!((a[0] + b[0] - 1.0).abs() < 1e-12, "{a:?} {b:?}");
+            }
+        }
+    }
+
+    fn costs(values: &[f64]) -> Costs {
+        Costs {
+            values: values.to_vec(),
+            violation: 0.0,
+        }
+    }
+
+    /// Two spheres in 10-D, centred on opposite corners of the box.
+    fn spheres(x: &[f64]) -> Costs {
+        let d = |c: f64| x.iter().map(|v| (v - c).powi(2)).sum::<f64>();
+        costs(&[d(0.1), d(0.9)])
+    }
+
+    /// `generations` generations of `e` on `f`, as `next_iter` runs them;
+    /// every evaluated cost.
+    fn run(e: &mut Emoa, f: fn(&[f64]) -> Costs, generations: usize) -> Vec<Costs> {
+        let mut pool: Vec<(Vec<f64>, Costs)> = vec![(e.x0.clone(), f(&e.x0))];
+        while pool.len() < e.size {
+            let x = e.uniform();
+            pool.push((x.clone(), f(&x)));
+        }
+        let mut seen: Vec<Costs> = pool.iter().map(|(_, c)| c.clone()).collect();
+        e.survive(pool);
+        for _ in 0..generations {
+            let kids = e.offspring();
+            let c: Vec<Costs> = kids.iter().map(|x| f(x)).collect();
+            e.adapt_edges(&c);
+            seen.extend(c.iter().cloned());
+            let mut pool = std::mem::take(&mut e.population);
+            pool.extend(kids.into_iter().zip(c));
+            e.survive(pool);
+        }
+        seen
+    }
+
+    #[test]
+    fn edge_offspring_come_first_from_each_objectives_best_member() {
+        let mut e = Emoa::new(vec![0.5; 10], 20, Variation::Genetic, Survival::Crowding, 3)
+            .unwrap()
+            .with_edges(3);
+        run(&mut e, spheres, 2);
+        let best: Vec<Vec<f64>> = (0..2)
+            .map(|k| e.population[e.best_in(k)].0.clone())
+            .collect();
+        let kids = e.offspring();
+        assert_eq!(kids.len(), 20);
+        for (j, kid) in kids.iter().enumerate().take(6) {
+            let parent = &best[j / 3];
+            let sigma = e.edges[j / 3].sigma;
+            assert!(kid.iter().all(|v| (0.0..=1.0).contains(v)));
+            let far = kid
+                .iter()
+                .zip(parent)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            assert!(
+                far <= 6.0 * sigma,
+                "edge kid {j} is {far} from its parent (σ {sigma})"
+            );
+        }
+        // At most half the population goes to the edges.
+        let e = Emoa::new(vec![0.5; 10], 20, Variation::Genetic, Survival::Crowding, 3)
+            .unwrap()
+            .with_edges(50);
+        let mut e2 = e.clone();
+        run(&mut e2, spheres, 1);
+        assert_eq!(e2.edge_count(), 5);
+        // None for random search, nor with one objective.
+        let mut r = Emoa::new(vec![0.5; 10], 20, Variation::Uniform, Survival::Crowding, 3)
+            .unwrap()
+            .with_edges(3);
+        run(&mut r, spheres, 1);
+        assert_eq!(r.edge_count(), 0);
+    }
+
+    #[test]
+    fn edge_steps_follow_the_one_fifth_rule() {
+        let mut e = Emoa::new(vec![0.5; 10], 20, Variation::Genetic, Survival::Crowding, 4)
+            .unwrap()
+            .with_edges(2);
+        run(&mut e, spheres, 1);
+        e.edges[0].best = 1.0;
+        e.edges[1].best = 1.0;
+        let s = (e.edges[0].sigma, e.edges[1].sigma);
+        // Objective 0 improved by its second edge kid; objective 1 by none
+        // of its own (an improvement of objective 1 by objective 0's kids
+        // does not count, nor an infeasible one).
+        let mut infeasible = costs(&[2.0, 0.5]);
+        infeasible.violation = 1.0;
+        let c = [
+            costs(&[2.0, 0.5]),
+            costs(&[0.5, 2.0]),
+            infeasible,
+            costs(&[2.0, 1.0]),
+        ];
+        e.adapt_edges(&c);
+        assert!((e.edges[0].sigma - 1.5 * s.0).abs() < 1e-15);
+        assert!((e.edges[1].sigma - s.1 * 1.5f64.powf(-0.25)).abs() < 1e-15);
+        for v in [-0.25, 1.25, 2.5, -3.0] {
+            assert!((0.0..=1.0).contains(&reflect(v)), "{v}");
+        }
+        assert_eq!(reflect(1.25), 0.75);
+        assert_eq!(reflect(-0.25), 0.25);
+    }
+
+    /// What the edges are for: the same budget reaches further along each
+    /// objective (seeds 1–5, every one of them).
+    #[test]
+    fn edges_reach_the_ends_of_the_front() {
+        for seed in 1..=5 {
+            let reach = |edges: usize| {
+                let mut e = Emoa::new(
+                    vec![0.5; 10],
+                    20,
+                    Variation::Genetic,
+                    Survival::Crowding,
+                    seed,
+                )
+                .unwrap()
+                .with_edges(edges);
+                let seen = run(&mut e, spheres, 30);
+                (0..2)
+                    .map(|k| {
+                        seen.iter()
+                            .map(|c| c.values[k])
+                            .fold(f64::INFINITY, f64::min)
+                    })
+                    .collect::<Vec<f64>>()
+            };
+            let (without, with) = (reach(0), reach(4));
+            for k in 0..2 {
+                assert!(
+                    with[k] < without[k],
+                    "seed {seed}, objective {k}: {} with edges, {} without",
+                    with[k],
+                    without[k]
+                );
             }
         }
     }
