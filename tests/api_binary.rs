@@ -1104,9 +1104,10 @@ fn cancelling_a_queued_job_cancels_it_at_once_and_it_never_runs() {
 }
 
 #[test]
-fn max_queue_max_attempts_and_jobs_must_be_at_least_one() {
+fn max_queue_and_max_attempts_must_be_at_least_one() {
     let dir = TestDir::new();
-    for flag in ["--max-queue", "--max-attempts", "--jobs"] {
+    // (`--jobs 0` is an API-only node: see the role tests.)
+    for flag in ["--max-queue", "--max-attempts"] {
         let (status, out, err) = refused_start(&dir, &[flag, "0"], None);
         assert_eq!(status.code(), Some(2), "{flag}: {status:?}, stderr {err:?}");
         assert_eq!(out, "", "{flag}: it must not listen");
@@ -2234,4 +2235,294 @@ fn a_bad_store_is_refused_with_one_line_and_no_password() {
         "{err}"
     );
     assert!(!err.contains("hunter2"), "{err}");
+}
+
+// ------------------------------------------------------------------ roles
+
+/// Lease and heartbeat of the workers of the role tests: a quick heartbeat,
+/// so that a cancel arrives within a second; a lease that even the busiest
+/// test machine renews in time (a killed worker's lease is released by the
+/// next worker of the host at its start, without waiting for it).
+const QUICK_HEARTBEAT: [&str; 4] = ["--lease", "10s", "--heartbeat", "200ms"];
+
+/// `quadtune worker --data <dir>/data` with `args` (the store too, unless
+/// the default SQLite file of `--data` is meant), stderr to a log file.
+struct Worker {
+    child: ChildGuard,
+    log: PathBuf,
+}
+
+impl Worker {
+    fn start(dir: &TestDir, args: &[&str]) -> Self {
+        let log = dir.next_log();
+        let stderr = std::fs::File::create(&log).expect("log file");
+        let child = Command::new(BIN)
+            .arg("worker")
+            .arg("--data")
+            .arg(dir.data())
+            .args(args)
+            .env_remove("QUADTUNE_STORE")
+            .env_remove("RUST_LOG")
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(stderr)
+            .spawn()
+            .expect("spawning quadtune worker");
+        Worker {
+            child: ChildGuard(Some(child)),
+            log,
+        }
+    }
+
+    fn stderr(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+}
+
+impl Drop for Worker {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            eprintln!("--- stderr of quadtune worker:\n{}---", self.stderr());
+        }
+    }
+}
+
+/// The value of an unlabelled gauge in `/metrics`.
+fn gauge(s: &Server, name: &str) -> u64 {
+    let text = s.get_ok("/metrics").text().unwrap();
+    text.lines()
+        .find_map(|l| l.strip_prefix(name)?.strip_prefix(' ')?.parse().ok())
+        .unwrap_or_else(|| panic!("no {name} in /metrics:\n{text}"))
+}
+
+fn wait_gauge(s: &Server, name: &str, want: u64) {
+    let deadline = Instant::now() + STARTUP;
+    while gauge(s, name) != want {
+        assert!(Instant::now() < deadline, "{name} never became {want}");
+        std::thread::sleep(POLL);
+    }
+}
+
+/// An API-only node and one worker on the store `store` (extra flags for
+/// both; none: the SQLite file of their shared `--data`): the worker runs
+/// what the API node takes, the API node serves its progress (GET and SSE),
+/// its result, and a cancel that reaches the worker.
+fn an_api_node_and_a_worker_share_the_store(dir: &TestDir, store: &[&str]) {
+    let api_args: Vec<String> = ["--jobs", "0"]
+        .iter()
+        .chain(store)
+        .map(|s| s.to_string())
+        .collect();
+    let s = Server::start_with(
+        dir,
+        &Opts {
+            args: api_args,
+            ..Opts::default()
+        },
+    );
+    assert_eq!(gauge(&s, "quadtune_job_slots"), 0);
+    assert_eq!(gauge(&s, "quadtune_workers_alive"), 0);
+    // Nothing runs it yet: an API-only node has no dispatcher.
+    let n = budget(40, 1500);
+    let mut body = job_body("roles", n, 7);
+    body["optimizer"] = "random".into();
+    let id = s.submit(&body);
+    std::thread::sleep(Duration::from_millis(300));
+    assert_eq!(status_of(&s.job(&id)), "queued");
+    // Subscribed before the worker starts: every event comes from the store.
+    let events = s
+        .req(reqwest::Method::GET, &format!("/v1/jobs/{id}/events"))
+        .timeout(JOB_WAIT)
+        .send()
+        .unwrap();
+    let reader = std::thread::spawn(move || read_events(events));
+
+    let worker_args: Vec<&str> = QUICK_HEARTBEAT
+        .iter()
+        .copied()
+        .chain(store.iter().copied())
+        .collect();
+    let w = Worker::start(dir, &worker_args);
+    wait_gauge(&s, "quadtune_workers_alive", 1);
+    let live = s.wait_evaluating(&id);
+    assert_eq!(live["attempt"], 1, "{live}");
+    let done = s.wait_status(&id, "succeeded");
+    assert_eq!(done["progress"]["evaluations"], n, "{done}");
+    let events = reader.join().unwrap();
+    let names: Vec<&str> = events.iter().map(|(e, _)| e.as_str()).collect();
+    assert_eq!(names.first(), Some(&"status"), "{names:?}");
+    assert_eq!(names.last(), Some(&"end"), "{names:?}");
+    assert!(
+        events
+            .iter()
+            .any(|(e, d)| e == "status" && d["status"] == "running"),
+        "{names:?}"
+    );
+    let progress: Vec<u64> = events
+        .iter()
+        .filter(|(e, _)| e == "progress")
+        .map(|(_, d)| d["evaluations"].as_u64().unwrap())
+        .collect();
+    assert!(!progress.is_empty(), "no progress events: {names:?}");
+    assert!(progress.windows(2).all(|w| w[0] < w[1]), "{progress:?}");
+    // The result, written by the worker, served by the API node.
+    let result = s.get_json(&format!("/v1/jobs/{id}/result"));
+    assert_eq!(result["best_cost"], done["best_cost"], "{result}");
+    let history = String::from_utf8(s.get_bytes(&format!("/v1/jobs/{id}/history"))).unwrap();
+    assert_eq!(history.lines().count() as u64, n + 1);
+
+    // A cancel on the API node reaches the worker at its next heartbeat.
+    // Random search: CMA-ES could converge before the cancel arrives.
+    let mut endless_body = job_body("roles-endless", 100_000, 3);
+    endless_body["optimizer"] = "random".into();
+    let endless = s.submit(&endless_body);
+    s.wait_evaluating(&endless);
+    let asked = Instant::now();
+    let r = s.post(&format!("/v1/jobs/{endless}/cancel"), &json!({}));
+    assert_eq!(r.status(), StatusCode::ACCEPTED, "{:?}", r.text());
+    let j = s.wait_status(&endless, "cancelled");
+    eprintln!(
+        "cancel through the store: cancelled after {:?}",
+        asked.elapsed()
+    );
+    assert!(
+        asked.elapsed() < Duration::from_secs(10),
+        "{:?}",
+        asked.elapsed()
+    );
+    assert_eq!(j["attempt"], 1, "{j}");
+    assert_eq!(
+        gauge(&s, "quadtune_jobs_started_total"),
+        0,
+        "the API node ran a job"
+    );
+    drop(w);
+}
+
+#[test]
+fn an_api_node_and_a_worker_share_a_sqlite_store() {
+    an_api_node_and_a_worker_share_the_store(&TestDir::new(), &[]);
+}
+
+#[test]
+fn an_api_node_and_a_worker_share_a_postgres_store() {
+    let Some(schema) = pg::fresh_schema("api_node_and_worker") else {
+        return;
+    };
+    let dir = TestDir::new();
+    an_api_node_and_a_worker_share_the_store(&dir, &["--store", &schema.url]);
+    assert!(
+        !dir.data().join("quadtune.db").exists(),
+        "the jobs went to SQLite"
+    );
+}
+
+/// A worker killed mid-job: the next worker reclaims the job and runs it
+/// once, from the start (attempt 2), to the same result as an
+/// uninterrupted run of the same request.
+#[test]
+fn a_killed_workers_job_is_reclaimed_and_finishes_exactly_once() {
+    let dir = TestDir::new();
+    let s = Server::start_with(
+        &dir,
+        &Opts {
+            args: ["--jobs", "0"].map(String::from).to_vec(),
+            ..Opts::default()
+        },
+    );
+    let long = budget(40, 2000);
+    let mut body = job_body("reclaimed", long, 5);
+    body["optimizer"] = "random".into();
+    let id = s.submit(&body);
+    let mut w1 = Worker::start(&dir, &QUICK_HEARTBEAT);
+    let before = s.wait_evaluating(&id);
+    assert_eq!(before["attempt"], 1);
+    assert_eq!(w1.child.kill9().signal(), Some(9));
+    // Still `running` under the dead worker's lease until someone reclaims it.
+    assert_eq!(status_of(&s.job(&id)), "running");
+    let _w2 = Worker::start(&dir, &QUICK_HEARTBEAT);
+    let done = s.wait_status(&id, "succeeded");
+    assert_eq!(done["attempt"], 2, "{done}");
+    assert_eq!(done["progress"]["evaluations"], long, "{done}");
+    let history = String::from_utf8(s.get_bytes(&format!("/v1/jobs/{id}/history"))).unwrap();
+    assert_eq!(history.lines().count() as u64, long + 1, "one run's rows");
+    // The same request, uninterrupted, on the surviving worker.
+    let twin = s.submit(&body);
+    let twin_done = s.wait_status(&twin, "succeeded");
+    assert_eq!(twin_done["attempt"], 1);
+    let twin_history = String::from_utf8(s.get_bytes(&format!("/v1/jobs/{twin}/history"))).unwrap();
+    assert_eq!(history, twin_history);
+    assert_eq!(
+        s.get_json(&format!("/v1/jobs/{id}/result"))["gains"],
+        s.get_json(&format!("/v1/jobs/{twin}/result"))["gains"]
+    );
+    wait_gauge(&s, "quadtune_workers_alive", 1);
+}
+
+/// SIGTERM on a worker mid-job: it exits 0 within the deadline, its job is
+/// queued again (not cancelled), and it is no longer counted alive.
+#[test]
+fn sigterm_on_a_worker_requeues_its_job_and_exits_zero() {
+    let dir = TestDir::new();
+    let s = Server::start_with(
+        &dir,
+        &Opts {
+            args: ["--jobs", "0"].map(String::from).to_vec(),
+            ..Opts::default()
+        },
+    );
+    let id = s.submit(&job_body("worker-term", 100_000, 3));
+    let mut w = Worker::start(&dir, &[]);
+    s.wait_evaluating(&id);
+    wait_gauge(&s, "quadtune_workers_alive", 1);
+    let term = Command::new("kill")
+        .arg("-TERM")
+        .arg(w.child.pid().to_string())
+        .status()
+        .expect("kill -TERM");
+    assert!(term.success());
+    let (status, took) = w
+        .child
+        .wait_exit(TERM_DEADLINE + Duration::from_secs(10))
+        .unwrap_or_else(|| panic!("the worker did not exit after SIGTERM:\n{}", w.stderr()));
+    assert!(status.success(), "{status:?}:\n{}", w.stderr());
+    assert!(took <= TERM_DEADLINE, "took {took:?}:\n{}", w.stderr());
+    eprintln!("SIGTERM on a worker with a job running: exited in {took:?}");
+    let j = s.job(&id);
+    assert_eq!(
+        (status_of(&j), j["attempt"].as_u64(), &j["cancel_requested"]),
+        ("queued", Some(1), &json!(false)),
+        "{j}"
+    );
+    assert_eq!(gauge(&s, "quadtune_workers_alive"), 0);
+    let r = s.post(&format!("/v1/jobs/{id}/cancel"), &json!({}));
+    assert_eq!(r.status(), StatusCode::OK);
+}
+
+#[test]
+fn worker_flags_are_checked_like_serve_flags() {
+    let dir = TestDir::new();
+    for (args, names) in [
+        (&["--jobs", "0"][..], "--jobs"),
+        (&["--max-attempts", "0"][..], "--max-attempts"),
+        (&["--lease", "10s", "--heartbeat", "6s"][..], "--heartbeat"),
+        (&["--lease", "500ms"][..], "--lease"),
+        (&["--store", "mysql://qt:hunter2@h/db"][..], "--store"),
+    ] {
+        let out = Command::new(BIN)
+            .arg("worker")
+            .arg("--data")
+            .arg(dir.data())
+            .args(args)
+            .env_remove("QUADTUNE_STORE")
+            .stdin(Stdio::null())
+            .output()
+            .expect("quadtune worker");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
+        assert!(err.contains(names), "{args:?}: {err}");
+        assert!(!err.contains("hunter2"), "{err}");
+    }
+    assert!(!dir.data().join("quadtune.db").exists());
 }

@@ -15,7 +15,7 @@ use std::time::Duration;
 
 use quadtune::store::{
     CancelOutcome, Created, DeleteOutcome, Finish, JobProgress, JobRecord, JobStatus, JobStore,
-    ListQuery, NewJob, StoreError, StoreSpec, now_ms,
+    Lease, ListQuery, NewJob, StoreError, StoreSpec, WorkerInfo, now_ms,
 };
 
 /// One backend's store, reopenable, with raw SQL access for set-ups that
@@ -90,12 +90,22 @@ conformance!(
     requeue_keeps_the_place_and_resets_the_progress,
     cancel_queued_running_and_finished,
     delete_takes_finished_jobs_only_and_finished_lists_oldest_first,
-    recovery_requeues_running_and_keeps_order,
+    reclaim_requeues_expired_leases_only_and_keeps_order,
     a_job_interrupted_max_attempts_times_fails_with_the_reason,
+    heartbeats_renew_the_lease_of_its_holder_only,
+    an_unrenewed_lease_expires_and_the_job_is_reclaimed,
+    a_reclaimed_job_is_fenced_against_its_old_worker,
+    a_cancel_reaches_the_worker_through_its_heartbeat,
+    workers_register_heartbeat_and_release,
     counts_name_every_status,
     reopening_keeps_every_job,
     refuses_a_newer_schema,
 );
+
+/// The worker of the tests that are not about leases, and a lease they
+/// never outlive.
+const W: &str = "worker-a";
+const LONG: Duration = Duration::from_secs(600);
 
 fn new_job(id: &str, key: Option<&str>) -> NewJob {
     NewJob {
@@ -211,7 +221,7 @@ fn queue_limit_counts_queued_jobs_only(f: Fixture) {
         Created::QueueFull { queued: 2 }
     );
     assert!(store.get("c").unwrap().is_none(), "nothing written");
-    store.claim_next().unwrap().unwrap();
+    store.claim_next(W, LONG).unwrap().unwrap();
     created(store.create(new_job("c", None), Some(2)).unwrap());
     // Without a limit anything goes.
     created(store.create(new_job("d", None), None).unwrap());
@@ -222,7 +232,7 @@ fn lists_newest_first_with_cursor_and_filter(f: Fixture) {
     for i in 0..5 {
         created(store.create(new_job(&format!("j{i}"), None), None).unwrap());
     }
-    store.claim_next().unwrap(); // j0 running
+    store.claim_next(W, LONG).unwrap(); // j0 running
     let (p1, c1) = page(store.as_ref(), None, 2, None);
     assert_eq!(p1, ["j4", "j3"]);
     let (p2, c2) = page(store.as_ref(), None, 2, c1);
@@ -251,7 +261,7 @@ fn claims_in_submission_order_and_fences_old_attempts(f: Fixture) {
         created(store.create(new_job(id, None), None).unwrap());
     }
     let before = now_ms();
-    let a = store.claim_next().unwrap().unwrap();
+    let a = store.claim_next(W, LONG).unwrap().unwrap();
     assert_eq!(
         (a.id.as_str(), a.status, a.attempt),
         ("a", JobStatus::Running, 1)
@@ -265,7 +275,7 @@ fn claims_in_submission_order_and_fences_old_attempts(f: Fixture) {
     assert!(!store.update_progress("a", 1, p).unwrap());
     assert!(!store.finish("a", 1, Finish::Cancelled, None).unwrap());
     assert_eq!(store.requeue("a", 1).unwrap(), None);
-    let again = store.claim_next().unwrap().unwrap();
+    let again = store.claim_next(W, LONG).unwrap().unwrap();
     assert_eq!(
         (
             again.id.as_str(),
@@ -285,9 +295,9 @@ fn claims_in_submission_order_and_fences_old_attempts(f: Fixture) {
     assert_eq!(a.best_cost, Some(0.5));
     assert_eq!(a.evaluations, 10);
     assert!(a.finished_at_ms.is_some());
-    assert_eq!(store.claim_next().unwrap().unwrap().id, "b");
-    assert_eq!(store.claim_next().unwrap().unwrap().id, "c");
-    assert!(store.claim_next().unwrap().is_none());
+    assert_eq!(store.claim_next(W, LONG).unwrap().unwrap().id, "b");
+    assert_eq!(store.claim_next(W, LONG).unwrap().unwrap().id, "c");
+    assert!(store.claim_next(W, LONG).unwrap().is_none());
 }
 
 /// Several stores on one database (as several workers would be), each on
@@ -308,13 +318,16 @@ fn racing_claimers_never_get_the_same_job(f: Fixture) {
     let barrier = Arc::new(std::sync::Barrier::new(CLAIMERS));
     let threads: Vec<_> = stores
         .into_iter()
-        .map(|s| {
+        .enumerate()
+        .map(|(i, s)| {
             let barrier = barrier.clone();
             std::thread::spawn(move || {
+                let me = format!("claimer-{i}");
                 barrier.wait();
                 let mut got = Vec::new();
-                while let Some(job) = s.claim_next().unwrap() {
+                while let Some(job) = s.claim_next(&me, LONG).unwrap() {
                     assert_eq!(job.attempt, 1, "{} claimed twice", job.id);
+                    assert_eq!(job.worker.as_deref(), Some(me.as_str()));
                     got.push(job.id);
                 }
                 got
@@ -335,6 +348,24 @@ fn racing_claimers_never_get_the_same_job(f: Fixture) {
     let counts = store.counts().unwrap();
     assert_eq!(counts[0], (JobStatus::Queued, 0));
     assert_eq!(counts[1], (JobStatus::Running, JOBS as u64));
+    // Each job's lease is its claimer's: only that one renews it.
+    for i in 0..JOBS {
+        let job = store.get(&format!("r{i:02}")).unwrap().unwrap();
+        let holder = job.worker.clone().unwrap();
+        assert_eq!(
+            store.heartbeat(&job.id, 1, &holder, LONG).unwrap(),
+            Lease::Held
+        );
+        let other = if holder == "claimer-0" {
+            "claimer-1"
+        } else {
+            "claimer-0"
+        };
+        assert_eq!(
+            store.heartbeat(&job.id, 1, other, LONG).unwrap(),
+            Lease::Lost
+        );
+    }
 }
 
 /// Several stores on one database (as several API nodes would be) submit
@@ -405,7 +436,7 @@ fn progress_is_recorded_only_for_the_current_attempt(f: Fixture) {
     // Not running yet: nothing to record.
     assert!(!store.update_progress("a", 0, progress(1, None)).unwrap());
     assert!(!store.update_progress("a", 1, progress(1, None)).unwrap());
-    let a = store.claim_next().unwrap().unwrap();
+    let a = store.claim_next(W, LONG).unwrap().unwrap();
     let p = JobProgress {
         evaluations: 42,
         budget: 120,
@@ -442,9 +473,9 @@ fn finish_records_each_ending_once(f: Fixture) {
     for id in ["s", "f", "c"] {
         created(store.create(new_job(id, None), None).unwrap());
     }
-    let s = store.claim_next().unwrap().unwrap();
-    let fl = store.claim_next().unwrap().unwrap();
-    let c = store.claim_next().unwrap().unwrap();
+    let s = store.claim_next(W, LONG).unwrap().unwrap();
+    let fl = store.claim_next(W, LONG).unwrap().unwrap();
+    let c = store.claim_next(W, LONG).unwrap().unwrap();
     store
         .update_progress("f", fl.attempt, progress(30, Some(2.0)))
         .unwrap();
@@ -524,7 +555,7 @@ fn requeue_keeps_the_place_and_resets_the_progress(f: Fixture) {
     for id in ["a", "b", "c"] {
         created(store.create(new_job(id, None), None).unwrap());
     }
-    let a = store.claim_next().unwrap().unwrap();
+    let a = store.claim_next(W, LONG).unwrap().unwrap();
     store
         .update_progress("a", a.attempt, progress(7, Some(1.0)))
         .unwrap();
@@ -549,7 +580,7 @@ fn requeue_keeps_the_place_and_resets_the_progress(f: Fixture) {
         "same place, attempts counted"
     );
     // Back at its original place: ahead of b and c.
-    assert_eq!(store.claim_next().unwrap().unwrap().id, "a");
+    assert_eq!(store.claim_next(W, LONG).unwrap().unwrap().id, "a");
     // A queued job or an unknown one is not requeued.
     assert_eq!(store.requeue("b", 0).unwrap(), None);
     assert_eq!(store.requeue("zzz", 1).unwrap(), None);
@@ -559,7 +590,7 @@ fn cancel_queued_running_and_finished(f: Fixture) {
     let store = f.open();
     created(store.create(new_job("a", None), None).unwrap());
     created(store.create(new_job("b", None), None).unwrap());
-    store.claim_next().unwrap();
+    store.claim_next(W, LONG).unwrap();
     match store.cancel("a").unwrap() {
         CancelOutcome::Requested(j) => {
             assert!(j.cancel_requested);
@@ -585,10 +616,10 @@ fn cancel_queued_running_and_finished(f: Fixture) {
     ));
     assert_eq!(store.cancel("zzz").unwrap(), CancelOutcome::NotFound);
     // A cancelled queued job is never claimed.
-    assert!(store.claim_next().unwrap().is_none());
+    assert!(store.claim_next(W, LONG).unwrap().is_none());
     // A running job with a cancel pending is cancelled, not requeued.
     assert_eq!(store.requeue("a", 1).unwrap(), Some(JobStatus::Cancelled));
-    assert!(store.claim_next().unwrap().is_none());
+    assert!(store.claim_next(W, LONG).unwrap().is_none());
 }
 
 fn delete_takes_finished_jobs_only_and_finished_lists_oldest_first(f: Fixture) {
@@ -596,8 +627,8 @@ fn delete_takes_finished_jobs_only_and_finished_lists_oldest_first(f: Fixture) {
     for id in ["a", "b", "c"] {
         created(store.create(new_job(id, Some(id)), None).unwrap());
     }
-    let a = store.claim_next().unwrap().unwrap();
-    let b = store.claim_next().unwrap().unwrap();
+    let a = store.claim_next(W, LONG).unwrap().unwrap();
+    let b = store.claim_next(W, LONG).unwrap().unwrap();
     store
         .finish(&b.id, b.attempt, Finish::Failed { error: "x".into() }, None)
         .unwrap();
@@ -629,27 +660,42 @@ fn delete_takes_finished_jobs_only_and_finished_lists_oldest_first(f: Fixture) {
     assert!(store.get("c").unwrap().is_some());
 }
 
-fn recovery_requeues_running_and_keeps_order(f: Fixture) {
+/// A claim whose lease is already over: what a worker that died right
+/// after claiming leaves behind.
+fn claim_expired(store: &dyn JobStore, worker: &str) -> JobRecord {
+    store.claim_next(worker, Duration::ZERO).unwrap().unwrap()
+}
+
+fn reclaim_requeues_expired_leases_only_and_keeps_order(f: Fixture) {
     let store = f.open();
-    for id in ["a", "b", "c", "d"] {
+    for id in ["a", "b", "c", "d", "e"] {
         created(store.create(new_job(id, None), None).unwrap());
     }
-    store.claim_next().unwrap(); // a
-    store.claim_next().unwrap(); // b
+    claim_expired(store.as_ref(), "dead"); // a
+    claim_expired(store.as_ref(), "dead"); // b
     store.cancel("b").unwrap();
+    // c runs under a live lease of another worker: not touched.
+    let c = store.claim_next("alive", LONG).unwrap().unwrap();
+    assert_eq!((c.id.as_str(), c.worker.as_deref()), ("c", Some("alive")));
+    assert!(c.lease_until_ms.unwrap() >= now_ms() + 500_000);
     drop(store);
     let store = f.open();
-    let r = store.requeue_running(5).unwrap();
+    let r = store.reclaim_expired(5).unwrap();
     assert_eq!(r.requeued, ["a"]);
     assert_eq!(r.cancelled, ["b"]);
     assert!(r.failed.is_empty());
+    let a = store.get("a").unwrap().unwrap();
+    assert_eq!(
+        (a.status, a.worker, a.lease_until_ms),
+        (JobStatus::Queued, None, None)
+    );
+    assert_eq!(store.get("c").unwrap().unwrap().status, JobStatus::Running);
     // a runs first again: it kept its place.
-    let a = store.claim_next().unwrap().unwrap();
+    let a = store.claim_next(W, LONG).unwrap().unwrap();
     assert_eq!((a.id.as_str(), a.attempt), ("a", 2));
-    assert_eq!(store.claim_next().unwrap().unwrap().id, "c");
-    // A second recovery requeues whatever runs now: a and c.
-    let r = store.requeue_running(5).unwrap();
-    assert_eq!(r.requeued, ["a", "c"]);
+    // Nothing expired now: a second reclaim changes nothing.
+    assert_eq!(store.reclaim_expired(5).unwrap(), Default::default());
+    assert_eq!(store.claim_next(W, LONG).unwrap().unwrap().id, "d");
 }
 
 fn a_job_interrupted_max_attempts_times_fails_with_the_reason(f: Fixture) {
@@ -658,16 +704,16 @@ fn a_job_interrupted_max_attempts_times_fails_with_the_reason(f: Fixture) {
         created(store.create(new_job("a", None), None).unwrap());
         created(store.create(new_job("b", None), None).unwrap());
     }
-    // Each start claims `a`, and the process dies while it runs.
+    // Each worker claims `a` and dies while it runs.
     for attempt in 1..=3u32 {
         let store = f.open();
-        let r = store.requeue_running(3).unwrap();
+        let r = store.reclaim_expired(3).unwrap();
         assert!(r.failed.is_empty(), "attempt {attempt}: {r:?}");
-        let job = store.claim_next().unwrap().unwrap();
+        let job = claim_expired(store.as_ref(), &format!("w{attempt}"));
         assert_eq!((job.id.as_str(), job.attempt), ("a", attempt));
     }
     let store = f.open();
-    let r = store.requeue_running(3).unwrap();
+    let r = store.reclaim_expired(3).unwrap();
     assert_eq!(r.failed, ["a"]);
     assert!(r.requeued.is_empty());
     let a = store.get("a").unwrap().unwrap();
@@ -679,7 +725,194 @@ fn a_job_interrupted_max_attempts_times_fails_with_the_reason(f: Fixture) {
         "{why}"
     );
     // The queue behind it moves on.
-    assert_eq!(store.claim_next().unwrap().unwrap().id, "b");
+    assert_eq!(store.claim_next(W, LONG).unwrap().unwrap().id, "b");
+}
+
+/// A heartbeat renews the lease of the worker that holds it, and only its:
+/// a reclaim after renewals finds nothing to take.
+fn heartbeats_renew_the_lease_of_its_holder_only(f: Fixture) {
+    let store = f.open();
+    created(store.create(new_job("a", None), None).unwrap());
+    let a = store
+        .claim_next(W, Duration::from_millis(1500))
+        .unwrap()
+        .unwrap();
+    let first = a.lease_until_ms.unwrap();
+    assert_eq!(
+        store.heartbeat("a", a.attempt, W, LONG).unwrap(),
+        Lease::Held
+    );
+    let renewed = store.get("a").unwrap().unwrap().lease_until_ms.unwrap();
+    assert!(renewed >= first + 500_000, "{first} -> {renewed}");
+    // Another worker, or an old attempt, holds nothing.
+    assert_eq!(
+        store.heartbeat("a", a.attempt, "worker-b", LONG).unwrap(),
+        Lease::Lost
+    );
+    assert_eq!(
+        store.heartbeat("a", a.attempt + 1, W, LONG).unwrap(),
+        Lease::Lost
+    );
+    assert_eq!(store.heartbeat("nope", 1, W, LONG).unwrap(), Lease::Lost);
+    // Past the first lease, the renewal keeps it.
+    std::thread::sleep(Duration::from_millis(1600));
+    assert_eq!(store.reclaim_expired(5).unwrap(), Default::default());
+    assert_eq!(store.get("a").unwrap().unwrap().status, JobStatus::Running);
+    // A job that ended holds no lease.
+    assert!(
+        store
+            .finish("a", a.attempt, Finish::Cancelled, None)
+            .unwrap()
+    );
+    assert_eq!(
+        store.heartbeat("a", a.attempt, W, LONG).unwrap(),
+        Lease::Lost
+    );
+    assert_eq!(store.get("a").unwrap().unwrap().lease_until_ms, None);
+}
+
+/// A short lease that is not renewed expires on the store's clock.
+fn an_unrenewed_lease_expires_and_the_job_is_reclaimed(f: Fixture) {
+    let store = f.open();
+    created(store.create(new_job("a", None), None).unwrap());
+    let a = store
+        .claim_next(W, Duration::from_millis(1000))
+        .unwrap()
+        .unwrap();
+    assert_eq!(store.reclaim_expired(5).unwrap(), Default::default());
+    std::thread::sleep(Duration::from_millis(1200));
+    assert_eq!(store.reclaim_expired(5).unwrap().requeued, ["a"]);
+    // The worker that lost it hears so at its next heartbeat.
+    assert_eq!(
+        store.heartbeat("a", a.attempt, W, LONG).unwrap(),
+        Lease::Lost
+    );
+}
+
+/// The worker whose job was reclaimed (it froze past its lease) writes
+/// nothing more: not progress, not an ending, not a requeue; while the
+/// queued job waits and after another worker claimed it.
+fn a_reclaimed_job_is_fenced_against_its_old_worker(f: Fixture) {
+    let store = f.open();
+    created(store.create(new_job("a", None), None).unwrap());
+    let old = claim_expired(store.as_ref(), "frozen");
+    assert!(
+        store
+            .update_progress("a", old.attempt, progress(5, Some(2.0)))
+            .unwrap()
+    );
+    assert_eq!(store.reclaim_expired(5).unwrap().requeued, ["a"]);
+    let stale = |store: &dyn JobStore| {
+        assert!(
+            !store
+                .update_progress("a", old.attempt, progress(9, Some(0.1)))
+                .unwrap()
+        );
+        assert!(
+            !store
+                .finish("a", old.attempt, Finish::Succeeded { best_cost: 0.1 }, None)
+                .unwrap()
+        );
+        assert_eq!(store.requeue("a", old.attempt).unwrap(), None);
+        assert_eq!(
+            store.heartbeat("a", old.attempt, "frozen", LONG).unwrap(),
+            Lease::Lost
+        );
+    };
+    stale(store.as_ref());
+    let queued = store.get("a").unwrap().unwrap();
+    assert_eq!(
+        (queued.status, queued.evaluations, queued.best_cost),
+        (JobStatus::Queued, 0, None)
+    );
+    let new = store.claim_next("fresh", LONG).unwrap().unwrap();
+    assert_eq!(new.attempt, old.attempt + 1);
+    stale(store.as_ref());
+    assert!(
+        store
+            .update_progress("a", new.attempt, progress(3, Some(1.0)))
+            .unwrap()
+    );
+    let a = store.get("a").unwrap().unwrap();
+    assert_eq!(
+        (a.status, a.evaluations, a.best_cost, a.worker.as_deref()),
+        (JobStatus::Running, 3, Some(1.0), Some("fresh"))
+    );
+}
+
+/// A cancel submitted through any store handle (any API node) reaches the
+/// worker as the answer to its next heartbeat, which still renews.
+fn a_cancel_reaches_the_worker_through_its_heartbeat(f: Fixture) {
+    let worker_side = f.open();
+    let api_side = f.open();
+    created(api_side.create(new_job("a", None), None).unwrap());
+    let a = worker_side.claim_next(W, LONG).unwrap().unwrap();
+    assert_eq!(
+        worker_side.heartbeat("a", a.attempt, W, LONG).unwrap(),
+        Lease::Held
+    );
+    assert!(matches!(
+        api_side.cancel("a").unwrap(),
+        CancelOutcome::Requested(_)
+    ));
+    assert_eq!(
+        worker_side.heartbeat("a", a.attempt, W, LONG).unwrap(),
+        Lease::CancelRequested
+    );
+    assert!(
+        worker_side
+            .finish("a", a.attempt, Finish::Cancelled, None)
+            .unwrap()
+    );
+    assert_eq!(
+        api_side.get("a").unwrap().unwrap().status,
+        JobStatus::Cancelled
+    );
+}
+
+/// Workers register, are seen alive while they heartbeat, and a released
+/// worker's leases expire at once (its row gone).
+fn workers_register_heartbeat_and_release(f: Fixture) {
+    let store = f.open();
+    let info = |id: &str, pid: u32| WorkerInfo {
+        id: id.to_owned(),
+        host: "host-1".to_owned(),
+        pid,
+    };
+    assert_eq!(store.workers_alive(LONG).unwrap(), 0);
+    store.register_worker(&info("w1", 11)).unwrap();
+    store.register_worker(&info("w2", 12)).unwrap();
+    store.register_worker(&info("w1", 11)).unwrap(); // a renewal, not a second row
+    assert_eq!(store.workers_alive(LONG).unwrap(), 2);
+    let seen = store.workers().unwrap();
+    let mut ids: Vec<_> = seen.iter().map(|w| w.worker.clone()).collect();
+    ids.sort_by(|a, b| a.id.cmp(&b.id));
+    assert_eq!(ids, [info("w1", 11), info("w2", 12)]);
+    let w2_seen = seen
+        .iter()
+        .find(|w| w.worker.id == "w2")
+        .unwrap()
+        .last_seen_ms;
+    std::thread::sleep(Duration::from_millis(1100));
+    assert_eq!(store.workers_alive(Duration::from_millis(1000)).unwrap(), 0);
+    // A heartbeat marks its worker seen.
+    created(store.create(new_job("a", None), None).unwrap());
+    created(store.create(new_job("b", None), None).unwrap());
+    let a = store.claim_next("w2", LONG).unwrap().unwrap();
+    store.heartbeat("a", a.attempt, "w2", LONG).unwrap();
+    assert_eq!(store.workers_alive(Duration::from_millis(1000)).unwrap(), 1);
+    let w2 = store.workers().unwrap();
+    let w2 = w2.iter().find(|w| w.worker.id == "w2").unwrap();
+    assert!(w2.last_seen_ms >= w2_seen + 1000, "{w2:?}");
+    // w1's job is under a live lease until w1 is released.
+    let b = store.claim_next("w1", LONG).unwrap().unwrap();
+    assert_eq!(store.reclaim_expired(5).unwrap(), Default::default());
+    store.release_worker("w1").unwrap();
+    assert_eq!(b.id, "b");
+    assert_eq!(store.reclaim_expired(5).unwrap().requeued, ["b"]);
+    assert_eq!(store.get("a").unwrap().unwrap().status, JobStatus::Running);
+    assert_eq!(store.workers_alive(LONG).unwrap(), 1);
+    assert!(store.workers().unwrap().iter().all(|w| w.worker.id != "w1"));
 }
 
 fn counts_name_every_status(f: Fixture) {
@@ -699,11 +932,11 @@ fn counts_name_every_status(f: Fixture) {
         ("f", Finish::Failed { error: "e".into() }),
         ("c", Finish::Cancelled),
     ] {
-        let j = store.claim_next().unwrap().unwrap();
+        let j = store.claim_next(W, LONG).unwrap().unwrap();
         assert_eq!(j.id, id);
         store.finish(id, j.attempt, end, None).unwrap();
     }
-    store.claim_next().unwrap(); // r
+    store.claim_next(W, LONG).unwrap(); // r
     assert_eq!(
         store.counts().unwrap(),
         [
@@ -720,7 +953,7 @@ fn reopening_keeps_every_job(f: Fixture) {
     let store = f.open();
     created(store.create(new_job("a", Some("ka")), None).unwrap());
     created(store.create(new_job("b", None), None).unwrap());
-    store.claim_next().unwrap().unwrap();
+    store.claim_next(W, LONG).unwrap().unwrap();
     let before = store
         .list(&ListQuery {
             status: None,

@@ -7,9 +7,11 @@
 //!   [`crate::store`]), and every later state change is a commit too. Nothing
 //!   in memory is needed to recover: a restarted server finds every queued job
 //!   still queued and every finished result intact.
-//! * **Restart = run again from scratch.** A job found `running` at startup
-//!   (the previous process died, e.g. SIGKILL) is put back in the queue at its
-//!   original place and run again from the beginning. The engine is
+//! * **Restart = run again from scratch.** A job found `running` under an
+//!   expired lease (its process died, e.g. SIGKILL; at once when that process
+//!   was on this host) is put back in the queue at its original place and run
+//!   again from the beginning; a job under a live lease belongs to another
+//!   process and is left alone (see [`crate::store`] and `worker.rs`). The engine is
 //!   deterministic for a given request and seed, so the result is the same as
 //!   if it had not been interrupted; only the time is lost. (Resuming from a
 //!   checkpointed generation would need the engine to checkpoint; the
@@ -20,7 +22,9 @@
 //!   are not marked `cancelled`: nobody cancelled them).
 //! * **Tuning never runs on the async runtime.** Each running job has its own OS
 //!   thread, and at most [`ServeConfig::jobs`] run at once, claimed in
-//!   submission order; the engine is free to use rayon from there. Every other
+//!   submission order; the engine is free to use rayon from there. With
+//!   `jobs` 0 the node is API-only, and [`work`] is a node without HTTP (the
+//!   `quadtune worker` command): one dispatcher, one heartbeat, in both. Every other
 //!   blocking call (SQLite, engine look-ups, `/v1/evaluate`) runs on
 //!   `spawn_blocking`, so the API keeps answering while jobs use all cores.
 //! * **Progress** goes to memory first (a broadcast channel per watched job,
@@ -169,8 +173,14 @@ pub struct ServeConfig {
     pub data_dir: PathBuf,
     /// The job store (`--store`); `None`: SQLite at `<data_dir>/quadtune.db`.
     pub store: Option<StoreSpec>,
-    /// Jobs running at once (at least 1).
+    /// Jobs running at once; 0 for an API-only node (no dispatcher: the
+    /// jobs are run by `quadtune worker` processes on the same store).
     pub jobs: usize,
+    /// How long a claim holds a job without a heartbeat (`--lease`).
+    pub lease: Duration,
+    /// Time between two heartbeats of a running job (`--heartbeat`): at
+    /// most half the lease.
+    pub heartbeat: Duration,
     /// When set, every endpoint but `/healthz` and the dashboard's page and
     /// files needs `Authorization: Bearer <token>`.
     pub token: Option<String>,
@@ -192,6 +202,13 @@ pub struct ServeConfig {
     pub sweep_every: Duration,
 }
 
+/// Default lease of a claim: long enough for a stalled database or a
+/// garbage-collecting host, short enough that a dead worker's job waits
+/// little.
+pub const DEFAULT_LEASE: Duration = Duration::from_secs(30);
+/// Default time between two heartbeats: six chances per lease.
+pub const DEFAULT_HEARTBEAT: Duration = Duration::from_secs(5);
+
 /// Default time between two retention sweeps.
 pub const SWEEP_EVERY: Duration = Duration::from_secs(60);
 
@@ -202,6 +219,8 @@ impl Default for ServeConfig {
             data_dir: PathBuf::from("runs"),
             store: None,
             jobs: 1,
+            lease: DEFAULT_LEASE,
+            heartbeat: DEFAULT_HEARTBEAT,
             token: None,
             queue_limit: limits::DEFAULT_QUEUE_LIMIT,
             header_read_timeout: limits::HEADER_READ_TIMEOUT,
@@ -348,6 +367,9 @@ pub(crate) struct AppState {
     pub workers: worker::Workers,
     pub metrics: prometheus::Metrics,
     pub slots: usize,
+    /// This process as a worker (its leases); registered only when `slots`
+    /// is above 0.
+    pub node: worker::Node,
     /// Becomes true when the shutdown future resolved.
     pub shutdown: watch::Receiver<bool>,
     pub evaluate_slots: Arc<Semaphore>,
@@ -376,16 +398,22 @@ pub async fn serve(
     listener: TcpListener,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {
-    let spec = config
-        .store
-        .clone()
-        .unwrap_or_else(|| StoreSpec::Sqlite(config.data_dir.join("quadtune.db")));
+    let store = open_store(config.store.clone(), &config.data_dir).await?;
+    serve_with_store(config, engine, store, listener, shutdown).await
+}
+
+/// The store `spec` names, else SQLite at `<data_dir>/quadtune.db`, opened
+/// (and migrated) on a blocking thread.
+async fn open_store(
+    spec: Option<StoreSpec>,
+    data_dir: &std::path::Path,
+) -> anyhow::Result<Arc<dyn JobStore>> {
+    let spec = spec.unwrap_or_else(|| StoreSpec::Sqlite(data_dir.join("quadtune.db")));
     let shown = spec.to_string();
-    let store = tokio::task::spawn_blocking(move || spec.open())
+    tokio::task::spawn_blocking(move || spec.open())
         .await
         .context("opening the job store")?
-        .with_context(|| format!("opening the job store {shown}"))?;
-    serve_with_store(config, engine, store, listener, shutdown).await
+        .with_context(|| format!("opening the job store {shown}"))
 }
 
 /// [`serve`] with any [`JobStore`] already open (a test double, say).
@@ -396,14 +424,60 @@ pub async fn serve_with_store(
     listener: TcpListener,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> anyhow::Result<()> {
-    let local = listener.local_addr()?;
-    check_bind(local, config.token.as_deref())?;
+    check_bind(listener.local_addr()?, config.token.as_deref())?;
+    run_node(config, engine, store, Some(listener), shutdown).await
+}
+
+/// How `quadtune worker` runs: jobs from the store, no HTTP.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WorkerConfig {
+    /// Holds the run directories `jobs/<id>/` (shared with the API nodes
+    /// of this host: artefacts are not in the store yet), and `quadtune.db`
+    /// when `store` is `None`.
+    pub data_dir: PathBuf,
+    pub store: Option<StoreSpec>,
+    /// Jobs running at once (at least 1).
+    pub jobs: usize,
+    pub max_attempts: u32,
+    pub lease: Duration,
+    pub heartbeat: Duration,
+}
+
+/// Runs jobs from the store until `shutdown` resolves: the dispatcher, job
+/// threads and heartbeat of `serve`, without the HTTP service. On return its
+/// running jobs have been re-queued and its leases released.
+pub async fn work(
+    config: WorkerConfig,
+    engine: Arc<dyn Engine>,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> anyhow::Result<()> {
     anyhow::ensure!(config.jobs >= 1, "--jobs must be at least 1");
+    let store = open_store(config.store.clone(), &config.data_dir).await?;
+    let node = ServeConfig {
+        data_dir: config.data_dir,
+        jobs: config.jobs,
+        max_attempts: config.max_attempts,
+        lease: config.lease,
+        heartbeat: config.heartbeat,
+        ..ServeConfig::default()
+    };
+    run_node(node, engine, store, None, shutdown).await
+}
+
+/// One node: an API (with `listener`), a worker (`jobs` > 0), or both.
+async fn run_node(
+    config: ServeConfig,
+    engine: Arc<dyn Engine>,
+    store: Arc<dyn JobStore>,
+    listener: Option<TcpListener>,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> anyhow::Result<()> {
     anyhow::ensure!(config.queue_limit >= 1, "--max-queue must be at least 1");
     anyhow::ensure!(
         config.max_attempts >= 1,
         "--max-attempts must be at least 1"
     );
+    check_lease(config.lease, config.heartbeat)?;
     // The data directory and `jobs/` are private (0700), also when they
     // were made by an older version or the store lives elsewhere.
     let jobs_dir = config.data_dir.join("jobs");
@@ -415,29 +489,33 @@ pub async fn serve_with_store(
             .with_context(|| format!("creating {}", dir.display()))?;
     }
 
-    let s = store.clone();
-    let max_attempts = config.max_attempts;
-    let recovery = tokio::task::spawn_blocking(move || s.requeue_running(max_attempts))
-        .await
-        .context("recovering jobs")??;
-    if !recovery.requeued.is_empty() || !recovery.cancelled.is_empty() {
-        tracing::info!(
-            "{} interrupted job(s) re-queued to run again from the start, {} cancelled",
-            recovery.requeued.len(),
-            recovery.cancelled.len()
-        );
-    }
-    for id in &recovery.failed {
-        tracing::warn!("job {id} failed: interrupted on each of its {max_attempts} attempts");
+    let node = worker::Node::new(config.lease, config.heartbeat, config.max_attempts);
+    let (s, n) = (store.clone(), node.clone());
+    let runs_jobs = config.jobs > 0;
+    let recovery = tokio::task::spawn_blocking(move || {
+        let recovery = worker::recover(s.as_ref(), &n)?;
+        if runs_jobs {
+            s.register_worker(&n.info)?;
+        }
+        Ok::<_, crate::store::StoreError>(recovery)
+    })
+    .await
+    .context("recovering jobs")??;
+    worker::log_recovery(&recovery, config.max_attempts);
+    if runs_jobs {
+        tracing::info!(worker = %node.info.id, jobs = config.jobs, "running jobs");
     }
 
-    // Retention: once before the first request, then every `sweep_every`,
-    // each sweep on a blocking thread.
+    // Retention (API nodes): once before the first request, then every
+    // `sweep_every`, each sweep on a blocking thread.
     let policy = config.retention;
-    sweep_once(store.clone(), jobs_dir.clone(), policy).await;
+    let sweeps = listener.is_some() && !policy.keeps_everything();
+    if sweeps {
+        sweep_once(store.clone(), jobs_dir.clone(), policy).await;
+    }
 
     let (stop_tx, stop_rx) = watch::channel(false);
-    let sweeper = (!policy.keeps_everything()).then(|| {
+    let sweeper = sweeps.then(|| {
         let (store, jobs_dir, every) = (store.clone(), jobs_dir.clone(), config.sweep_every);
         let mut stop = stop_rx.clone();
         tokio::spawn(async move {
@@ -467,25 +545,56 @@ pub async fn serve_with_store(
         workers: worker::Workers::default(),
         metrics: prometheus::Metrics::default(),
         slots: config.jobs,
+        node,
         shutdown: stop_rx.clone(),
         evaluate_slots: Arc::new(Semaphore::new(limits::EVALUATE_CONCURRENCY)),
     });
-    let dispatcher = tokio::spawn(worker::dispatch(state.clone()));
+    let dispatcher = runs_jobs.then(|| tokio::spawn(worker::dispatch(state.clone())));
+    let maintainer = tokio::spawn(worker::maintain(state.clone()));
 
-    let app = routes::router(state.clone());
-    http::serve(
-        listener,
-        app,
-        config.header_read_timeout,
-        stop_rx.clone(),
-        HTTP_GRACE,
-    )
-    .await;
+    match listener {
+        Some(listener) => {
+            let app = routes::router(state.clone());
+            http::serve(
+                listener,
+                app,
+                config.header_read_timeout,
+                stop_rx.clone(),
+                HTTP_GRACE,
+            )
+            .await;
+        }
+        None => wait_shutdown(&mut stop_rx.clone()).await,
+    }
     worker::stop(&state, dispatcher, WORKER_GRACE).await;
+    let _ = maintainer.await;
     if let Some(sweeper) = sweeper {
         let _ = sweeper.await;
     }
     signal_task.abort();
+    Ok(())
+}
+
+/// Why a lease and heartbeat pair is refused.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum LeaseError {
+    #[error("--lease: must be at least 1s")]
+    ShortLease,
+    #[error(
+        "--heartbeat: must be at least 100ms and shorter than half of --lease ({lease:?}), \
+         so that one late heartbeat does not lose the lease"
+    )]
+    Heartbeat { lease: Duration },
+}
+
+/// A lease of at least a second, renewed at least twice within it.
+pub fn check_lease(lease: Duration, heartbeat: Duration) -> Result<(), LeaseError> {
+    if lease < Duration::from_secs(1) {
+        return Err(LeaseError::ShortLease);
+    }
+    if heartbeat < Duration::from_millis(100) || heartbeat.saturating_mul(2) > lease {
+        return Err(LeaseError::Heartbeat { lease });
+    }
     Ok(())
 }
 

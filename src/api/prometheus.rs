@@ -77,6 +77,8 @@ pub(crate) struct Snapshot<'a> {
     pub running_here: usize,
     pub slots: usize,
     pub queue_limit: u64,
+    /// Worker processes (of any node) seen within a lease.
+    pub workers_alive: u64,
 }
 
 impl Metrics {
@@ -88,7 +90,13 @@ impl Metrics {
             let _ = writeln!(out, "quadtune_jobs{{status=\"{status}\"}} {n}");
         }
         let load = |c: &std::sync::atomic::AtomicU64| c.load(Ordering::Relaxed);
-        let scalars: [(&str, &str, &str, u64); 6] = [
+        let scalars: [(&str, &str, &str, u64); 7] = [
+            (
+                "quadtune_workers_alive",
+                "gauge",
+                "Worker processes sharing the store (serve with --jobs above 0, and quadtune worker) seen within a lease.",
+                s.workers_alive,
+            ),
             (
                 "quadtune_job_threads",
                 "gauge",
@@ -164,7 +172,9 @@ mod tests {
             running_here: 0,
             slots: 1,
             queue_limit: 10,
+            workers_alive: 3,
         });
+        assert!(text.contains("\nquadtune_workers_alive 3\n"));
         assert!(text.contains("quadtune_jobs{status=\"queued\"} 2\n"));
         assert!(text.contains(
             "quadtune_evaluation_duration_seconds_bucket{source=\"job\",le=\"0.001\"} 0\n"

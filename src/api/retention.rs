@@ -173,7 +173,10 @@ mod tests {
         std::fs::create_dir_all(dir.join("plots")).unwrap();
         std::fs::write(dir.join("plots/a.png"), vec![0u8; bytes]).unwrap();
         if finish {
-            let j = store.claim_next().unwrap().unwrap();
+            let j = store
+                .claim_next("w", Duration::from_secs(60))
+                .unwrap()
+                .unwrap();
             assert_eq!(j.id, id);
             store
                 .finish(id, j.attempt, Finish::Succeeded { best_cost: 1.0 }, None)

@@ -16,6 +16,15 @@
 //! that ignores the flag past the grace period is re-queued by [`stop`] and
 //! left to die with the process; the attempt fence of the store makes its late
 //! writes no-ops.
+//!
+//! Leases: every claim is a lease of this process ([`Node`]), and
+//! [`maintain`] renews the leases of the running jobs every heartbeat. The
+//! heartbeat's answer carries a cancel requested on any API node (the job is
+//! then cancelled as a local cancel would) or says the lease was lost (the
+//! job thread is stopped and records nothing: the job belongs to another
+//! attempt now). The same loop reclaims the jobs of any process whose lease
+//! ran out. The whole of this is the same in `quadtune serve` and
+//! `quadtune worker`: the latter is this module without the HTTP service.
 
 use std::collections::HashMap;
 use std::panic::AssertUnwindSafe;
@@ -30,7 +39,7 @@ use tokio::task::JoinHandle;
 use super::engine::{PreparedJob, RunOutcome, RunProgress};
 use super::hub::JobEvent;
 use super::{AppState, PROGRESS_WRITES_PER_SECOND, wait_shutdown};
-use crate::store::{Finish, JobProgress, JobRecord, JobStatus};
+use crate::store::{Finish, JobProgress, JobRecord, JobStatus, JobStore, Lease, WorkerInfo};
 
 /// When nothing woke the dispatcher, it looks at the queue this often anyway.
 const IDLE_POLL: Duration = Duration::from_secs(5);
@@ -45,6 +54,162 @@ pub(crate) struct RunningJob {
     pub cancel: AtomicBool,
     /// Set with `cancel` when a user cancelled (rather than a shutdown).
     pub user_cancel: AtomicBool,
+    /// Set with `cancel` when the heartbeat found the lease gone: the job
+    /// thread then records nothing.
+    pub lost: AtomicBool,
+}
+
+/// This process as a worker: who claims, for how long, how often it renews.
+#[derive(Debug, Clone)]
+pub(crate) struct Node {
+    pub info: WorkerInfo,
+    /// Each claim and each heartbeat hold the job this long.
+    pub lease: Duration,
+    /// Time between two heartbeats (shorter than `lease`).
+    pub heartbeat: Duration,
+    /// See [`crate::store::JobStore::reclaim_expired`].
+    pub max_attempts: u32,
+}
+
+impl Node {
+    /// A new worker identity for this process: unique even when a pid is
+    /// reused, since a restarted process must not inherit the old leases.
+    pub(crate) fn new(lease: Duration, heartbeat: Duration, max_attempts: u32) -> Self {
+        let host = hostname();
+        let pid = std::process::id();
+        Node {
+            info: WorkerInfo {
+                id: format!("{host}-{pid}-{:08x}", rand::random::<u32>()),
+                host,
+                pid,
+            },
+            lease,
+            heartbeat,
+            max_attempts,
+        }
+    }
+}
+
+/// The host's name (Linux), else `localhost`: only compared with itself, to
+/// find workers of this host.
+fn hostname() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .ok()
+        .map(|h| h.trim().to_owned())
+        .filter(|h| !h.is_empty())
+        .unwrap_or_else(|| "localhost".to_owned())
+}
+
+/// True only when a process `pid` of this host surely does not exist
+/// (Linux's `/proc`); anywhere else nothing is known and the lease has to
+/// expire on its own.
+fn process_gone(pid: u32) -> bool {
+    let proc = Path::new("/proc");
+    proc.join("self").exists() && !proc.join(pid.to_string()).exists()
+}
+
+/// At start, before the first claim: the workers of this host whose process
+/// is gone (a SIGKILLed or crashed `serve` or `worker`) give up their leases
+/// now, then every expired lease is reclaimed. A restarted single node thus
+/// runs its interrupted jobs again at once, while live jobs of other
+/// processes (on this host or another) keep running.
+pub(crate) fn recover(
+    store: &dyn JobStore,
+    node: &Node,
+) -> Result<crate::store::Recovery, crate::store::StoreError> {
+    let me = &node.info;
+    for seen in store.workers()? {
+        let w = &seen.worker;
+        // Our own pid under another id was a previous process (a container
+        // restarted with the same pid): gone as well.
+        let gone = w.pid == me.pid || process_gone(w.pid);
+        if w.id != me.id && w.host == me.host && gone {
+            tracing::info!(worker = %w.id, "releasing the leases of a worker of this host that is gone");
+            store.release_worker(&w.id)?;
+        }
+    }
+    store.reclaim_expired(node.max_attempts)
+}
+
+/// Logs what a reclaim did.
+pub(crate) fn log_recovery(recovery: &crate::store::Recovery, max_attempts: u32) {
+    if !recovery.requeued.is_empty() || !recovery.cancelled.is_empty() {
+        tracing::info!(
+            "{} interrupted job(s) re-queued to run again from the start, {} cancelled",
+            recovery.requeued.len(),
+            recovery.cancelled.len()
+        );
+    }
+    for id in &recovery.failed {
+        tracing::warn!("job {id} failed: interrupted on each of its {max_attempts} attempts");
+    }
+}
+
+/// Every heartbeat: renew this process's registration and the leases of its
+/// running jobs (acting on the answers), then reclaim expired leases, until
+/// shutdown. Each round runs on a blocking thread.
+pub(crate) async fn maintain(state: Arc<AppState>) {
+    let mut shutdown = state.shutdown.clone();
+    let every = state.node.heartbeat;
+    let mut tick = tokio::time::interval_at(tokio::time::Instant::now() + every, every);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    loop {
+        tokio::select! {
+            _ = wait_shutdown(&mut shutdown) => return,
+            _ = tick.tick() => {}
+        }
+        let s = state.clone();
+        if let Err(e) = tokio::task::spawn_blocking(move || beat(&s)).await {
+            tracing::error!("heartbeat: {e}");
+        }
+    }
+}
+
+fn beat(state: &AppState) {
+    let node = &state.node;
+    if state.slots > 0
+        && let Err(e) = state.store.register_worker(&node.info)
+    {
+        tracing::warn!("cannot renew this worker's registration: {e}");
+    }
+    let running: Vec<(String, Arc<RunningJob>)> = state
+        .workers
+        .map()
+        .iter()
+        .map(|(id, job)| (id.clone(), job.clone()))
+        .collect();
+    for (id, job) in running {
+        match state
+            .store
+            .heartbeat(&id, job.attempt, &node.info.id, node.lease)
+        {
+            Ok(Lease::Held) => {}
+            Ok(Lease::CancelRequested) => {
+                job.user_cancel.store(true, Ordering::SeqCst);
+                job.cancel.store(true, Ordering::SeqCst);
+            }
+            Ok(Lease::Lost) => {
+                tracing::warn!(job = %id, attempt = job.attempt, "lease lost: stopping the job, which records nothing more");
+                job.lost.store(true, Ordering::SeqCst);
+                job.cancel.store(true, Ordering::SeqCst);
+            }
+            Err(e) => tracing::warn!(job = %id, "cannot renew the lease: {e}"),
+        }
+    }
+    match state.store.reclaim_expired(node.max_attempts) {
+        Ok(recovery) => {
+            log_recovery(&recovery, node.max_attempts);
+            for id in recovery
+                .requeued
+                .iter()
+                .chain(&recovery.cancelled)
+                .chain(&recovery.failed)
+            {
+                state.hub.publish(id, JobEvent::Status);
+            }
+        }
+        Err(e) => tracing::warn!("cannot reclaim expired leases: {e}"),
+    }
 }
 
 #[derive(Debug, Default)]
@@ -62,6 +227,11 @@ impl Workers {
 
     pub(crate) fn shutting_down(&self) -> bool {
         self.shutting_down.load(Ordering::SeqCst)
+    }
+
+    /// Job `id` runs in this process (its events come through the hub).
+    pub(crate) fn runs(&self, id: &str) -> bool {
+        self.map().contains_key(id)
     }
 
     pub(crate) fn running_count(&self) -> usize {
@@ -106,7 +276,8 @@ pub(crate) async fn dispatch(state: Arc<AppState>) {
             _ = state.workers.wake.notified() => continue,
         };
         let store = state.store.clone();
-        let claimed = tokio::task::spawn_blocking(move || store.claim_next()).await;
+        let (worker, lease) = (state.node.info.id.clone(), state.node.lease);
+        let claimed = tokio::task::spawn_blocking(move || store.claim_next(&worker, lease)).await;
         match claimed {
             Ok(Ok(Some(job))) => {
                 if state.workers.shutting_down() || *shutdown.borrow() {
@@ -159,6 +330,7 @@ async fn start(state: Arc<AppState>, job: JobRecord, permit: OwnedSemaphorePermi
         attempt: job.attempt,
         cancel: AtomicBool::new(false),
         user_cancel: AtomicBool::new(false),
+        lost: AtomicBool::new(false),
     });
     let id = job.id.clone();
     let attempt = job.attempt;
@@ -174,7 +346,12 @@ async fn start(state: Arc<AppState>, job: JobRecord, permit: OwnedSemaphorePermi
             let _permit = permit;
             let id = job.id.clone();
             run_job(&thread_state, job, &handle);
-            thread_state.workers.map().remove(&id);
+            // Only this attempt's entry: after a lost lease this process may
+            // already run the job's next attempt.
+            let mut running = thread_state.workers.map();
+            if running.get(&id).is_some_and(|j| Arc::ptr_eq(j, &handle)) {
+                running.remove(&id);
+            }
         });
     if let Err(e) = spawned {
         tracing::error!(job = %id, "cannot start a thread for the job: {e}");
@@ -308,6 +485,7 @@ fn run_job(state: &AppState, job: JobRecord, handle: &RunningJob) {
         }
         if t.last_write
             .is_none_or(|w| now.duration_since(w) >= write_interval)
+            && !handle.lost.load(Ordering::SeqCst)
         {
             t.last_write = Some(now);
             if let Err(e) = state.store.update_progress(id, attempt, jp) {
@@ -346,6 +524,12 @@ fn run_job(state: &AppState, job: JobRecord, handle: &RunningJob) {
             .run(&prepared, &run_dir, &progress, &handle.cancel)
     }));
     let last = lock(&tracker).last;
+    if handle.lost.load(Ordering::SeqCst) {
+        // Another attempt owns the job now (or will): any write would be
+        // fenced anyway, and its events are that attempt's to send.
+        tracing::warn!("stopped after losing its lease; nothing recorded");
+        return;
+    }
     let user_cancel = handle.user_cancel.load(Ordering::SeqCst);
     let decision = match outcome {
         Ok(Ok(RunOutcome::Succeeded { best_cost })) => {
@@ -420,11 +604,17 @@ fn record(state: &AppState, id: &str, attempt: u32, decision: Decision, last: Op
 
 /// Shutdown: stop claiming, ask running jobs to stop, wait up to `grace`,
 /// re-queue whatever did not stop.
-pub(crate) async fn stop(state: &Arc<AppState>, dispatcher: JoinHandle<()>, grace: Duration) {
+pub(crate) async fn stop(
+    state: &Arc<AppState>,
+    dispatcher: Option<JoinHandle<()>>,
+    grace: Duration,
+) {
     state.workers.shutting_down.store(true, Ordering::SeqCst);
     state.workers.wake.notify_one();
     state.workers.cancel_all_for_shutdown();
-    let _ = dispatcher.await;
+    if let Some(dispatcher) = dispatcher {
+        let _ = dispatcher.await;
+    }
     // The dispatcher may have started one more job before it saw the flag.
     state.workers.cancel_all_for_shutdown();
     let deadline = tokio::time::Instant::now() + grace;
@@ -440,5 +630,14 @@ pub(crate) async fn stop(state: &Arc<AppState>, dispatcher: JoinHandle<()>, grac
     for (id, attempt) in stuck {
         tracing::warn!(job = %id, "did not stop in time; re-queued");
         requeue_blocking(state, id, attempt).await;
+    }
+    if state.slots > 0 {
+        // Gone from the workers seen alive at once, rather than a lease later.
+        let s = state.clone();
+        match tokio::task::spawn_blocking(move || s.store.release_worker(&s.node.info.id)).await {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => tracing::warn!("cannot unregister this worker: {e}"),
+            Err(e) => tracing::warn!("cannot unregister this worker: {e}"),
+        }
     }
 }

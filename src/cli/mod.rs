@@ -8,6 +8,7 @@ mod serve;
 mod simulate;
 mod stdout;
 mod tune;
+mod worker;
 
 pub use tune::answer_line;
 
@@ -124,6 +125,8 @@ enum Command {
     Fronts(tune::FrontsArgs),
     /// The HTTP service: queue tuning jobs, watch them, fetch results.
     Serve(serve::ServeArgs),
+    /// Run the jobs of a shared store (beside `serve --jobs 0` nodes); no HTTP.
+    Worker(worker::WorkerArgs),
 }
 
 pub fn main() -> ExitCode {
@@ -153,6 +156,7 @@ pub fn main() -> ExitCode {
         Command::Pick(args) => tune::run_pick(args),
         Command::Fronts(args) => tune::run_fronts(args),
         Command::Serve(args) => serve::run_serve(args),
+        Command::Worker(args) => worker::run_worker(args),
     };
     // Not eprintln!: it panics when stderr is a closed pipe too.
     let mut stderr = std::io::stderr();

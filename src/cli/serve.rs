@@ -33,9 +33,17 @@ pub struct ServeArgs {
         hide_env_values = true
     )]
     store: Option<String>,
-    /// Jobs run at once (each uses every core through rayon).
+    /// Jobs run at once (each uses every core through rayon); 0 for an
+    /// API-only node, whose jobs `quadtune worker` processes run.
     #[arg(long, default_value_t = 1)]
     jobs: usize,
+    /// How long a claim holds a job without a heartbeat; a job whose lease
+    /// expires (its process died or was cut off) is claimed again.
+    #[arg(long, value_name = "DURATION", value_parser = parse_duration, default_value = "30s")]
+    lease: std::time::Duration,
+    /// Time between two heartbeats of a running job (at most half the lease).
+    #[arg(long, value_name = "DURATION", value_parser = parse_heartbeat, default_value = "5s")]
+    heartbeat: std::time::Duration,
     /// Queued jobs (not counting running ones) beyond which submissions are
     /// refused with 429.
     #[arg(long, value_name = "N", default_value_t = limits::DEFAULT_QUEUE_LIMIT)]
@@ -88,9 +96,29 @@ impl std::str::FromStr for LogFormat {
     }
 }
 
+/// The options `serve` and `worker` share, checked alike; the store they
+/// name, if any.
+pub(super) fn node_options(
+    max_attempts: u32,
+    lease: std::time::Duration,
+    heartbeat: std::time::Duration,
+    store: Option<&str>,
+) -> CliResult<Option<StoreSpec>> {
+    if max_attempts == 0 {
+        return Err(usage("--max-attempts: must be at least 1"));
+    }
+    crate::api::check_lease(lease, heartbeat).map_err(|e| usage(e.to_string()))?;
+    // Parsed here rather than by clap, whose message would repeat the
+    // value, password and all.
+    store
+        .map(str::parse::<StoreSpec>)
+        .transpose()
+        .map_err(|e| usage(format!("--store: {e}")))
+}
+
 /// The service's log: tracing to stderr, levels from `RUST_LOG` (a bad
 /// filter is bad input), `info` when it is unset or empty.
-fn init_logging(format: LogFormat) -> CliResult {
+pub(super) fn init_logging(format: LogFormat) -> CliResult {
     use std::io::IsTerminal as _;
     use tracing_subscriber::EnvFilter;
     let filter = match std::env::var("RUST_LOG") {
@@ -111,25 +139,17 @@ fn init_logging(format: LogFormat) -> CliResult {
 }
 
 pub fn run_serve(args: ServeArgs) -> CliResult {
-    if args.jobs == 0 {
-        return Err(usage("--jobs: must be at least 1"));
-    }
     // 0 would refuse every submission: a server that can never take a job is
     // a mistake, not a configuration.
     if args.max_queue == 0 {
         return Err(usage("--max-queue: must be at least 1"));
     }
-    if args.max_attempts == 0 {
-        return Err(usage("--max-attempts: must be at least 1"));
-    }
-    // Parsed here rather than by clap, whose message would repeat the
-    // value, password and all.
-    let store = args
-        .store
-        .as_deref()
-        .map(str::parse::<StoreSpec>)
-        .transpose()
-        .map_err(|e| usage(format!("--store: {e}")))?;
+    let store = node_options(
+        args.max_attempts,
+        args.lease,
+        args.heartbeat,
+        args.store.as_deref(),
+    )?;
     init_logging(args.log_format)?;
     let token =
         load_token(args.token_file.as_deref()).map_err(|e| usage(format!("--token-file: {e}")))?;
@@ -142,6 +162,8 @@ pub fn run_serve(args: ServeArgs) -> CliResult {
         data_dir: args.data.clone(),
         store,
         jobs: args.jobs,
+        lease: args.lease,
+        heartbeat: args.heartbeat,
         token,
         queue_limit: args.max_queue,
         max_attempts: args.max_attempts,
@@ -179,8 +201,17 @@ pub fn run_serve(args: ServeArgs) -> CliResult {
     })
 }
 
-/// `--retain`, `--sweep-every`: a duration of at least a second.
-fn parse_duration(s: &str) -> Result<std::time::Duration, String> {
+/// `--heartbeat`: a duration of at least 100 ms.
+pub(super) fn parse_heartbeat(s: &str) -> Result<std::time::Duration, String> {
+    const FORM: &str = "a duration such as 5s or 500ms, at least 100ms";
+    match humantime::parse_duration(s.trim()) {
+        Ok(d) if d >= std::time::Duration::from_millis(100) => Ok(d),
+        _ => Err(FORM.to_owned()),
+    }
+}
+
+/// `--retain`, `--sweep-every`, `--lease`: a duration of at least a second.
+pub(super) fn parse_duration(s: &str) -> Result<std::time::Duration, String> {
     const FORM: &str = "a duration such as 30d, 12h, 90min or 45s, at least 1s";
     match humantime::parse_duration(s.trim()) {
         Ok(d) if d >= std::time::Duration::from_secs(1) => Ok(d),
@@ -240,6 +271,13 @@ mod retention_flag_tests {
         );
         for bad in ["", "0s", "500ms", "soon", "12"] {
             assert!(parse_duration(bad).is_err(), "{bad}");
+        }
+        assert_eq!(
+            parse_heartbeat("250ms"),
+            Ok(std::time::Duration::from_millis(250))
+        );
+        for bad in ["", "0s", "99ms", "often"] {
+            assert!(parse_heartbeat(bad).is_err(), "{bad}");
         }
     }
 }

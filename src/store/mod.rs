@@ -19,14 +19,26 @@
 //! create ──▶ queued ──claim_next──▶ running ──finish──▶ succeeded | failed | cancelled
 //!              ▲  │                   │
 //!              │  └──cancel──▶ cancelled
-//!              └──requeue / requeue_running (shutdown, restart)
+//!              └──requeue (shutdown) / reclaim_expired (the lease ran out)
 //! ```
 //!
+//! A claim is a **lease**: `claim_next` records the claiming worker and a
+//! lease expiry, the worker renews it with `heartbeat` (which also tells it
+//! whether a cancel was requested, from whichever API node), and
+//! `reclaim_expired` puts back in the queue only jobs whose lease ran out,
+//! so one node starting never takes the live jobs of another process.
+//!
 //! Claims are fenced by `attempt`: `claim_next` increments it, and
-//! `update_progress`, `finish` and `requeue` only apply to the row while it is
-//! still `running` under the attempt the caller claimed. A worker that lost its
-//! claim (a restart requeued its job while it was frozen, say) cannot overwrite
-//! the newer run's state.
+//! `update_progress`, `finish`, `requeue` and `heartbeat` only apply to the
+//! row while it is still `running` under the attempt the caller claimed. A
+//! worker that lost its lease (it was frozen or cut off, and its job was
+//! reclaimed) cannot overwrite the newer run's state.
+//!
+//! Workers also register themselves (`register_worker`, renewed by every
+//! heartbeat) so that `/metrics` can count the workers seen alive, and a
+//! node starting on a host can release at once the leases of a worker of
+//! that host whose process is gone (`release_worker`), instead of waiting
+//! for them to expire.
 //!
 //! Each backend has its own migrations (`migrations/sqlite/`,
 //! `migrations/postgres/`), embedded at compile time, applied at open in
@@ -37,6 +49,7 @@ mod postgres;
 mod sqlite;
 
 use std::path::Path;
+use std::time::Duration;
 
 /// Creates `dir` (and missing parents) readable by its owner only (0700),
 /// and tightens it to that if it already existed: job results can be
@@ -225,6 +238,12 @@ pub struct JobRecord {
     /// its worker stops (or at the next start, if the process died first).
     pub cancel_requested: bool,
     pub error: Option<String>,
+    /// The worker that claimed it last (kept after it ends, cleared by a
+    /// requeue).
+    pub worker: Option<String>,
+    /// While running: when its lease expires (Unix milliseconds, the store's
+    /// clock).
+    pub lease_until_ms: Option<i64>,
 }
 
 /// A job to create.
@@ -338,7 +357,7 @@ pub struct FinishedJob {
     pub finished_at: i64,
 }
 
-/// What [`JobStore::requeue_running`] did at startup.
+/// What [`JobStore::reclaim_expired`] did.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Recovery {
     /// Jobs that were running and are queued again, in submission order.
@@ -372,6 +391,47 @@ impl Recovery {
         }
         recovery
     }
+}
+
+/// What [`JobStore::heartbeat`] found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Lease {
+    /// Renewed; run on.
+    Held,
+    /// Renewed, and a cancel was requested (on any API node): stop and
+    /// finish the job as cancelled.
+    CancelRequested,
+    /// The job is not running under this attempt and worker any more (its
+    /// lease expired and it was reclaimed, or it ended): write nothing more.
+    Lost,
+}
+
+/// A worker process, as it registers.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct WorkerInfo {
+    /// Unique per process (a restarted worker is a new one).
+    pub id: String,
+    pub host: String,
+    pub pid: u32,
+}
+
+/// A registered worker and when it was seen.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct WorkerSeen {
+    pub worker: WorkerInfo,
+    /// Unix milliseconds, on the store's clock.
+    pub started_at_ms: i64,
+    pub last_seen_ms: i64,
+}
+
+/// Why a job failed after its last attempt, as an SQL string literal (both
+/// backends write it in the same statement that fails the job).
+pub(crate) const ATTEMPTS_REASON: &str = "'its worker was killed, crashed or lost its lease \
+     during each run (raise --max-attempts of serve and worker, or resubmit)'";
+
+/// `d` in whole milliseconds, as the lease columns count.
+pub(crate) fn duration_ms(d: Duration) -> i64 {
+    i64::try_from(d.as_millis()).unwrap_or(i64::MAX / 4)
 }
 
 /// Errors of a store.
@@ -446,8 +506,19 @@ pub trait JobStore: Send + Sync + 'static {
     fn get(&self, id: &str) -> Result<Option<JobRecord>, StoreError>;
     fn list(&self, query: &ListQuery) -> Result<JobPage, StoreError>;
     /// Move the oldest queued job to `running` (incrementing its attempt and
-    /// resetting its progress) and return it.
-    fn claim_next(&self) -> Result<Option<JobRecord>, StoreError>;
+    /// resetting its progress) under a lease of `worker` that expires `lease`
+    /// from now, and return it.
+    fn claim_next(&self, worker: &str, lease: Duration) -> Result<Option<JobRecord>, StoreError>;
+    /// Renew the lease of `worker` on a job it runs to `lease` from now, and
+    /// mark the worker seen. [`Lease::Lost`] when the job is no longer
+    /// running under that attempt and worker (it was reclaimed, or ended).
+    fn heartbeat(
+        &self,
+        id: &str,
+        attempt: u32,
+        worker: &str,
+        lease: Duration,
+    ) -> Result<Lease, StoreError>;
     /// Record progress; false when the claim `attempt` is no longer current.
     fn update_progress(
         &self,
@@ -468,12 +539,22 @@ pub trait JobStore: Send + Sync + 'static {
     /// `seq`); a job with a cancel requested becomes cancelled instead. Returns
     /// the new status, or `None` when the claim `attempt` is no longer current.
     fn requeue(&self, id: &str, attempt: u32) -> Result<Option<JobStatus>, StoreError>;
-    /// At startup: [`Self::requeue`] every job left running by a previous
-    /// process, except one already claimed `max_attempts` times: that one
-    /// fails with the reason, so that a job which crashes (or is killed) on
-    /// every run cannot hold the queue forever. (Until runs resume from a
-    /// checkpoint, every attempt starts from the first evaluation.)
-    fn requeue_running(&self, max_attempts: u32) -> Result<Recovery, StoreError>;
+    /// [`Self::requeue`] every running job whose lease has expired (its
+    /// worker died, froze or was cut off), except one already claimed
+    /// `max_attempts` times: that one fails with the reason, so that a job
+    /// which crashes (or is killed) on every run cannot hold the queue
+    /// forever. (Until runs resume from a checkpoint, every attempt starts
+    /// from the first evaluation.) Jobs under a live lease are not touched.
+    fn reclaim_expired(&self, max_attempts: u32) -> Result<Recovery, StoreError>;
+    /// Record (or renew) a worker process as alive now.
+    fn register_worker(&self, worker: &WorkerInfo) -> Result<(), StoreError>;
+    /// Every registered worker, with when it was last seen.
+    fn workers(&self) -> Result<Vec<WorkerSeen>, StoreError>;
+    /// The worker is gone: the leases it holds expire now (so the next
+    /// [`Self::reclaim_expired`] takes its jobs) and its row is removed.
+    fn release_worker(&self, worker: &str) -> Result<(), StoreError>;
+    /// Workers seen (registered or heartbeating) within `within` of now.
+    fn workers_alive(&self, within: Duration) -> Result<u64, StoreError>;
     fn cancel(&self, id: &str) -> Result<CancelOutcome, StoreError>;
     /// Remove a finished (succeeded, failed or cancelled) job's row; a
     /// queued or running one is kept.

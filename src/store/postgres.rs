@@ -29,19 +29,32 @@ use postgres::types::ToSql;
 use r2d2_postgres::PostgresConnectionManager;
 
 use super::{
-    CancelOutcome, Created, DeleteOutcome, Finish, FinishedJob, JobPage, JobProgress, JobRecord,
-    JobStatus, JobStore, ListQuery, Migration, NewJob, Recovery, StoreError,
+    ATTEMPTS_REASON, CancelOutcome, Created, DeleteOutcome, Finish, FinishedJob, JobPage,
+    JobProgress, JobRecord, JobStatus, JobStore, Lease, ListQuery, Migration, NewJob, Recovery,
+    StoreError, WorkerInfo, WorkerSeen, duration_ms,
 };
 
 /// Every PostgreSQL migration, in the order they apply.
-pub const POSTGRES_MIGRATIONS: &[Migration] = &[Migration {
-    version: 1,
-    name: "0001_jobs",
-    sql: include_str!("../../migrations/postgres/0001_jobs.sql"),
-}];
+pub const POSTGRES_MIGRATIONS: &[Migration] = &[
+    Migration {
+        version: 1,
+        name: "0001_jobs",
+        sql: include_str!("../../migrations/postgres/0001_jobs.sql"),
+    },
+    Migration {
+        version: 2,
+        name: "0002_leases",
+        sql: include_str!("../../migrations/postgres/0002_leases.sql"),
+    },
+];
 
 const COLUMNS: &str = "seq, id, idempotency_key, request, status, created_at, started_at, \
-     finished_at, updated_at, attempt, evaluations, budget, best_cost, cancel_requested, error";
+     finished_at, updated_at, attempt, evaluations, budget, best_cost, cancel_requested, error, \
+     worker, lease_until";
+
+/// A running job's lease has run out (a job from before leases has none).
+const EXPIRED: &str =
+    "(lease_until IS NULL OR lease_until <= (floor(extract(epoch FROM now()) * 1000))::bigint)";
 
 /// The database clock in Unix milliseconds (truncated, as `now_ms` does).
 const NOW_MS: &str = "(floor(extract(epoch FROM now()) * 1000))::bigint";
@@ -131,6 +144,8 @@ fn row_to_job(row: &postgres::Row) -> Result<JobRecord, StoreError> {
         best_cost: row.try_get(12)?,
         cancel_requested: row.try_get(13)?,
         error: row.try_get(14)?,
+        worker: row.try_get(15)?,
+        lease_until_ms: row.try_get(16)?,
     })
 }
 
@@ -159,6 +174,8 @@ fn requeue_sql(condition: &str, returning: &str) -> String {
             started_at = CASE WHEN cancel_requested THEN started_at ELSE NULL END,
             evaluations = CASE WHEN cancel_requested THEN evaluations ELSE 0 END,
             best_cost = CASE WHEN cancel_requested THEN best_cost ELSE NULL END,
+            worker = CASE WHEN cancel_requested THEN worker ELSE NULL END,
+            lease_until = NULL,
             updated_at = {NOW_MS}
          WHERE {condition} RETURNING {returning}"
     )
@@ -321,22 +338,52 @@ impl JobStore for PostgresStore {
         Ok(JobPage { jobs, next_cursor })
     }
 
-    fn claim_next(&self) -> Result<Option<JobRecord>, StoreError> {
+    fn claim_next(&self, worker: &str, lease: Duration) -> Result<Option<JobRecord>, StoreError> {
         self.conn()?
             .query_opt(
                 &format!(
                     "UPDATE jobs SET status = 'running', started_at = {NOW_MS},
                          updated_at = {NOW_MS}, attempt = attempt + 1, evaluations = 0,
-                         best_cost = NULL, finished_at = NULL, error = NULL
+                         best_cost = NULL, finished_at = NULL, error = NULL,
+                         worker = $1, lease_until = {NOW_MS} + $2::bigint
                      WHERE seq = (SELECT seq FROM jobs WHERE status = 'queued'
                                   ORDER BY seq LIMIT 1 FOR UPDATE SKIP LOCKED)
                      RETURNING {COLUMNS}"
                 ),
-                &[],
+                &[&worker, &duration_ms(lease)],
             )?
             .as_ref()
             .map(row_to_job)
             .transpose()
+    }
+
+    fn heartbeat(
+        &self,
+        id: &str,
+        attempt: u32,
+        worker: &str,
+        lease: Duration,
+    ) -> Result<Lease, StoreError> {
+        let mut conn = self.conn()?;
+        let mut tx = conn.transaction()?;
+        let row = tx.query_opt(
+            &format!(
+                "UPDATE jobs SET lease_until = {NOW_MS} + $1::bigint
+                 WHERE id = $2 AND attempt = $3 AND worker = $4 AND status = 'running'
+                 RETURNING cancel_requested"
+            ),
+            &[&duration_ms(lease), &id, &to_i32(attempt), &worker],
+        )?;
+        tx.execute(
+            &format!("UPDATE workers SET last_seen = {NOW_MS} WHERE id = $1"),
+            &[&worker],
+        )?;
+        tx.commit()?;
+        Ok(match row {
+            None => Lease::Lost,
+            Some(row) if row.try_get::<_, bool>(0)? => Lease::CancelRequested,
+            Some(_) => Lease::Held,
+        })
     }
 
     fn update_progress(
@@ -383,7 +430,7 @@ impl JobStore for PostgresStore {
         let n = self.conn()?.execute(
             &format!(
                 "UPDATE jobs SET status = $1, error = $2, finished_at = {NOW_MS},
-                     updated_at = {NOW_MS},
+                     updated_at = {NOW_MS}, lease_until = NULL,
                      evaluations = COALESCE($3::bigint, evaluations),
                      budget = COALESCE($4::bigint, budget),
                      best_cost = COALESCE($5::double precision, $6::double precision, best_cost)
@@ -405,7 +452,7 @@ impl JobStore for PostgresStore {
         })
     }
 
-    fn requeue_running(&self, max_attempts: u32) -> Result<Recovery, StoreError> {
+    fn reclaim_expired(&self, max_attempts: u32) -> Result<Recovery, StoreError> {
         let mut conn = self.conn()?;
         let mut tx = conn.transaction()?;
         // First the jobs that used their last attempt (a cancel requested
@@ -413,15 +460,21 @@ impl JobStore for PostgresStore {
         let failed = tx.query(
             &format!(
                 "UPDATE jobs SET status = 'failed', finished_at = {NOW_MS}, updated_at = {NOW_MS},
-                     error = 'stopped after ' || attempt || ' attempts: the server was killed \
-                              or crashed during each run (raise serve --max-attempts, or \
-                              resubmit)'
-                 WHERE status = 'running' AND NOT cancel_requested AND attempt >= $1
+                     lease_until = NULL,
+                     error = 'stopped after ' || attempt || ' attempts: ' || {ATTEMPTS_REASON}
+                 WHERE status = 'running' AND {EXPIRED} AND NOT cancel_requested
+                     AND attempt >= $1
                  RETURNING seq, id"
             ),
             &[&to_i32(max_attempts)],
         )?;
-        let rows = tx.query(&requeue_sql("status = 'running'", "seq, id, status"), &[])?;
+        let rows = tx.query(
+            &requeue_sql(
+                &format!("status = 'running' AND {EXPIRED}"),
+                "seq, id, status",
+            ),
+            &[],
+        )?;
         tx.commit()?;
         let failed: Vec<(i64, String)> = failed
             .iter()
@@ -432,6 +485,62 @@ impl JobStore for PostgresStore {
             .map(|r| Ok((r.try_get(0)?, r.try_get(1)?, r.try_get(2)?)))
             .collect::<Result<_, StoreError>>()?;
         Ok(Recovery::from_rows(failed, rows))
+    }
+
+    fn register_worker(&self, worker: &WorkerInfo) -> Result<(), StoreError> {
+        self.conn()?.execute(
+            &format!(
+                "INSERT INTO workers (id, host, pid, started_at, last_seen)
+                 VALUES ($1, $2, $3, {NOW_MS}, {NOW_MS})
+                 ON CONFLICT (id) DO UPDATE SET last_seen = excluded.last_seen"
+            ),
+            &[&worker.id, &worker.host, &i64::from(worker.pid)],
+        )?;
+        Ok(())
+    }
+
+    fn workers(&self) -> Result<Vec<WorkerSeen>, StoreError> {
+        let rows = self.conn()?.query(
+            "SELECT id, host, pid, started_at, last_seen FROM workers ORDER BY started_at, id",
+            &[],
+        )?;
+        rows.iter()
+            .map(|r| {
+                let pid: i64 = r.try_get(2)?;
+                Ok(WorkerSeen {
+                    worker: WorkerInfo {
+                        id: r.try_get(0)?,
+                        host: r.try_get(1)?,
+                        pid: pid.clamp(0, u32::MAX as i64) as u32,
+                    },
+                    started_at_ms: r.try_get(3)?,
+                    last_seen_ms: r.try_get(4)?,
+                })
+            })
+            .collect()
+    }
+
+    fn release_worker(&self, worker: &str) -> Result<(), StoreError> {
+        let mut conn = self.conn()?;
+        let mut tx = conn.transaction()?;
+        tx.execute(
+            "UPDATE jobs SET lease_until = 0 WHERE status = 'running' AND worker = $1",
+            &[&worker],
+        )?;
+        tx.execute("DELETE FROM workers WHERE id = $1", &[&worker])?;
+        tx.commit()?;
+        Ok(())
+    }
+
+    fn workers_alive(&self, within: Duration) -> Result<u64, StoreError> {
+        let n: i64 = self
+            .conn()?
+            .query_one(
+                &format!("SELECT COUNT(*) FROM workers WHERE last_seen >= {NOW_MS} - $1::bigint"),
+                &[&duration_ms(within)],
+            )?
+            .try_get(0)?;
+        Ok(n.max(0) as u64)
     }
 
     fn cancel(&self, id: &str) -> Result<CancelOutcome, StoreError> {

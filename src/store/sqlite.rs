@@ -22,19 +22,31 @@ use std::time::Duration;
 use rusqlite::{Connection, OptionalExtension, Row, TransactionBehavior, params};
 
 use super::{
-    CancelOutcome, Created, DeleteOutcome, Finish, FinishedJob, JobPage, JobProgress, JobRecord,
-    JobStatus, JobStore, ListQuery, Migration, NewJob, Recovery, StoreError, now_ms,
+    ATTEMPTS_REASON, CancelOutcome, Created, DeleteOutcome, Finish, FinishedJob, JobPage,
+    JobProgress, JobRecord, JobStatus, JobStore, Lease, ListQuery, Migration, NewJob, Recovery,
+    StoreError, WorkerInfo, WorkerSeen, duration_ms, now_ms,
 };
 
+/// A running job's lease has run out (a job from before leases has none).
+const EXPIRED: &str = "(lease_until IS NULL OR lease_until <= ?1)";
+
 /// Every SQLite migration, in the order they apply.
-pub const SQLITE_MIGRATIONS: &[Migration] = &[Migration {
-    version: 1,
-    name: "0001_jobs",
-    sql: include_str!("../../migrations/sqlite/0001_jobs.sql"),
-}];
+pub const SQLITE_MIGRATIONS: &[Migration] = &[
+    Migration {
+        version: 1,
+        name: "0001_jobs",
+        sql: include_str!("../../migrations/sqlite/0001_jobs.sql"),
+    },
+    Migration {
+        version: 2,
+        name: "0002_leases",
+        sql: include_str!("../../migrations/sqlite/0002_leases.sql"),
+    },
+];
 
 const COLUMNS: &str = "seq, id, idempotency_key, request, status, created_at, started_at, \
-     finished_at, updated_at, attempt, evaluations, budget, best_cost, cancel_requested, error";
+     finished_at, updated_at, attempt, evaluations, budget, best_cost, cancel_requested, error, \
+     worker, lease_until";
 
 /// The SQLite job store. See the module docs.
 pub struct SqliteStore {
@@ -134,6 +146,8 @@ fn row_to_job(row: &Row<'_>) -> rusqlite::Result<JobRecord> {
         best_cost: row.get(12)?,
         cancel_requested: cancel_requested != 0,
         error: row.get(14)?,
+        worker: row.get(15)?,
+        lease_until_ms: row.get(16)?,
     })
 }
 
@@ -158,6 +172,8 @@ const REQUEUE_SQL: &str = "UPDATE jobs SET
         started_at = CASE WHEN cancel_requested THEN started_at ELSE NULL END,
         evaluations = CASE WHEN cancel_requested THEN evaluations ELSE 0 END,
         best_cost = CASE WHEN cancel_requested THEN best_cost ELSE NULL END,
+        worker = CASE WHEN cancel_requested THEN worker ELSE NULL END,
+        lease_until = NULL,
         updated_at = ?1";
 
 impl SqliteStore {
@@ -299,21 +315,53 @@ impl JobStore for SqliteStore {
         Ok(JobPage { jobs, next_cursor })
     }
 
-    fn claim_next(&self) -> Result<Option<JobRecord>, StoreError> {
+    fn claim_next(&self, worker: &str, lease: Duration) -> Result<Option<JobRecord>, StoreError> {
         let conn = lock(&self.writer);
+        let now = now_ms();
         Ok(conn
             .query_row(
                 &format!(
                     "UPDATE jobs SET status = 'running', started_at = ?1, updated_at = ?1,
                          attempt = attempt + 1, evaluations = 0, best_cost = NULL,
-                         finished_at = NULL, error = NULL
+                         finished_at = NULL, error = NULL, worker = ?2, lease_until = ?3
                      WHERE seq = (SELECT seq FROM jobs WHERE status = 'queued' ORDER BY seq LIMIT 1)
                      RETURNING {COLUMNS}"
                 ),
-                [now_ms()],
+                params![now, worker, now.saturating_add(duration_ms(lease))],
                 row_to_job,
             )
             .optional()?)
+    }
+
+    fn heartbeat(
+        &self,
+        id: &str,
+        attempt: u32,
+        worker: &str,
+        lease: Duration,
+    ) -> Result<Lease, StoreError> {
+        let mut conn = lock(&self.writer);
+        let tx = conn.transaction_with_behavior(TransactionBehavior::Immediate)?;
+        let now = now_ms();
+        let cancel: Option<i64> = tx
+            .query_row(
+                "UPDATE jobs SET lease_until = ?1
+                 WHERE id = ?2 AND attempt = ?3 AND worker = ?4 AND status = 'running'
+                 RETURNING cancel_requested",
+                params![now.saturating_add(duration_ms(lease)), id, attempt, worker],
+                |r| r.get(0),
+            )
+            .optional()?;
+        tx.execute(
+            "UPDATE workers SET last_seen = ?1 WHERE id = ?2",
+            params![now, worker],
+        )?;
+        tx.commit()?;
+        Ok(match cancel {
+            None => Lease::Lost,
+            Some(0) => Lease::Held,
+            Some(_) => Lease::CancelRequested,
+        })
     }
 
     fn update_progress(
@@ -350,6 +398,7 @@ impl JobStore for SqliteStore {
         let now = now_ms();
         let n = conn.execute(
             "UPDATE jobs SET status = ?1, error = ?2, finished_at = ?3, updated_at = ?3,
+                 lease_until = NULL,
                  evaluations = COALESCE(?4, evaluations),
                  budget = COALESCE(?5, budget),
                  best_cost = COALESCE(?6, ?7, best_cost)
@@ -384,34 +433,86 @@ impl JobStore for SqliteStore {
         Ok(status.and_then(|s| JobStatus::parse(&s)))
     }
 
-    fn requeue_running(&self, max_attempts: u32) -> Result<Recovery, StoreError> {
+    fn reclaim_expired(&self, max_attempts: u32) -> Result<Recovery, StoreError> {
         let mut conn = lock(&self.writer);
         let tx = conn.transaction_with_behavior(TransactionBehavior::Immediate)?;
+        let now = now_ms();
         // First the jobs that used their last attempt (a cancel requested
         // still wins: it becomes cancelled below).
         let failed: Vec<(i64, String)> = {
-            let mut stmt = tx.prepare(
+            let mut stmt = tx.prepare(&format!(
                 "UPDATE jobs SET status = 'failed', finished_at = ?1, updated_at = ?1,
-                     error = 'stopped after ' || attempt || ' attempts: the server was killed \
-                              or crashed during each run (raise serve --max-attempts, or \
-                              resubmit)'
-                 WHERE status = 'running' AND NOT cancel_requested AND attempt >= ?2
-                 RETURNING seq, id",
-            )?;
-            stmt.query_map(params![now_ms(), max_attempts], |r| {
-                Ok((r.get(0)?, r.get(1)?))
-            })?
-            .collect::<Result<_, _>>()?
+                     lease_until = NULL,
+                     error = 'stopped after ' || attempt || ' attempts: ' || {ATTEMPTS_REASON}
+                 WHERE status = 'running' AND {EXPIRED} AND NOT cancel_requested
+                     AND attempt >= ?2
+                 RETURNING seq, id"
+            ))?;
+            stmt.query_map(params![now, max_attempts], |r| Ok((r.get(0)?, r.get(1)?)))?
+                .collect::<Result<_, _>>()?
         };
         let rows: Vec<(i64, String, String)> = {
             let mut stmt = tx.prepare(&format!(
-                "{REQUEUE_SQL} WHERE status = 'running' RETURNING seq, id, status"
+                "{REQUEUE_SQL} WHERE status = 'running' AND {EXPIRED} RETURNING seq, id, status"
             ))?;
-            stmt.query_map([now_ms()], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))?
+            stmt.query_map([now], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))?
                 .collect::<Result<_, _>>()?
         };
         tx.commit()?;
         Ok(Recovery::from_rows(failed, rows))
+    }
+
+    fn register_worker(&self, worker: &WorkerInfo) -> Result<(), StoreError> {
+        let conn = lock(&self.writer);
+        conn.execute(
+            "INSERT INTO workers (id, host, pid, started_at, last_seen) VALUES (?1, ?2, ?3, ?4, ?4)
+             ON CONFLICT (id) DO UPDATE SET last_seen = excluded.last_seen",
+            params![worker.id, worker.host, worker.pid, now_ms()],
+        )?;
+        Ok(())
+    }
+
+    fn workers(&self) -> Result<Vec<WorkerSeen>, StoreError> {
+        let conn = lock(&self.reader);
+        let mut stmt = conn.prepare_cached(
+            "SELECT id, host, pid, started_at, last_seen FROM workers ORDER BY started_at, id",
+        )?;
+        let rows = stmt
+            .query_map([], |r| {
+                let pid: i64 = r.get(2)?;
+                Ok(WorkerSeen {
+                    worker: WorkerInfo {
+                        id: r.get(0)?,
+                        host: r.get(1)?,
+                        pid: pid.clamp(0, u32::MAX as i64) as u32,
+                    },
+                    started_at_ms: r.get(3)?,
+                    last_seen_ms: r.get(4)?,
+                })
+            })?
+            .collect::<Result<_, _>>()?;
+        Ok(rows)
+    }
+
+    fn release_worker(&self, worker: &str) -> Result<(), StoreError> {
+        let mut conn = lock(&self.writer);
+        let tx = conn.transaction_with_behavior(TransactionBehavior::Immediate)?;
+        tx.execute(
+            "UPDATE jobs SET lease_until = 0 WHERE status = 'running' AND worker = ?1",
+            [worker],
+        )?;
+        tx.execute("DELETE FROM workers WHERE id = ?1", [worker])?;
+        tx.commit()?;
+        Ok(())
+    }
+
+    fn workers_alive(&self, within: Duration) -> Result<u64, StoreError> {
+        let n: i64 = lock(&self.reader).query_row(
+            "SELECT COUNT(*) FROM workers WHERE last_seen >= ?1",
+            [now_ms().saturating_sub(duration_ms(within))],
+            |r| r.get(0),
+        )?;
+        Ok(n.max(0) as u64)
     }
 
     fn cancel(&self, id: &str) -> Result<CancelOutcome, StoreError> {

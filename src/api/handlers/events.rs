@@ -61,14 +61,25 @@ async fn pump_events(
         return;
     }
     let mut last_status = job.status;
-    // Events are hints; a slow re-read also catches changes made elsewhere.
-    let mut poll = tokio::time::interval(Duration::from_secs(2));
+    // What the last progress event read from the store said, so that a job
+    // of another process sends each change once.
+    let mut last_progress = (
+        job.attempt,
+        job.evaluations,
+        job.best_cost.map(f64::to_bits),
+    );
+    // Events are hints; a re-read also catches changes made elsewhere: every
+    // `REMOTE_POLL` while another process runs the job (the store is then
+    // the only source of its progress), else every `LOCAL_POLL`.
+    let mut poll = tokio::time::interval(REMOTE_POLL);
+    poll.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     poll.tick().await;
+    let mut last_read = tokio::time::Instant::now();
     loop {
         let reread = tokio::select! {
             _ = wait_shutdown(&mut shutdown) => return,
             _ = tx.closed() => return,
-            _ = poll.tick() => true,
+            _ = poll.tick() => !state.workers.runs(&id) || last_read.elapsed() >= LOCAL_POLL,
             ev = sub.recv() => match ev {
                 Ok(JobEvent::Progress { evaluations, budget, best_cost, hypervolume, elapsed_seconds, recent }) => {
                     let data = ProgressEvent {
@@ -93,12 +104,14 @@ async fn pump_events(
             continue;
         }
         let key = id.clone();
+        last_read = tokio::time::Instant::now();
         let job = match db(&state, move |s| s.get(&key)).await {
             Ok(Some(job)) => job,
             Ok(None) => return,
             Err(_) => continue,
         };
-        let data = JobView::new(&job, now_ms());
+        let now = now_ms();
+        let data = JobView::new(&job, now);
         if job.status.is_terminal() {
             let _ = tx.send(sse_event("end", &data)).await;
             return;
@@ -109,5 +122,39 @@ async fn pump_events(
                 return;
             }
         }
+        let progress = (
+            job.attempt,
+            job.evaluations,
+            job.best_cost.map(f64::to_bits),
+        );
+        if job.status == JobStatus::Running && progress != last_progress && !state.workers.runs(&id)
+        {
+            last_progress = progress;
+            let elapsed = job
+                .started_at_ms
+                .map(|start| (now.max(start) - start) as f64 / 1000.0);
+            let data = ProgressEvent {
+                id: &id,
+                progress: ProgressView::new(
+                    JobStatus::Running,
+                    job.evaluations,
+                    job.budget,
+                    job.best_cost,
+                    elapsed,
+                ),
+                // Neither is in the store: the live plot of a job run
+                // elsewhere has the store's points only.
+                hypervolume: None,
+                recent: &[],
+            };
+            if tx.send(sse_event("progress", &data)).await.is_err() {
+                return;
+            }
+        }
     }
 }
+
+/// How often the stream re-reads a job that another process runs.
+const REMOTE_POLL: Duration = Duration::from_millis(250);
+/// How often it re-reads a job of this process (whose events it gets).
+const LOCAL_POLL: Duration = Duration::from_secs(2);

@@ -94,8 +94,9 @@ pub(crate) async fn cancel_job(
             Ok((StatusCode::OK, Json(JobView::new(&job, now_ms()))).into_response())
         }
         CancelOutcome::Requested(job) => {
-            // Not running here means the thread is just starting: it re-reads
-            // `cancel_requested` before running the engine.
+            // Not running here means the thread is just starting (it re-reads
+            // `cancel_requested` before running the engine), or another
+            // process runs it: its next heartbeat brings the cancel.
             state.workers.cancel(&id);
             Ok((StatusCode::ACCEPTED, Json(JobView::new(&job, now_ms()))).into_response())
         }

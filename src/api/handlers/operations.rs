@@ -26,11 +26,14 @@ pub(crate) async fn metrics(
     _q: NoQueryParams,
 ) -> Result<Response, ApiError> {
     let counts = db(&state, |s| s.counts()).await?;
+    let within = state.node.lease;
+    let workers_alive = db(&state, move |s| s.workers_alive(within)).await?;
     let text = state.metrics.render(&super::super::prometheus::Snapshot {
         counts: &counts,
         running_here: state.workers.running_count(),
         slots: state.slots,
         queue_limit: state.queue_limit,
+        workers_alive,
     });
     Ok((
         [(
