@@ -6,14 +6,24 @@ info:
   description: |
     `quadtune serve` runs tuning jobs in the order they were submitted, at most
     `--jobs` at once, and keeps every acknowledged job in an embedded SQLite
-    database under the data directory.
+    database under the data directory, or in PostgreSQL (`--store`).
+
+    **Roles.** Several processes may share one store: `quadtune serve --jobs 0`
+    is an API-only node (it answers every operation here and runs no job), and
+    `quadtune worker` processes run the jobs and serve no HTTP. Every API node
+    answers for every job: its status and progress are read from the store, a
+    cancel reaches the job's worker at its next heartbeat, and the event stream
+    of a job another process runs follows the store. (Results and other files
+    are still read from the run directories, which the nodes share.)
 
     **Durability.** A `202` from `POST /v1/jobs` means the job is committed to
-    disk. If the server is killed, every queued job is still queued when it
-    starts again, and a job that was running is queued again at its original
-    place and **runs again from the start** (the engine is deterministic for a
-    given request and seed, so the result is the same). SIGTERM re-queues the
-    running job the same way and exits within a few seconds.
+    disk. If the server (or the worker running a job) is killed, every queued
+    job is still queued when it starts again, and a job that was running is
+    queued again at its original place once its lease expires (at once when
+    the process restarts on the same host) and **runs again from the start**
+    (the engine is deterministic for a given request and seed, so the result
+    is the same). SIGTERM re-queues the running job the same way and exits
+    within a few seconds.
 
     **Errors.** Every error is a JSON body `{"error": {"code", "message",
     "field"}}`. Malformed JSON is `400`; a well-formed body of the wrong shape
@@ -583,6 +593,8 @@ paths:
       summary: Prometheus metrics.
       description: |
         `quadtune_jobs{status}` (gauge, from the database),
+        `quadtune_workers_alive` (gauge, from the database: worker processes
+        sharing the store seen within a lease),
         `quadtune_evaluations_total` (counter),
         `quadtune_evaluation_duration_seconds{source="job"|"evaluate"}`
         (histogram), and a few gauges and counters about this process.
