@@ -769,7 +769,7 @@ components:
         objective: {$ref: '#/components/schemas/ObjectiveRef'}
         optimizer:
           type: [string, 'null']
-          description: "Overrides the objective's optimiser: cmaes, nelder-mead, pso, sa, de, random, nsga2 or sms-emoa (an objective with several objectives takes nsga2, sms-emoa or random)."
+          description: "Overrides the objective's optimiser: cmaes (CMA-ES restarting in its default regime), ipop-cmaes, bipop-cmaes, cmaes-no-restart, nelder-mead, pso, sa, de, random, nsga2 or sms-emoa (an objective with several objectives takes nsga2, sms-emoa or random)."
         budget:
           type: [integer, 'null']
           minimum: 1
@@ -777,6 +777,17 @@ components:
         seed:
           type: [integer, 'null']
           minimum: 0
+        warm_start:
+          type: [string, 'null']
+          description: |
+            The id of a succeeded single-objective job to start from: its best
+            gains are evaluated first and, when both jobs run CMA-ES, the
+            search continues from its final mean, step size and covariance
+            (`optimizer-state.json` in its run directory; copied into this
+            job at submission). Its search space must be this objective's,
+            dimension by dimension (gain, bounds, scale): a 422 naming
+            `warm_start` otherwise, as for an unknown job; a 409 while that
+            job has not succeeded.
 
     Progress:
       type: object
@@ -796,6 +807,20 @@ components:
             Only in the `progress` events of a trade-off job (an objective with
             `objectives`): the hypervolume of the front found so far, against
             the run's reference point (see `GET /v1/jobs/{id}/pareto`).
+        restart:
+          type: object
+          additionalProperties: false
+          required: [index, reason]
+          description: |
+            Only in the `progress` events of a CMA-ES job that has restarted:
+            the current run (1 for the first restart, …) and why the previous
+            run stopped (one of Hansen's termination criteria). `history.csv`
+            has the same in its `restart` and `restart_reason` columns.
+          properties:
+            index: {type: integer, minimum: 1}
+            reason:
+              type: string
+              enum: [tol-fun, tol-fun-hist, flat-fitness, tol-x, tol-up-sigma, condition-cov, no-effect-axis, no-effect-coord, stagnation, small-budget, eigen-failed]
         recent:
           type: array
           description: |

@@ -940,6 +940,11 @@ async fn every_bad_input_is_a_clear_4xx() {
         case("POST", jobs, Some(json!({"objective": {"scenarios": "none"}})), 422, "invalid_objective", Some("objective.scenarios")),
         case("POST", jobs, Some(json!({"objective": {"scenarios": scenarios(1, 1.0), "pad": big_pad}})), 413, "payload_too_large", None),
         case("POST", "/v1/jobs?priority=high", Some(json!({"objective": "quick"})), 400, "unknown_parameter", Some("priority")),
+        case("POST", jobs, Some(json!({"objective": "quick", "warm_start": unknown})), 422, "unknown_warm_start", Some("warm_start")),
+        case("POST", jobs, Some(json!({"objective": "quick", "warm_start": "../../etc"})), 422, "unknown_warm_start", Some("warm_start")),
+        case("POST", jobs, Some(json!({"objective": "quick", "warm_start": 7})), 422, "invalid_request", Some("warm_start")),
+        // The fake engine's jobs leave no optimiser state.
+        case("POST", jobs, Some(json!({"objective": "quick", "warm_start": done.clone()})), 422, "no_warm_start", Some("warm_start")),
         // evaluate
         case("POST", "/v1/evaluate", Some(json!({"objective": "paper"})), 422, "invalid_request", Some("gains")),
         case("POST", "/v1/evaluate", Some(json!({"objective": "paper", "gains": []})), 422, "invalid_request", Some("gains")),
@@ -1342,6 +1347,7 @@ fn inverted_bounds_are_invalid_objective_in_both_engines() {
         optimizer: None,
         budget: None,
         seed: None,
+        warm_start: None,
     };
     let real = |low: f64, high: f64| {
         TuningEngine::default()
@@ -1373,6 +1379,56 @@ fn inverted_bounds_are_invalid_objective_in_both_engines() {
     }
 }
 
+/// The real engine refuses a warm start from another search space, naming
+/// `warm_start` and the differing dimension, and takes one from the same.
+#[test]
+fn a_warm_start_from_another_space_is_refused_by_the_real_engine() {
+    use quadtune::api::tuning::TuningEngine;
+    use quadtune::api::{Engine, JobRequest, ObjectiveRef};
+    use quadtune::tune::Objective;
+    use quadtune::tune::warm::OptimizerState;
+    let objective = |high: f64| {
+        json!({
+            "name": "t",
+            "scenarios": [{"name": "nominal", "duration": 1}],
+            "space": [{"path": "fpid.kp", "low": 1, "high": high}],
+        })
+    };
+    let space = Objective::from_value(&objective(20.0)).unwrap().space;
+    let state = OptimizerState::new(
+        &space,
+        quadtune::optim::OptimizerKind::Cmaes,
+        vec![0.5; 3],
+        1.0,
+        None,
+    );
+    let request = |high: f64| JobRequest {
+        objective: ObjectiveRef::Inline(objective(high)),
+        optimizer: None,
+        budget: None,
+        seed: None,
+        warm_start: Some(state.clone()),
+    };
+    let engine = TuningEngine {
+        objectives_dir: None,
+        max_flights: u64::MAX,
+    };
+    let p = engine.prepare(&request(20.0)).unwrap();
+    // fpid.kp on its three axes: three dimensions.
+    assert_eq!(p.warm.as_ref().map(|w| w.x.clone()), Some(vec![0.5; 3]));
+    match engine.prepare(&request(30.0)) {
+        Err(EngineError::Invalid(f)) => {
+            assert_eq!(f.code, "warm_start_mismatch", "{f}");
+            assert_eq!(f.field.as_deref(), Some("warm_start"));
+            assert!(
+                f.message.contains("space[0]") && f.message.contains("[1, 30]"),
+                "{f}"
+            );
+        }
+        other => panic!("expected invalid input, got {other:?}"),
+    }
+}
+
 /// The fake accepts exactly the real engine's optimisers (it once lacked `sa`).
 #[test]
 fn the_fake_accepts_the_real_optimisers() {
@@ -1384,6 +1440,7 @@ fn the_fake_accepts_the_real_optimisers() {
         optimizer,
         budget: None,
         seed: None,
+        warm_start: None,
     };
     for kind in OptimizerKind::ALL {
         let p = e

@@ -95,32 +95,53 @@ fn tune(objective: &Path, out: &Path, extra: &[&str]) -> Value {
 struct History {
     header: Vec<String>,
     rows: Vec<Vec<Option<f64>>>,
+    /// Each row's CMA-ES run and why it began (the trailing `restart` and
+    /// `restart_reason` columns of a single-objective run).
+    restarts: Vec<(usize, String)>,
 }
 
 impl History {
     fn read(dir: &Path) -> Self {
         let text = std::fs::read_to_string(dir.join("history.csv")).expect("history.csv");
         let mut lines = text.lines();
-        let header: Vec<String> = lines
+        let mut header: Vec<String> = lines
             .next()
             .expect("history header")
             .split(',')
             .map(str::to_owned)
             .collect();
+        let numeric = header
+            .iter()
+            .position(|h| h == "restart")
+            .unwrap_or(header.len());
+        if numeric < header.len() {
+            assert_eq!(&header[numeric..], ["restart", "restart_reason"]);
+        }
+        let width = header.len();
+        header.truncate(numeric);
+        let mut restarts = Vec::new();
         let rows: Vec<Vec<Option<f64>>> = lines
             .map(|l| {
-                let cells: Vec<Option<f64>> = l
-                    .split(',')
+                let cells: Vec<&str> = l.split(',').collect();
+                assert_eq!(cells.len(), width, "row {l:?}");
+                if numeric < width {
+                    let index = cells[numeric].parse().expect("restart index");
+                    restarts.push((index, cells[numeric + 1].to_owned()));
+                }
+                cells[..numeric]
+                    .iter()
                     .map(|c| {
                         (!c.is_empty())
                             .then(|| c.parse().unwrap_or_else(|e| panic!("cell {c:?}: {e}")))
                     })
-                    .collect();
-                assert_eq!(cells.len(), header.len(), "row {l:?}");
-                cells
+                    .collect()
             })
             .collect();
-        Self { header, rows }
+        Self {
+            header,
+            rows,
+            restarts,
+        }
     }
 
     fn col(&self, name: &str) -> usize {
@@ -375,6 +396,89 @@ fn tune_json_and_run_directory_hold_what_was_promised() {
         report.contains("nominal") && report.contains("gusty"),
         "{report}"
     );
+}
+
+#[test]
+fn a_warm_start_continues_from_the_earlier_run_and_a_changed_space_is_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let obj = write_json(tmp.path(), "small.json", &small_objective());
+    let first = tmp.path().join("first");
+    let a = tune(
+        &obj,
+        &first,
+        &[
+            "--optimizer",
+            "cmaes-no-restart",
+            "--budget",
+            "60",
+            "--seed",
+            "1",
+        ],
+    );
+    let state = read_json(&first.join("optimizer-state.json"));
+    assert_eq!(state["version"], 1);
+    assert_eq!(state["optimizer"], "cmaes-no-restart");
+    let label = state["space"][0]["label"].as_str().unwrap().to_owned();
+    assert!(label.starts_with("fpid.kp["), "{label}");
+    assert_eq!(state["space"][4]["scale"], "linear");
+    let n = state["best_x"].as_array().unwrap().len();
+    assert_eq!(n, 5);
+    assert_eq!(state["cmaes"]["cov"].as_array().unwrap().len(), n);
+    assert!(f(&state["cmaes"]["sigma"]) > 0.0);
+    // The warm run evaluates the earlier best first and cannot end worse.
+    let second = tmp.path().join("second");
+    let warm = path_str(&first);
+    let b = tune(
+        &obj,
+        &second,
+        &["--budget", "30", "--seed", "2", "--warm-start", warm],
+    );
+    let h = History::read(&second);
+    // Too short for a restart: every row is of the first CMA-ES run.
+    assert_eq!(h.restarts.len(), h.rows.len());
+    assert!(h.restarts.iter().all(|(i, r)| *i == 0 && r.is_empty()));
+    assert!(
+        close(h.cost(0), f(&a["best_cost"]), 1e-12),
+        "{} vs {}",
+        h.cost(0),
+        a["best_cost"]
+    );
+    assert!(f(&b["best_cost"]) <= f(&a["best_cost"]));
+    let best_a = read_json(&first.join("best.json"));
+    let k = h.col(&label);
+    assert!(close(
+        h.rows[0][k].unwrap(),
+        f(&best_a["fpid"]["kp"][0]),
+        1e-12
+    ));
+    // Another search space: one line, exit 2, naming the dimension.
+    let mut other = small_objective();
+    other["space"][0]["high"] = json!(60);
+    let other = write_json(tmp.path(), "other.json", &other);
+    let out = tmp.path().join("refused");
+    let args = [
+        "tune",
+        path_str(&other),
+        "--out",
+        path_str(&out),
+        "--quiet",
+        "--warm-start",
+        warm,
+    ];
+    assert_rejected(
+        &args,
+        Some(&out),
+        &["--warm-start", "space[0]", &label, "60"],
+    );
+    // A directory without a state.
+    let args = [
+        "tune",
+        path_str(&obj),
+        "--quiet",
+        "--warm-start",
+        path_str(tmp.path()),
+    ];
+    assert_rejected(&args, None, &["--warm-start", "optimizer-state.json"]);
 }
 
 #[test]
@@ -1167,7 +1271,7 @@ fn bad_objective_files_exit_2_naming_the_field() {
         &[
             "--optimizer",
             "bfgs",
-            "cmaes, nelder-mead, pso, sa, de, random",
+            "cmaes, ipop-cmaes, bipop-cmaes, cmaes-no-restart, nelder-mead, pso, sa, de, random",
         ],
     );
     assert_rejected(

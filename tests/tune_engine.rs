@@ -58,6 +58,7 @@ fn options(optimizer: OptimizerKind, budget: usize, seed: u64) -> TuneOptions {
         optimizer,
         budget,
         seed,
+        warm: None,
     }
 }
 

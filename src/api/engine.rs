@@ -133,6 +133,9 @@ pub struct JobRequest {
     pub optimizer: Option<OptimizerKind>,
     pub budget: Option<u64>,
     pub seed: Option<u64>,
+    /// A warm start: the `optimizer-state.json` of the job the submission's
+    /// `warm_start` names, read by the service.
+    pub warm_start: Option<crate::tune::warm::OptimizerState>,
 }
 
 /// A submission resolved by the engine: everything needed to run it again,
@@ -152,6 +155,10 @@ pub struct PreparedJob {
     pub scenarios: usize,
     /// Simulated seconds of one evaluation, all scenarios together.
     pub sim_seconds_per_eval: f64,
+    /// Where the run starts, from an earlier job (copied in, so that
+    /// deleting that job does not change a queued one).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub warm: Option<crate::tune::warm::WarmStart>,
 }
 
 pub use crate::store::JobProgress;
@@ -169,6 +176,9 @@ pub struct RunProgress {
     pub cost: Option<f64>,
     /// A trade-off job's hypervolume so far (for the `progress` events).
     pub hypervolume: Option<f64>,
+    /// A restarting CMA-ES job's current run, once it has restarted (for
+    /// the `progress` events).
+    pub restart: Option<crate::optim::Restart>,
 }
 
 impl RunProgress {

@@ -22,6 +22,8 @@ pub(crate) enum JobEvent {
         best_cost: Option<f64>,
         /// A trade-off job's hypervolume so far.
         hypervolume: Option<f64>,
+        /// A restarting CMA-ES job's current run, once it has restarted.
+        restart: Option<crate::optim::Restart>,
         elapsed_seconds: f64,
         /// `(evaluation number, cost)` of the evaluations reported since the
         /// previous progress event, for a live plot of every evaluation.

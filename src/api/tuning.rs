@@ -169,6 +169,19 @@ impl Engine for TuningEngine {
         if let Some(s) = req.seed {
             options.seed = s;
         }
+        if let Some(state) = &req.warm_start {
+            let warm = state.warm_start(&objective.space).map_err(|e| {
+                EngineError::invalid(
+                    "warm_start_mismatch",
+                    format!("the earlier job's {}: {}", e.field, e.message),
+                    Some("warm_start"),
+                )
+            })?;
+            options.warm = Some(warm);
+            options
+                .check(&objective)
+                .map_err(|m| EngineError::invalid("invalid_warm_start", m, Some("warm_start")))?;
+        }
         let flights = (options.budget as u64).saturating_mul(objective.runs.len() as u64);
         if flights > self.max_flights {
             return Err(EngineError::invalid(
@@ -190,6 +203,7 @@ impl Engine for TuningEngine {
             seed: options.seed,
             scenarios: objective.runs.len(),
             sim_seconds_per_eval: objective.sim_seconds(),
+            warm: options.warm,
         })
     }
 
@@ -205,6 +219,7 @@ impl Engine for TuningEngine {
             optimizer: job.optimizer,
             budget: job.budget as usize,
             seed: job.seed,
+            warm: job.warm.clone(),
         };
         let outcome = tune(
             &objective,
@@ -216,6 +231,7 @@ impl Engine for TuningEngine {
                     best_cost: p.best_cost.is_finite().then_some(p.best_cost),
                     hypervolume: p.hypervolume.filter(|h| h.is_finite()),
                     cost: p.cost.is_finite().then_some(p.cost),
+                    restart: (p.restart.index > 0).then_some(p.restart),
                 })
             },
             cancel,
@@ -345,6 +361,7 @@ mod tests {
             optimizer: None,
             budget: Some(budget),
             seed: Some(1),
+            warm_start: None,
         }
     }
 

@@ -68,7 +68,8 @@ impl ProgressView {
 }
 
 /// A `progress` event: the job's id, its progress, the hypervolume of a
-/// trade-off run, and the costs of the latest evaluations.
+/// trade-off run, the current run of a restarted CMA-ES, and the costs of
+/// the latest evaluations.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub(crate) struct ProgressEvent<'a> {
     pub id: &'a str,
@@ -76,6 +77,10 @@ pub(crate) struct ProgressEvent<'a> {
     pub progress: ProgressView,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub hypervolume: Option<f64>,
+    /// A restarting CMA-ES run's current run and why it began, once it has
+    /// restarted.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub restart: Option<crate::optim::Restart>,
     /// `[evaluation index, cost]` pairs.
     pub recent: &'a [(u64, f64)],
 }
@@ -213,6 +218,7 @@ mod tests {
             id: "ab",
             progress: ProgressView::new(JobStatus::Running, 4, 8, Some(0.25), Some(2.0)),
             hypervolume: None,
+            restart: None,
             recent: &recent,
         };
         let v = serde_json::to_value(&ev).unwrap();
@@ -225,6 +231,7 @@ mod tests {
         );
         let with = ProgressEvent {
             hypervolume: Some(1.5),
+            restart: None,
             ..ev
         };
         assert_eq!(serde_json::to_value(&with).unwrap()["hypervolume"], 1.5);

@@ -333,6 +333,7 @@ fn run_job(state: &AppState, job: JobRecord, handle: &RunningJob) {
                     budget: jp.budget,
                     best_cost: jp.best_cost,
                     hypervolume: p.hypervolume.filter(|h| h.is_finite()),
+                    restart: p.restart,
                     elapsed_seconds: started.elapsed().as_secs_f64(),
                     recent,
                 },

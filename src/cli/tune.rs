@@ -17,6 +17,7 @@ use crate::optim::OptimizerKind;
 use crate::tune::objective::{builtin, is_identifier};
 use crate::tune::pareto::Pick;
 use crate::tune::rundir::{self, Summary};
+use crate::tune::warm::OptimizerState;
 use crate::tune::{Objective, TuneOptions, tune};
 
 #[derive(Args)]
@@ -47,6 +48,11 @@ pub struct TuneArgs {
     /// Write no PNG figures (convergence.png, plots/); every other file as usual.
     #[arg(long)]
     no_plots: bool,
+    /// Start from an earlier run's directory: its best gains first, then
+    /// (from a CMA-ES run, into a CMA-ES run) its final step size and
+    /// covariance. The search space must be the same.
+    #[arg(long, value_name = "RUN_DIR")]
+    warm_start: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -146,6 +152,14 @@ pub fn run_tune(args: TuneArgs) -> CliResult {
     }
     if let Some(s) = args.seed {
         options.seed = s;
+    }
+    if let Some(run) = &args.warm_start {
+        let warm = OptimizerState::read_warm_start(run, &objective.space)
+            .map_err(|e| usage(format!("--warm-start {}: {e}", run.display())))?;
+        options.warm = Some(warm);
+        options
+            .check(&objective)
+            .map_err(|m| usage(format!("--warm-start {}: {m}", run.display())))?;
     }
     if let Some(t) = args.threads {
         if t == 0 {

@@ -21,42 +21,183 @@
 //! from `m` to in-box points) the mean never leaves the box either.
 //! Resampling was rejected: near a face of the box in 30 dimensions most
 //! samples would be rejected, and it biases the step lengths CSA relies on.
+//!
+//! # Restarts
+//!
+//! A run that stops by itself ([`CmaesStop`], Hansen's termination criteria)
+//! restarts within the same budget when its [`Restarts`] regime says so; the
+//! budget itself is the driver's ledger's. The regimes:
+//!
+//! * **IPOP** (Auger & Hansen 2005, *A Restart CMA Evolution Strategy With
+//!   Increasing Population Size*): restart `k` has `λ = 2^k·λ_def` and σ0.
+//! * **BIPOP** (Hansen 2009, *Benchmarking a BI-Population CMA-ES on the
+//!   BBOB-2009 Function Testbed*): two regimes share the budget; the first
+//!   run counts as large. Each restart runs the regime that has used fewer
+//!   evaluations so far (ties: large). A large run doubles the latest large
+//!   population as IPOP does, with σ0; a small run has
+//!   `λ = ⌊λ_def·(½·λ_large/λ_def)^{U²}⌋` and `σ = σ0·10^{−2U}` (one uniform
+//!   `U` draws both) and stops ([`CmaesStop::SmallBudget`]) once it has used
+//!   half the evaluations of the latest large run, so that small runs stay
+//!   many and cheap.
+//!
+//! Every restart draws its mean uniformly in the box. The alternative, the
+//! incumbent, was rejected: a restart fires only once a run has converged or
+//! stalled, and a new run from the same point with σ0 mostly finds the same
+//! basin again; the incumbent itself is never lost (the ledger keeps the
+//! best evaluation of the whole run).
 
 use super::{OptimError, Race, RacingCost};
 use argmin::core::{
-    Error, KV, PopulationState, Problem, Solver, SyncAlias, TerminationReason, TerminationStatus,
+    Error, KV, PopulationState, Problem, Solver, State, SyncAlias, TerminationReason,
+    TerminationStatus,
 };
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 
 /// State type CMA-ES runs on: the individual is the best of the generation.
 pub type CmaesState = PopulationState<Vec<f64>, f64>;
 
-/// Why CMA-ES stopped by itself (Hansen 2016, Appendix B, termination
-/// criteria). All but `EigenFailed` are reported to argmin as
-/// `SolverConverged`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum CmaesStop {
-    /// The best costs of the last `10 + ⌈30n/λ⌉` generations and all costs of
-    /// the current one lie within `1e-12`.
-    TolFun,
-    /// Every coordinate's standard deviation and `σ·p_c` are below `1e-12·σ0`.
-    TolX,
-    /// Adding 0.2 standard deviations to some coordinate of the mean does not
-    /// change it (floating-point resolution reached).
-    NoEffectCoord,
-    /// The condition number of `C` exceeds `1e14`.
-    ConditionCov,
-    /// The eigendecomposition of `C` did not converge.
-    EigenFailed,
+crate::names::named_enum! {
+    /// Why a CMA-ES run stopped by itself: Hansen's termination criteria
+    /// (tutorial arXiv:1604.00772, Appendix B; pycma's defaults where the
+    /// tutorial gives none), checked after every generation. Without
+    /// restarts each but `EigenFailed` is reported to argmin as
+    /// `SolverConverged`; with restarts each starts the next run.
+    #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+    #[serde(rename_all = "kebab-case")]
+    pub enum CmaesStop {
+        /// The best costs of the last `10 + ⌈30n/λ⌉` generations and all
+        /// costs of the current one lie within `1e-12`.
+        TolFun = "tol-fun",
+        /// The best costs of the last `10 + ⌈30n/λ⌉` generations lie within
+        /// `1e-12`.
+        TolFunHist = "tol-fun-hist",
+        /// The best and the `⌈0.1 + λ/4⌉`-th best cost were equal in
+        /// [`FLAT_GENERATIONS`] generations in a row, although σ was widened
+        /// after each.
+        FlatFitness = "flat-fitness",
+        /// Every coordinate's standard deviation and `σ·p_c` are below
+        /// `1e-12·σ0`.
+        TolX = "tol-x",
+        /// `σ/σ0` exceeds `1e20` times the largest standard deviation of `C`:
+        /// the step size diverged.
+        TolUpSigma = "tol-up-sigma",
+        /// The condition number of `C` exceeds `1e14`.
+        ConditionCov = "condition-cov",
+        /// Adding 0.1 standard deviations along a principal axis (axis
+        /// `g mod n` in generation `g`) does not change the mean.
+        NoEffectAxis = "no-effect-axis",
+        /// Adding 0.2 standard deviations to some coordinate of the mean does
+        /// not change it (floating-point resolution reached).
+        NoEffectCoord = "no-effect-coord",
+        /// Over the last 20 % of the generations (at least `120 + 30n/λ`),
+        /// neither the median of the best costs nor that of the median costs
+        /// of the latest 30 % is below that of the earliest 30 %.
+        Stagnation = "stagnation",
+        /// A small-population BIPOP run used the evaluations it was given.
+        SmallBudget = "small-budget",
+        /// The eigendecomposition of `C` did not converge.
+        EigenFailed = "eigen-failed",
+    }
 }
 
-/// The CMA-ES solver. See the [module docs](self).
+/// Consecutive flat generations before [`CmaesStop::FlatFitness`]: each widens
+/// σ by `e^{0.2 + c_σ/d_σ} > e^{0.2}`, so after 20 σ has grown more than 50
+/// times, across the whole box from any σ0 above 0.02; a run still flat
+/// then sits on a plateau larger than the box.
+pub const FLAT_GENERATIONS: usize = 20;
+
+crate::names::named_enum! {
+    /// What a CMA-ES run does when it stops by itself (see the
+    /// [module docs](self)).
+    #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+    #[serde(rename_all = "kebab-case")]
+    pub enum Restarts {
+        /// Stop the run.
+        None = "none",
+        /// Restart with the population doubled.
+        Ipop = "ipop",
+        /// Alternate large and small populations by the evaluations used.
+        Bipop = "bipop",
+    }
+}
+
+/// Which run of a restarting CMA-ES an evaluation belongs to: run 0 is the
+/// first; run `k > 0` began because run `k − 1` stopped for `reason`. Every
+/// other optimiser's evaluations are all of run 0.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Restart {
+    pub index: usize,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reason: Option<CmaesStop>,
+}
+
+/// CMA-ES's state between generations, in the unit box: what a run leaves for
+/// a warm start. `cov` is `C` by rows; `sigma·√C` is the search distribution's
+/// covariance around `mean`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CmaesSnapshot {
+    pub mean: Vec<f64>,
+    pub sigma: f64,
+    pub cov: Vec<Vec<f64>>,
+    pub p_sigma: Vec<f64>,
+    pub p_c: Vec<f64>,
+    /// Generations of the run this state is of (its restart, if any).
+    pub generation: u64,
+    pub lambda: usize,
+}
+
+impl CmaesSnapshot {
+    /// Checks the shapes and values; `field` prefixes the message.
+    ///
+    /// # Errors
+    ///
+    /// The first inconsistent field, named.
+    pub fn check(&self, n: usize, field: &str) -> Result<(), OptimError> {
+        let bad = |name: &str, what: String| {
+            Err(OptimError::InvalidParameter(format!(
+                "{field}.{name}: {what}"
+            )))
+        };
+        if self.mean.len() != n {
+            return bad(
+                "mean",
+                format!("has {} coordinates, the space {n}", self.mean.len()),
+            );
+        }
+        if let Some(v) = self.mean.iter().find(|v| !(0.0..=1.0).contains(*v)) {
+            return bad("mean", format!("{v} is outside the unit box [0, 1]"));
+        }
+        if !(self.sigma.is_finite() && self.sigma > 0.0) {
+            return bad("sigma", format!("must be positive, got {}", self.sigma));
+        }
+        if self.cov.len() != n || self.cov.iter().any(|r| r.len() != n) {
+            return bad("cov", format!("must be {n}×{n}"));
+        }
+        if self.cov.iter().flatten().any(|v| !v.is_finite()) {
+            return bad("cov", "has a non-finite entry".into());
+        }
+        for (name, v) in [("p_sigma", &self.p_sigma), ("p_c", &self.p_c)] {
+            if v.len() != n || v.iter().any(|x| !x.is_finite()) {
+                return bad(name, format!("must be {n} finite numbers"));
+            }
+        }
+        if self.lambda < 2 {
+            return bad("lambda", format!("must be at least 2, got {}", self.lambda));
+        }
+        Ok(())
+    }
+}
+
+/// One run of (μ/μ_w, λ)-CMA-ES: the strategy parameters of its λ and its
+/// state. A restart replaces it.
 #[derive(Clone, Debug)]
-pub struct Cmaes {
+struct Es {
     n: usize,
     lambda: usize,
     weights: Vec<f64>,
@@ -71,6 +212,8 @@ pub struct Cmaes {
 
     mean: DVector<f64>,
     sigma: f64,
+    /// This run's initial σ, the scale of TolX and TolUpSigma.
+    sigma0: f64,
     cov: DMatrix<f64>,
     /// Eigenvectors of `cov` (columns).
     b: DMatrix<f64>,
@@ -79,63 +222,31 @@ pub struct Cmaes {
     p_sigma: DVector<f64>,
     p_c: DVector<f64>,
     generation: u64,
-    rng: ChaCha8Rng,
 
-    tol_fun: f64,
-    tol_x: f64,
-    max_condition: f64,
     /// Best cost of each of the last generations, for TolFun.
     history: VecDeque<f64>,
+    /// Flat generations in a row.
+    flat: usize,
+    /// Best and median cost of each generation, for Stagnation.
+    bests: VecDeque<f64>,
+    medians: VecDeque<f64>,
+    /// Evaluations asked for so far, and the most this run may ask for.
+    evaluations: usize,
+    max_evaluations: Option<usize>,
     stop: Option<CmaesStop>,
 }
 
-impl Cmaes {
-    /// Initial step size in the unit box. The tutorial's advice is σ ≈ ¼–⅓ of
-    /// the range where the optimum is expected; with the mean in the box this
-    /// reaches most of it in one standard deviation.
-    pub const DEFAULT_SIGMA0: f64 = 0.3;
+/// Hansen's recommended tolerances (tutorial Appendix B).
+const TOL_FUN: f64 = 1e-12;
+const TOL_X: f64 = 1e-12;
+const TOL_UP_SIGMA: f64 = 1e20;
+const MAX_CONDITION: f64 = 1e14;
+/// pycma's cap on the Stagnation history.
+const STAGNATION_MAX: usize = 20_000;
 
-    /// Default population size `λ = 4 + ⌊3 ln n⌋` (Table 1).
-    pub fn default_lambda(n: usize) -> usize {
-        4 + (3.0 * (n.max(1) as f64).ln()).floor() as usize
-    }
-
-    /// A CMA-ES with mean `x0` (in the box), step size `sigma0` and the
-    /// default population size.
-    ///
-    /// # Errors
-    ///
-    /// Empty `x0`, or `sigma0` not positive and finite.
-    pub fn new(x0: Vec<f64>, sigma0: f64, seed: u64) -> Result<Self, OptimError> {
-        let n = x0.len();
-        Self::with_lambda(x0, sigma0, seed, Self::default_lambda(n))
-    }
-
-    /// As [`Cmaes::new`] with population size `lambda` (at least 2).
-    ///
-    /// # Errors
-    ///
-    /// Empty `x0`, `sigma0` not positive and finite, `lambda < 2`.
-    pub fn with_lambda(
-        x0: Vec<f64>,
-        sigma0: f64,
-        seed: u64,
-        lambda: usize,
-    ) -> Result<Self, OptimError> {
-        let n = x0.len();
-        if n == 0 {
-            return Err(OptimError::InvalidParameter("CMA-ES: empty x0".into()));
-        }
-        if !(sigma0.is_finite() && sigma0 > 0.0) {
-            return Err(OptimError::InvalidParameter(format!(
-                "CMA-ES: sigma0 must be positive, got {sigma0}"
-            )));
-        }
-        if lambda < 2 {
-            return Err(OptimError::InvalidParameter(format!(
-                "CMA-ES: lambda must be at least 2, got {lambda}"
-            )));
-        }
+impl Es {
+    fn new(mean: Vec<f64>, sigma0: f64, lambda: usize) -> Self {
+        let n = mean.len();
         let nf = n as f64;
         // Table 1: μ = ⌊λ/2⌋, w'_i = ln((λ+1)/2) − ln i, normalised to sum 1.
         let mu = lambda / 2;
@@ -155,7 +266,7 @@ impl Cmaes {
             (2.0 * (mu_eff - 2.0 + 1.0 / mu_eff) / ((nf + 2.0).powi(2) + mu_eff)).min(1.0 - c_1);
         // The tutorial's approximation of E‖N(0, I)‖.
         let chi_n = nf.sqrt() * (1.0 - 1.0 / (4.0 * nf) + 1.0 / (21.0 * nf * nf));
-        Ok(Self {
+        Self {
             n,
             lambda,
             weights,
@@ -166,48 +277,28 @@ impl Cmaes {
             c_1,
             c_mu,
             chi_n,
-            mean: DVector::from_vec(x0),
+            mean: DVector::from_vec(mean),
             sigma: sigma0,
+            sigma0,
             cov: DMatrix::identity(n, n),
             b: DMatrix::identity(n, n),
             d: DVector::from_element(n, 1.0),
             p_sigma: DVector::zeros(n),
             p_c: DVector::zeros(n),
             generation: 0,
-            rng: ChaCha8Rng::seed_from_u64(seed),
-            // Stopping criteria, Hansen's recommended defaults (tutorial
-            // Appendix B, termination criteria): TolFun 1e-12, TolX 1e-12·σ0, ConditionCov 1e14.
-            tol_fun: 1e-12,
-            tol_x: 1e-12 * sigma0,
-            max_condition: 1e14,
             history: VecDeque::new(),
+            flat: 0,
+            bests: VecDeque::new(),
+            medians: VecDeque::new(),
+            evaluations: 0,
+            max_evaluations: None,
             stop: None,
-        })
-    }
-
-    /// Population size λ.
-    pub fn lambda(&self) -> usize {
-        self.lambda
-    }
-
-    /// Current step size σ.
-    pub fn sigma(&self) -> f64 {
-        self.sigma
-    }
-
-    /// Current mean.
-    pub fn mean(&self) -> &[f64] {
-        self.mean.as_slice()
-    }
-
-    /// Which stopping criterion fired, if any.
-    pub fn stop_reason(&self) -> Option<CmaesStop> {
-        self.stop
+        }
     }
 
     /// Draws one candidate: returns the (repaired) point and its step `y`.
-    fn sample(&mut self, clip: f64) -> (Vec<f64>, DVector<f64>) {
-        let z = DVector::from_fn(self.n, |_, _| self.rng.sample::<f64, _>(StandardNormal));
+    fn sample(&self, rng: &mut ChaCha8Rng, clip: f64) -> (Vec<f64>, DVector<f64>) {
+        let z = DVector::from_fn(self.n, |_, _| rng.sample::<f64, _>(StandardNormal));
         let y = &self.b * z.component_mul(&self.d);
         let x = &self.mean + self.sigma * &y;
         let repaired: Vec<f64> = x.iter().map(|v| v.clamp(0.0, 1.0)).collect();
@@ -280,55 +371,302 @@ impl Cmaes {
         self.generation += 1;
     }
 
-    /// Hansen's termination criteria (tutorial Appendix B), checked after
-    /// each generation.
-    fn check_stop(&mut self, costs: &[f64]) {
-        let best = costs.iter().copied().fold(f64::INFINITY, f64::min);
-        let history_len = 10 + (30.0 * self.n as f64 / self.lambda as f64).ceil() as usize;
-        self.history.push_back(best);
+    /// The termination criteria, checked after each generation; `sorted` is
+    /// the generation's costs, best first.
+    fn check_stop(&mut self, sorted: &[f64], flat: bool) -> Option<CmaesStop> {
+        let n = self.n as f64;
+        let lambda = self.lambda as f64;
+        let history_len = 10 + (30.0 * n / lambda).ceil() as usize;
+        self.history.push_back(sorted[0]);
         while self.history.len() > history_len {
             self.history.pop_front();
         }
-        // TolFun: range of the recent bests and of this generation.
+        let range = |it: &mut dyn Iterator<Item = &f64>| {
+            let (lo, hi) = it.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &c| {
+                (lo.min(c), hi.max(c))
+            });
+            hi - lo
+        };
         if self.history.len() == history_len {
-            let (lo, hi) = self
-                .history
-                .iter()
-                .chain(costs)
-                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &c| {
-                    (lo.min(c), hi.max(c))
-                });
-            if hi - lo < self.tol_fun {
-                self.stop = Some(CmaesStop::TolFun);
-                return;
+            if range(&mut self.history.iter().chain(sorted)) < TOL_FUN {
+                return Some(CmaesStop::TolFun);
+            }
+            if range(&mut self.history.iter()) < TOL_FUN {
+                return Some(CmaesStop::TolFunHist);
             }
         }
-        // TolX: all coordinate deviations and σ·p_c below tol_x.
+        self.flat = if flat { self.flat + 1 } else { 0 };
+        if self.flat >= FLAT_GENERATIONS {
+            return Some(CmaesStop::FlatFitness);
+        }
         let max_sd = self
             .cov
             .diagonal()
             .iter()
             .fold(0.0f64, |a, &c| a.max(c.sqrt()));
-        let max_pc = self.p_c.amax();
-        if self.sigma * max_sd < self.tol_x && self.sigma * max_pc < self.tol_x {
-            self.stop = Some(CmaesStop::TolX);
-            return;
+        let tol_x = TOL_X * self.sigma0;
+        if self.sigma * max_sd < tol_x && self.sigma * self.p_c.amax() < tol_x {
+            return Some(CmaesStop::TolX);
         }
-        // NoEffectCoord: adding 0.2 standard deviations leaves m unchanged.
+        let (dmin, dmax) = self.d.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &v| {
+            (lo.min(v), hi.max(v))
+        });
+        if self.sigma / self.sigma0 > TOL_UP_SIGMA * dmax {
+            return Some(CmaesStop::TolUpSigma);
+        }
+        if (dmax / dmin).powi(2) > MAX_CONDITION {
+            return Some(CmaesStop::ConditionCov);
+        }
+        let axis = (self.generation as usize) % self.n;
+        let step = 0.1 * self.sigma * self.d[axis];
+        if (0..self.n).all(|i| self.mean[i] + step * self.b[(i, axis)] == self.mean[i]) {
+            return Some(CmaesStop::NoEffectAxis);
+        }
         if (0..self.n).any(|i| {
             let m = self.mean[i];
             m + 0.2 * self.sigma * self.cov[(i, i)].sqrt() == m
         }) {
-            self.stop = Some(CmaesStop::NoEffectCoord);
-            return;
+            return Some(CmaesStop::NoEffectCoord);
         }
-        // ConditionCov.
-        let (dmin, dmax) = self.d.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &v| {
-            (lo.min(v), hi.max(v))
-        });
-        if (dmax / dmin).powi(2) > self.max_condition {
-            self.stop = Some(CmaesStop::ConditionCov);
+        if self.stagnated(sorted) {
+            return Some(CmaesStop::Stagnation);
         }
+        match self.max_evaluations {
+            Some(cap) if self.evaluations >= cap => Some(CmaesStop::SmallBudget),
+            _ => None,
+        }
+    }
+
+    fn stagnated(&mut self, sorted: &[f64]) -> bool {
+        self.bests.push_back(sorted[0]);
+        self.medians.push_back(sorted[sorted.len() / 2]);
+        if self.bests.len() > STAGNATION_MAX {
+            self.bests.pop_front();
+            self.medians.pop_front();
+        }
+        let min_len = 120 + (30.0 * self.n as f64 / self.lambda as f64).ceil() as usize;
+        let len = self.bests.len();
+        if len < min_len {
+            return false;
+        }
+        let window = min_len.max(len.div_ceil(5)).min(len);
+        let k = (3 * window).div_ceil(10);
+        let no_progress = |h: &VecDeque<f64>| {
+            let recent: Vec<f64> = h.iter().skip(len - window).copied().collect();
+            median(&recent[window - k..]) >= median(&recent[..k])
+        };
+        no_progress(&self.bests) && no_progress(&self.medians)
+    }
+
+    fn snapshot(&self) -> CmaesSnapshot {
+        CmaesSnapshot {
+            mean: self.mean.as_slice().to_vec(),
+            sigma: self.sigma,
+            cov: self
+                .cov
+                .row_iter()
+                .map(|r| r.iter().copied().collect())
+                .collect(),
+            p_sigma: self.p_sigma.as_slice().to_vec(),
+            p_c: self.p_c.as_slice().to_vec(),
+            generation: self.generation,
+            lambda: self.lambda,
+        }
+    }
+}
+
+fn median(v: &[f64]) -> f64 {
+    let mut v = v.to_vec();
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+/// The CMA-ES solver, with its restarts. See the [module docs](self).
+#[derive(Clone, Debug)]
+pub struct Cmaes {
+    es: Es,
+    rng: ChaCha8Rng,
+    regime: Restarts,
+    /// The σ0 and λ_def restarts scale from.
+    sigma0: f64,
+    lambda_def: usize,
+    restart: Restart,
+    /// Evaluations used by the large (the first run included) and the small
+    /// BIPOP regime's runs, the latest large λ and its run's evaluations.
+    large_evaluations: usize,
+    small_evaluations: usize,
+    large_lambda: usize,
+    large_run_evaluations: usize,
+    /// Whether the current run is a small BIPOP one.
+    small: bool,
+}
+
+impl Cmaes {
+    /// Initial step size in the unit box, chosen from the medians of `cargo
+    /// bench --bench tuning -- sigma` on `paper` and `asmc` at budgets 500
+    /// and 2000 (the table and the reasoning are in docs/performance.md,
+    /// "CMA-ES step size"), against the 0.3 used before.
+    pub const DEFAULT_SIGMA0: f64 = 1.0 / 6.0;
+
+    /// The restart regime of the optimiser named `cmaes`. At the benchmark's
+    /// budgets no termination criterion fired on `paper` or `asmc`, so the
+    /// regimes gave the same runs; IPOP, the simpler, is the default.
+    pub const DEFAULT_RESTARTS: Restarts = Restarts::Ipop;
+
+    /// Default population size `λ = 4 + ⌊3 ln n⌋` (Table 1).
+    pub fn default_lambda(n: usize) -> usize {
+        4 + (3.0 * (n.max(1) as f64).ln()).floor() as usize
+    }
+
+    /// A CMA-ES with mean `x0` (in the box), step size `sigma0`, the
+    /// default population size and no restarts.
+    ///
+    /// # Errors
+    ///
+    /// Empty `x0`, or `sigma0` not positive and finite.
+    pub fn new(x0: Vec<f64>, sigma0: f64, seed: u64) -> Result<Self, OptimError> {
+        let n = x0.len();
+        Self::with_lambda(x0, sigma0, seed, Self::default_lambda(n))
+    }
+
+    /// As [`Cmaes::new`] with population size `lambda` (at least 2).
+    ///
+    /// # Errors
+    ///
+    /// Empty `x0`, `sigma0` not positive and finite, `lambda < 2`.
+    pub fn with_lambda(
+        x0: Vec<f64>,
+        sigma0: f64,
+        seed: u64,
+        lambda: usize,
+    ) -> Result<Self, OptimError> {
+        let n = x0.len();
+        if n == 0 {
+            return Err(OptimError::InvalidParameter("CMA-ES: empty x0".into()));
+        }
+        if !(sigma0.is_finite() && sigma0 > 0.0) {
+            return Err(OptimError::InvalidParameter(format!(
+                "CMA-ES: sigma0 must be positive, got {sigma0}"
+            )));
+        }
+        if lambda < 2 {
+            return Err(OptimError::InvalidParameter(format!(
+                "CMA-ES: lambda must be at least 2, got {lambda}"
+            )));
+        }
+        Ok(Self {
+            es: Es::new(x0, sigma0, lambda),
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            regime: Restarts::None,
+            sigma0,
+            lambda_def: Self::default_lambda(n),
+            restart: Restart::default(),
+            large_evaluations: 0,
+            small_evaluations: 0,
+            large_lambda: lambda,
+            large_run_evaluations: 0,
+            small: false,
+        })
+    }
+
+    /// A CMA-ES that continues from `state` (a warm start): its mean, σ,
+    /// covariance, paths and λ. Restarts scale from `sigma0` and the default
+    /// λ as in a fresh run.
+    ///
+    /// # Errors
+    ///
+    /// A `state` that fails [`CmaesSnapshot::check`], a non-positive `sigma0`,
+    /// or a covariance that cannot be decomposed.
+    pub fn resume(state: &CmaesSnapshot, sigma0: f64, seed: u64) -> Result<Self, OptimError> {
+        let n = state.mean.len();
+        state.check(n, "optimizer state")?;
+        let mut s = Self::with_lambda(state.mean.clone(), sigma0, seed, state.lambda)?;
+        let es = &mut s.es;
+        es.sigma = state.sigma;
+        es.cov = DMatrix::from_fn(n, n, |i, j| state.cov[i][j]);
+        es.p_sigma = DVector::from_column_slice(&state.p_sigma);
+        es.p_c = DVector::from_column_slice(&state.p_c);
+        es.generation = state.generation;
+        if !es.decompose() {
+            return Err(OptimError::InvalidParameter(
+                "optimizer state.cov: its eigendecomposition did not converge".into(),
+            ));
+        }
+        Ok(s)
+    }
+
+    /// The same solver with restart regime `regime`.
+    pub fn with_restarts(mut self, regime: Restarts) -> Self {
+        self.regime = regime;
+        self
+    }
+
+    /// Population size λ of the current run.
+    pub fn lambda(&self) -> usize {
+        self.es.lambda
+    }
+
+    /// Current step size σ.
+    pub fn sigma(&self) -> f64 {
+        self.es.sigma
+    }
+
+    /// Current mean.
+    pub fn mean(&self) -> &[f64] {
+        self.es.mean.as_slice()
+    }
+
+    /// Which stopping criterion fired in the current run, if any.
+    pub fn stop_reason(&self) -> Option<CmaesStop> {
+        self.es.stop
+    }
+
+    /// The current run and why it began.
+    pub fn restart(&self) -> Restart {
+        self.restart
+    }
+
+    /// The state to warm-start a later run from.
+    pub fn snapshot(&self) -> CmaesSnapshot {
+        self.es.snapshot()
+    }
+
+    /// Replaces the stopped run by the next one of the regime.
+    fn start_next_run(&mut self, reason: CmaesStop) {
+        let used = self.es.evaluations;
+        if self.small {
+            self.small_evaluations += used;
+        } else {
+            self.large_evaluations += used;
+            self.large_run_evaluations = used;
+        }
+        let n = self.es.n;
+        let small =
+            self.regime == Restarts::Bipop && self.small_evaluations < self.large_evaluations;
+        let (lambda, sigma, cap) = if small {
+            let u: f64 = self.rng.random();
+            let base = self.lambda_def as f64;
+            let ratio = 0.5 * self.large_lambda as f64 / base;
+            let lambda = ((base * ratio.powf(u * u)).floor() as usize).max(2);
+            let cap = (self.large_run_evaluations / 2).max(lambda);
+            (lambda, self.sigma0 * 10f64.powf(-2.0 * u), Some(cap))
+        } else {
+            self.large_lambda *= 2;
+            (self.large_lambda, self.sigma0, None)
+        };
+        let mean: Vec<f64> = (0..n).map(|_| self.rng.random::<f64>()).collect();
+        self.es = Es::new(mean, sigma, lambda);
+        self.es.max_evaluations = cap;
+        self.small = small;
+        self.restart = Restart {
+            index: self.restart.index + 1,
+            reason: Some(reason),
+        };
     }
 }
 
@@ -340,13 +678,17 @@ where
         "CMA-ES"
     }
 
-    /// Evaluates the start mean, so that the run's first evaluation is `x0`.
+    /// Evaluates the start point, so that the run's first evaluation is `x0`
+    /// (the mean, or for a warm start the point it was given).
     fn init(
         &mut self,
         problem: &mut Problem<O>,
         state: CmaesState,
     ) -> Result<(CmaesState, Option<KV>), Error> {
-        let x0 = self.mean.as_slice().to_vec();
+        let x0 = match state.get_param() {
+            Some(x) => x.clone(),
+            None => self.es.mean.as_slice().to_vec(),
+        };
         let cost = problem.cost(&x0)?;
         Ok((state.individual(x0).cost(cost), None))
     }
@@ -356,34 +698,51 @@ where
         problem: &mut Problem<O>,
         state: CmaesState,
     ) -> Result<(CmaesState, Option<KV>), Error> {
-        let n = self.n as f64;
+        if let Some(reason) = self.es.stop {
+            // `terminate` let a stopped run through: the regime restarts it.
+            self.start_next_run(reason);
+            let restart = self.restart;
+            problem.problem("restart", |p| {
+                p.restarted(restart);
+                Ok(())
+            })?;
+        }
+        let n = self.es.n as f64;
         let clip = n.sqrt() + 2.0 * n / (n + 2.0);
-        let (xs, ys): (Vec<Vec<f64>>, Vec<DVector<f64>>) =
-            (0..self.lambda).map(|_| self.sample(clip)).unzip();
+        let lambda = self.es.lambda;
+        let (xs, ys): (Vec<Vec<f64>>, Vec<DVector<f64>>) = (0..lambda)
+            .map(|_| self.es.sample(&mut self.rng, clip))
+            .unzip();
         // Only the μ parents' costs enter the update (positive weights only).
-        let race = Race::KeepBest(self.weights.len());
+        let race = Race::KeepBest(self.es.weights.len());
         let costs = problem.bulk_problem("cost_count", xs.len(), |p| p.race_cost(&xs, &race))?;
+        self.es.evaluations += lambda;
         // Stable sort: ties keep sampling order, so the ranking is a function
         // of the costs alone.
-        let mut order: Vec<usize> = (0..self.lambda).collect();
+        let mut order: Vec<usize> = (0..lambda).collect();
         order.sort_by(|&a, &b| costs[a].total_cmp(&costs[b]));
         let sorted: Vec<&DVector<f64>> = order.iter().map(|&i| &ys[i]).collect();
-        self.update(&sorted);
+        self.es.update(&sorted);
         // Flat fitness (tutorial Appendix B): if the best and the
         // ⌈0.1 + λ/4⌉-th best cost are equal, selection carries no
         // information and CSA would shrink σ; widen the search instead. For us
         // this is mostly a plateau of failed simulations (`FAILED_COST`).
-        let k = (0.1 + self.lambda as f64 / 4.0).ceil() as usize;
-        if costs[order[0]] == costs[order[k.clamp(1, self.lambda) - 1]] {
-            self.sigma *= (0.2 + self.c_sigma / self.d_sigma).exp();
+        let k = (0.1 + lambda as f64 / 4.0).ceil() as usize;
+        let flat = costs[order[0]] == costs[order[k.clamp(1, lambda) - 1]];
+        if flat {
+            self.es.sigma *= (0.2 + self.es.c_sigma / self.es.d_sigma).exp();
         }
-        if !self.decompose() {
-            self.stop = Some(CmaesStop::EigenFailed);
+        self.es.stop = if self.es.decompose() {
+            let sorted_costs: Vec<f64> = order.iter().map(|&i| costs[i]).collect();
+            self.es.check_stop(&sorted_costs, flat)
         } else {
-            self.check_stop(&costs);
-        }
+            Some(CmaesStop::EigenFailed)
+        };
         let best = order[0];
-        let kv = argmin::kv!("sigma" => self.sigma;);
+        let kv = argmin::kv!(
+            "sigma" => self.es.sigma;
+            "restart" => self.restart.index as u64;
+        );
         Ok((
             state.individual(xs[best].clone()).cost(costs[best]),
             Some(kv),
@@ -391,12 +750,15 @@ where
     }
 
     fn terminate(&mut self, _state: &CmaesState) -> TerminationStatus {
-        match self.stop {
-            Some(CmaesStop::EigenFailed) => TerminationStatus::Terminated(
+        match (self.es.stop, self.regime) {
+            (None, _) => TerminationStatus::NotTerminated,
+            (Some(_), Restarts::Ipop | Restarts::Bipop) => TerminationStatus::NotTerminated,
+            (Some(CmaesStop::EigenFailed), Restarts::None) => TerminationStatus::Terminated(
                 TerminationReason::SolverExit("CMA-ES: eigendecomposition failed".into()),
             ),
-            Some(_) => TerminationStatus::Terminated(TerminationReason::SolverConverged),
-            None => TerminationStatus::NotTerminated,
+            (Some(_), Restarts::None) => {
+                TerminationStatus::Terminated(TerminationReason::SolverConverged)
+            }
         }
     }
 }

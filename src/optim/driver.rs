@@ -14,7 +14,9 @@ use super::de::{DeState, DifferentialEvolution};
 use super::ledger::{Evaluator, Ledger, MultiEvaluator, Score};
 use super::pareto::{BoxCosts, Costs, Emoa, EmoaState, MultiOutcome, Survival, Variation};
 use super::random::{RandomSearch, RandomState};
-use super::{BoxCost, OptimError, OptimizerKind, Outcome, Settings, Stop, Trial, wrapped};
+use super::{
+    BoxCost, OptimError, OptimizerKind, Outcome, Restarts, Settings, Stop, Trial, wrapped,
+};
 use argmin::core::{
     Error, Executor, IterState, KV, PopulationState, Problem, Solver, State, TerminationReason,
     TerminationStatus,
@@ -112,7 +114,8 @@ fn solver_error(kind: OptimizerKind) -> impl Fn(Error) -> OptimError {
     }
 }
 
-/// Runs `solver` on `problem` from `state` in argmin's `Executor`.
+/// Runs `solver` on `problem` from `state` in argmin's `Executor`; returns
+/// why it stopped and the solver as it ended.
 fn execute<P, S, I, C: Score>(
     kind: OptimizerKind,
     problem: P,
@@ -121,7 +124,7 @@ fn execute<P, S, I, C: Score>(
     ledger: &Ledger<C>,
     cancel: &AtomicBool,
     on_eval: &mut dyn FnMut(&Trial<C>),
-) -> Result<Stop, OptimError>
+) -> Result<(Stop, S), OptimError>
 where
     S: Solver<P, I>,
     I: State,
@@ -140,11 +143,12 @@ where
         .timer(false)
         .run()
         .map_err(solver_error(kind))?;
-    Ok(result
+    let stop = result
         .solver
         .stop
         .clone()
-        .unwrap_or_else(|| map_reason(result.state.get_termination_reason())))
+        .unwrap_or_else(|| map_reason(result.state.get_termination_reason()));
+    Ok((stop, result.solver.inner))
 }
 
 /// Dispatches on the kind; `settings` is already validated.
@@ -158,23 +162,36 @@ pub(crate) fn run<O: BoxCost + ?Sized>(
     let eval = Evaluator::new(obj, &ledger, cancel);
     let x0 = settings.x0.clone();
     let (kind, seed, budget) = (settings.kind, settings.seed, settings.budget);
+    let mut cmaes = None;
     let stop = match kind {
-        OptimizerKind::Cmaes => {
-            let solver = Cmaes::new(x0, Cmaes::DEFAULT_SIGMA0, seed)?;
+        OptimizerKind::Cmaes
+        | OptimizerKind::IpopCmaes
+        | OptimizerKind::BipopCmaes
+        | OptimizerKind::CmaesNoRestart => {
+            let sigma0 = settings.sigma0.unwrap_or(Cmaes::DEFAULT_SIGMA0);
+            let solver = match &settings.warm {
+                Some(w) => Cmaes::resume(w, sigma0, seed)?,
+                None => Cmaes::new(x0.clone(), sigma0, seed)?,
+            }
+            .with_restarts(kind.restarts().unwrap_or(Restarts::None));
             execute(
                 kind,
                 eval,
                 solver,
-                CmaesState::new(),
+                CmaesState::new().individual(x0),
                 &ledger,
                 cancel,
                 on_eval,
             )
+            .map(|(stop, solver)| {
+                cmaes = Some(solver.snapshot());
+                (stop, ())
+            })
         }
         OptimizerKind::De => {
             let size = DifferentialEvolution::default_pop_size(x0.len(), budget);
             let solver = DifferentialEvolution::new(x0, size, seed)?;
-            execute(kind, eval, solver, DeState::new(), &ledger, cancel, on_eval)
+            execute(kind, eval, solver, DeState::new(), &ledger, cancel, on_eval).map(drop_solver)
         }
         OptimizerKind::Random => {
             let solver = RandomSearch::new(x0, RandomSearch::DEFAULT_BATCH, seed)?;
@@ -187,16 +204,17 @@ pub(crate) fn run<O: BoxCost + ?Sized>(
                 cancel,
                 on_eval,
             )
+            .map(drop_solver)
         }
         OptimizerKind::NelderMead => {
             let solver = wrapped::nelder_mead(&x0);
             let state: IterState<Vec<f64>, (), (), (), (), f64> = IterState::new();
-            execute(kind, eval, solver, state, &ledger, cancel, on_eval)
+            execute(kind, eval, solver, state, &ledger, cancel, on_eval).map(drop_solver)
         }
         OptimizerKind::Pso => {
             let (solver, swarm) = wrapped::particle_swarm(&eval, &x0, budget, seed);
             let state = PopulationState::new().population(swarm);
-            execute(kind, eval, solver, state, &ledger, cancel, on_eval)
+            execute(kind, eval, solver, state, &ledger, cancel, on_eval).map(drop_solver)
         }
         OptimizerKind::Nsga2 | OptimizerKind::SmsEmoa => {
             // One objective as a front of one: the ledger above stays
@@ -208,14 +226,14 @@ pub(crate) fn run<O: BoxCost + ?Sized>(
             let (problem, solver) = wrapped::simulated_annealing(eval, c0, budget, seed)?;
             let state: IterState<Vec<f64>, (), (), (), (), f64> =
                 IterState::new().param(x0).cost(c0);
-            execute(kind, problem, solver, state, &ledger, cancel, on_eval)
+            execute(kind, problem, solver, state, &ledger, cancel, on_eval).map(drop_solver)
         }
     };
     // Whatever happened, report every evaluation that was made.
     for e in ledger.drain() {
         on_eval(&e);
     }
-    let stop = stop?;
+    let (stop, ()) = stop?;
     let best = ledger.best().ok_or(OptimError::NoEvaluation)?;
     Ok(Outcome {
         best_x: best.x,
@@ -223,7 +241,12 @@ pub(crate) fn run<O: BoxCost + ?Sized>(
         best_index: best.index,
         evaluations: ledger.used(),
         stop,
+        cmaes,
     })
+}
+
+fn drop_solver<S>((stop, _): (Stop, S)) -> (Stop, ()) {
+    (stop, ())
 }
 
 /// The evolutionary solver of a kind that has one.
@@ -269,7 +292,7 @@ pub(crate) fn run_multi<O: BoxCosts + ?Sized>(
     for e in ledger.drain() {
         record(&e);
     }
-    let stop = stop?;
+    let (stop, _) = stop?;
     Ok(MultiOutcome {
         front: super::pareto::front::non_dominated(&all),
         evaluations: ledger.used(),
@@ -307,6 +330,7 @@ fn run_single_as_multi<O: BoxCost + ?Sized>(
             index: t.index,
             x: t.x.clone(),
             cost: t.cost.values[0],
+            restart: t.restart,
         };
         if best.as_ref().is_none_or(|b| t.cost < b.cost) {
             best = Some(t.clone());
@@ -321,5 +345,6 @@ fn run_single_as_multi<O: BoxCost + ?Sized>(
         best_index: best.index,
         evaluations: multi.evaluations,
         stop: multi.stop,
+        cmaes: None,
     })
 }

@@ -6,7 +6,7 @@
 //! solver.
 
 use super::pareto::{BoxCosts, Costs};
-use super::{BoxCost, Partial, Race, Staged, Trial, Until};
+use super::{BoxCost, Partial, Race, Restart, Staged, Trial, Until};
 use argmin::core::{CostFunction, Error, SendAlias, SyncAlias};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -72,12 +72,16 @@ struct Book<C> {
     /// Best evaluation so far: strictly lower cost wins, so ties keep the
     /// earliest index.
     best: Option<Trial<C>>,
+    /// The solver's current run (a restarting CMA-ES), stamped on each
+    /// evaluation.
+    restart: Restart,
 }
 
 impl<C> Default for Book<C> {
     fn default() -> Self {
         Self {
             used: 0,
+            restart: Restart::default(),
             pending: Vec::new(),
             best: None,
         }
@@ -128,6 +132,7 @@ impl<C: Score> Ledger<C> {
             index: book.used,
             x,
             cost,
+            restart: book.restart,
         };
         book.used += 1;
         if book.best.as_ref().is_none_or(|b| eval.cost.beats(&b.cost)) {
@@ -139,6 +144,11 @@ impl<C: Score> Ledger<C> {
     /// Takes the evaluations not yet reported, in index order.
     pub(crate) fn drain(&self) -> Vec<Trial<C>> {
         std::mem::take(&mut self.book().pending)
+    }
+
+    /// Evaluations from now on are of run `restart`.
+    pub(crate) fn set_restart(&self, restart: Restart) {
+        self.book().restart = restart;
     }
 
     pub(crate) fn best(&self) -> Option<Trial<C>> {
@@ -335,6 +345,10 @@ impl<O: BoxCost + ?Sized> CostFunction for Evaluator<'_, O> {
 }
 
 impl<O: BoxCost + ?Sized> super::RacingCost for Evaluator<'_, O> {
+    fn restarted(&self, restart: Restart) {
+        self.ledger.set_restart(restart);
+    }
+
     fn race_cost(&self, xs: &[Vec<f64>], race: &Race) -> Result<Vec<f64>, Error> {
         Ok(self.eval_race(xs, race))
     }

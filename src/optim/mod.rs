@@ -50,7 +50,7 @@ mod wrapped;
 #[cfg(test)]
 mod tests;
 
-pub use cmaes::Cmaes;
+pub use cmaes::{Cmaes, CmaesSnapshot, CmaesStop, Restart, Restarts};
 pub use de::{DeStrategy, DifferentialEvolution};
 pub use ledger::FAILED_COST;
 pub use random::RandomSearch;
@@ -149,6 +149,12 @@ pub trait RacingCost: argmin::core::CostFunction<Param = Vec<f64>, Output = f64>
         let _ = race;
         xs.iter().map(|x| self.cost(x)).collect()
     }
+
+    /// A restarting solver (CMA-ES) began run `restart`: the evaluations
+    /// from now on are of it. The default ignores it.
+    fn restarted(&self, restart: Restart) {
+        let _ = restart;
+    }
 }
 
 crate::names::named_enum! {
@@ -158,10 +164,17 @@ crate::names::named_enum! {
     )]
     #[serde(rename_all = "kebab-case")]
     pub enum OptimizerKind {
-        /// (μ/μ_w, λ)-CMA-ES, our own argmin solver ([`Cmaes`]). The default: it
+        /// (μ/μ_w, λ)-CMA-ES, our own argmin solver ([`Cmaes`]), restarting
+        /// in its default regime ([`Cmaes::DEFAULT_RESTARTS`]). The default: it
         /// is invariant to rotations and scaling of the gains and needs no tuning.
         #[default]
         Cmaes = "cmaes",
+        /// CMA-ES restarting with the population doubled (IPOP).
+        IpopCmaes = "ipop-cmaes",
+        /// CMA-ES restarting in large and small populations (BIPOP).
+        BipopCmaes = "bipop-cmaes",
+        /// CMA-ES that stops when a termination criterion fires.
+        CmaesNoRestart = "cmaes-no-restart",
         /// argmin's `NelderMead`, simplex around `x0`.
         NelderMead = "nelder-mead",
         /// argmin's `ParticleSwarm` (SPSO 2011 constants), bounds `[0, 1]`.
@@ -177,6 +190,19 @@ crate::names::named_enum! {
         Nsga2 = "nsga2",
         /// SMS-EMOA, (μ + λ) with hypervolume survival ([`pareto::Emoa`]).
         SmsEmoa = "sms-emoa",
+    }
+}
+
+impl OptimizerKind {
+    /// The restart regime of a CMA-ES kind; `None` for the other optimisers.
+    pub fn restarts(self) -> Option<Restarts> {
+        match self {
+            OptimizerKind::Cmaes => Some(Cmaes::DEFAULT_RESTARTS),
+            OptimizerKind::IpopCmaes => Some(Restarts::Ipop),
+            OptimizerKind::BipopCmaes => Some(Restarts::Bipop),
+            OptimizerKind::CmaesNoRestart => Some(Restarts::None),
+            _ => None,
+        }
     }
 }
 
@@ -201,6 +227,29 @@ pub struct Settings {
     pub seed: u64,
     /// Start point, in `[0, 1]^n`; evaluated first, as evaluation 0.
     pub x0: Vec<f64>,
+    /// CMA-ES's initial step size in the unit box; `None` is
+    /// [`Cmaes::DEFAULT_SIGMA0`]. Ignored by the other optimisers.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sigma0: Option<f64>,
+    /// A warm start: CMA-ES continues from this state (its mean, σ,
+    /// covariance, paths and λ) after evaluating `x0`. Ignored by the other
+    /// optimisers, which start from `x0` alone.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub warm: Option<CmaesSnapshot>,
+}
+
+impl Settings {
+    /// A run of `kind` from `x0`, with the default step size and no warm start.
+    pub fn new(kind: OptimizerKind, budget: usize, seed: u64, x0: Vec<f64>) -> Self {
+        Self {
+            kind,
+            budget,
+            seed,
+            x0,
+            sigma0: None,
+            warm: None,
+        }
+    }
 }
 
 /// One cost evaluation, as reported to the `on_eval` callback: a cost
@@ -214,6 +263,10 @@ pub struct Trial<C = f64> {
     pub x: Vec<f64>,
     /// Its cost, sanitised (see [`FAILED_COST`]).
     pub cost: C,
+    /// The run of a restarting CMA-ES it belongs to (0 for every other
+    /// optimiser).
+    #[serde(default)]
+    pub restart: Restart,
 }
 
 /// Why a run stopped.
@@ -222,9 +275,9 @@ pub struct Trial<C = f64> {
 pub enum Stop {
     /// The budget of evaluations is used up.
     BudgetExhausted,
-    /// The solver's own convergence test fired (CMA-ES: TolX, TolFun,
-    /// NoEffectCoord, ConditionCov; Nelder–Mead: spread of the simplex costs;
-    /// DE: collapsed population).
+    /// The solver's own convergence test fired (CMA-ES without restarts: one
+    /// of [`CmaesStop`]; Nelder–Mead: spread of the simplex costs; DE:
+    /// collapsed population).
     Converged,
     /// The `cancel` flag was set.
     Cancelled,
@@ -256,6 +309,9 @@ pub struct Outcome {
     pub evaluations: usize,
     /// Why the run stopped.
     pub stop: Stop,
+    /// A CMA-ES run's final state, for a warm start of a later run.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cmaes: Option<CmaesSnapshot>,
 }
 
 /// Errors of this module. Running out of budget or being cancelled is not an
@@ -351,6 +407,16 @@ pub(crate) fn check_settings(n: usize, settings: &Settings) -> Result<(), OptimE
     }
     if settings.budget == 0 {
         return Err(OptimError::ZeroBudget);
+    }
+    if let Some(s) = settings.sigma0
+        && !(s.is_finite() && s > 0.0)
+    {
+        return Err(OptimError::InvalidParameter(format!(
+            "sigma0 must be positive, got {s}"
+        )));
+    }
+    if let Some(w) = &settings.warm {
+        w.check(n, "optimizer state")?;
     }
     Ok(())
 }

@@ -1,6 +1,7 @@
 //! Deterministic tests of the optimiser layer. Every test uses fixed seeds, so
 //! a failure reproduces exactly.
 
+use super::cmaes::FLAT_GENERATIONS;
 use super::*;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
@@ -102,12 +103,7 @@ impl BoxCost for AlwaysNan {
 }
 
 fn settings(kind: OptimizerKind, budget: usize, seed: u64, x0: Vec<f64>) -> Settings {
-    Settings {
-        kind,
-        budget,
-        seed,
-        x0,
-    }
+    Settings::new(kind, budget, seed, x0)
 }
 
 /// Runs to completion, collecting the callback's sequence.
@@ -157,6 +153,9 @@ fn kind_names_round_trip() {
         names,
         [
             "cmaes",
+            "ipop-cmaes",
+            "bipop-cmaes",
+            "cmaes-no-restart",
             "nelder-mead",
             "pso",
             "sa",
@@ -924,5 +923,326 @@ fn raced_runs_do_not_depend_on_the_thread_count() {
             })
             .collect();
         assert_eq!(runs[0], runs[1], "{kind}");
+    }
+}
+
+// ---- CMA-ES restarts and warm starts ----
+
+/// The same cost everywhere: selection carries no information.
+struct Flat {
+    n: usize,
+}
+
+impl BoxCost for Flat {
+    fn dim(&self) -> usize {
+        self.n
+    }
+    fn cost(&self, _x: &[f64]) -> f64 {
+        1.0
+    }
+}
+
+/// Hansen's sharp ridge `−x_1 + 100·‖x_{2..n} − ½‖`, shifted into the box: the
+/// minimum is the middle of the face `x_1 = 1`, on the ridge's edge, where
+/// CMA-ES contracts until a tolerance fires.
+struct SharpRidge {
+    n: usize,
+}
+
+impl BoxCost for SharpRidge {
+    fn dim(&self) -> usize {
+        self.n
+    }
+    fn cost(&self, x: &[f64]) -> f64 {
+        let off: f64 = x[1..].iter().map(|v| (v - 0.5).powi(2)).sum();
+        -x[0] + 100.0 * off.sqrt()
+    }
+}
+
+/// The runs of a sequence: `(restart, reason, evaluations)` in order.
+fn runs_of(seen: &[Trial]) -> Vec<(usize, Option<CmaesStop>, usize)> {
+    let mut runs: Vec<(usize, Option<CmaesStop>, usize)> = Vec::new();
+    for t in seen {
+        match runs.last_mut() {
+            Some(r) if r.0 == t.restart.index => r.2 += 1,
+            _ => runs.push((t.restart.index, t.restart.reason, 1)),
+        }
+    }
+    runs
+}
+
+#[test]
+fn restart_criteria_fire_on_a_flat_function() {
+    for kind in [OptimizerKind::IpopCmaes, OptimizerKind::BipopCmaes] {
+        let s = settings(kind, 3000, 4, vec![0.5; 4]);
+        let (seen, out) = run(&Flat { n: 4 }, &s);
+        check_invariants(&s, &seen, &out);
+        let runs = runs_of(&seen);
+        assert!(runs.len() >= 3, "{kind}: {runs:?}");
+        // Run k follows run k − 1, and each began for a reason.
+        for (k, r) in runs.iter().enumerate() {
+            assert_eq!(r.0, k, "{kind}: {runs:?}");
+            assert_eq!(r.1.is_some(), k > 0, "{kind}: {runs:?}");
+        }
+        // Flat in every generation: at the default λ the flat-fitness rule
+        // stops the first run after FLAT_GENERATIONS generations, before
+        // TolFun's history of 10 + ⌈30n/λ⌉ = 25 fills; larger populations
+        // have shorter histories and TolFun fires first (a small BIPOP run
+        // may hit its budget first).
+        assert_eq!(runs[1].1, Some(CmaesStop::FlatFitness), "{kind}: {runs:?}");
+        assert!(
+            runs[1..].iter().all(|r| matches!(
+                r.1,
+                Some(CmaesStop::FlatFitness | CmaesStop::TolFun | CmaesStop::SmallBudget)
+            )),
+            "{kind}: {runs:?}"
+        );
+        assert_eq!(out.stop, Stop::BudgetExhausted, "{kind}");
+        assert_eq!(
+            out.evaluations, 3000,
+            "{kind}: restarts use the whole budget"
+        );
+    }
+    // Without restarts the same criterion ends the run.
+    let s = settings(OptimizerKind::CmaesNoRestart, 3000, 4, vec![0.5; 4]);
+    let (seen, out) = run(&Flat { n: 4 }, &s);
+    assert_eq!(out.stop, Stop::Converged);
+    let lambda = Cmaes::default_lambda(4);
+    assert_eq!(seen.len(), 1 + FLAT_GENERATIONS * lambda);
+    assert!(seen.iter().all(|t| t.restart == Restart::default()));
+}
+
+#[test]
+fn restart_criteria_fire_on_a_sharp_ridge() {
+    let obj = SharpRidge { n: 6 };
+    let s = settings(OptimizerKind::IpopCmaes, 20_000, 2, vec![0.3; 6]);
+    let (seen, out) = run(&obj, &s);
+    check_invariants(&s, &seen, &out);
+    let runs = runs_of(&seen);
+    assert!(runs.len() >= 2, "{runs:?}");
+    // The first run converged onto the face: a convergence criterion, not
+    // the flat-fitness rule (the ridge is never flat).
+    let first = runs[1].1.expect("a reason");
+    assert!(
+        matches!(
+            first,
+            CmaesStop::TolFun
+                | CmaesStop::TolFunHist
+                | CmaesStop::TolX
+                | CmaesStop::ConditionCov
+                | CmaesStop::NoEffectAxis
+                | CmaesStop::NoEffectCoord
+                | CmaesStop::Stagnation
+        ),
+        "{runs:?}"
+    );
+    // The minimum −1 at (1, ½, …) was found before the first restart.
+    let first_run_best = seen[..runs[0].2]
+        .iter()
+        .map(|t| t.cost)
+        .fold(f64::INFINITY, f64::min);
+    assert!(first_run_best < -1.0 + 1e-6, "{first_run_best}");
+}
+
+/// A cost that records, for each batch CMA-ES asks for, the run it is of and
+/// its size: the population of each run.
+struct Recorder {
+    restart: std::sync::Mutex<Restart>,
+    batches: std::sync::Mutex<Vec<(usize, usize)>>,
+}
+
+impl argmin::core::CostFunction for Recorder {
+    type Param = Vec<f64>;
+    type Output = f64;
+    fn cost(&self, _x: &Vec<f64>) -> Result<f64, argmin::core::Error> {
+        Ok(1.0)
+    }
+}
+
+impl RacingCost for Recorder {
+    fn race_cost(&self, xs: &[Vec<f64>], _race: &Race) -> Result<Vec<f64>, argmin::core::Error> {
+        let r = self.restart.lock().unwrap_or_else(|e| e.into_inner()).index;
+        self.batches
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .push((r, xs.len()));
+        Ok(vec![1.0; xs.len()])
+    }
+    fn restarted(&self, restart: Restart) {
+        *self.restart.lock().unwrap_or_else(|e| e.into_inner()) = restart;
+    }
+}
+
+/// `(λ, evaluations)` of each run of `regime` on a flat cost in 5-D.
+fn populations(regime: Restarts, iters: u64) -> Vec<(usize, usize)> {
+    use argmin::core::Executor;
+    let rec = Recorder {
+        restart: std::sync::Mutex::new(Restart::default()),
+        batches: std::sync::Mutex::new(Vec::new()),
+    };
+    let solver = Cmaes::new(vec![0.5; 5], 0.3, 9)
+        .unwrap_or_else(|e| panic!("{e}"))
+        .with_restarts(regime);
+    let res = Executor::new(rec, solver)
+        .configure(|s| s.max_iters(iters))
+        .ctrlc(false)
+        .run()
+        .unwrap_or_else(|e| panic!("{e}"));
+    let rec = res.problem.problem.expect("problem");
+    let batches = rec.batches.into_inner().unwrap_or_else(|e| e.into_inner());
+    let mut runs: Vec<(usize, usize)> = Vec::new();
+    let mut last = usize::MAX;
+    for (r, size) in batches {
+        if r != last {
+            assert_eq!(r, runs.len(), "runs in order");
+            runs.push((size, 0));
+            last = r;
+        }
+        let run = runs.last_mut().expect("a run");
+        assert_eq!(run.0, size, "one λ per run");
+        run.1 += size;
+    }
+    runs
+}
+
+#[test]
+fn ipop_doubles_the_population_at_each_restart() {
+    let runs = populations(Restarts::Ipop, 150);
+    assert!(runs.len() >= 4, "{runs:?}");
+    let lambda = Cmaes::default_lambda(5);
+    for (k, (l, _)) in runs.iter().enumerate() {
+        assert_eq!(*l, lambda << k, "{runs:?}");
+    }
+}
+
+#[test]
+fn bipop_alternates_large_and_small_runs_by_the_evaluations_used() {
+    let runs = populations(Restarts::Bipop, 600);
+    let lambda = Cmaes::default_lambda(5);
+    assert!(runs.len() >= 6, "{runs:?}");
+    assert_eq!(runs[0].0, lambda);
+    // Replay the rule: the first run counts as large; a restart is small
+    // while the small runs have used fewer evaluations than the large ones,
+    // and a large one doubles the latest large population.
+    let (mut large, mut small, mut large_lambda) = (runs[0].1, 0, lambda);
+    let (mut smalls, mut larges) = (0, 0);
+    for &(l, evals) in &runs[1..] {
+        if small < large {
+            // λ_def·(½·λ_large/λ_def)^{U²} lies between λ_def and ½·λ_large.
+            let (lo, hi) = (lambda.min(large_lambda / 2), lambda.max(large_lambda / 2));
+            assert!(l >= lo.max(2) && l <= hi, "small λ {l}: {runs:?}");
+            small += evals;
+            smalls += 1;
+        } else {
+            large_lambda *= 2;
+            assert_eq!(l, large_lambda, "{runs:?}");
+            large += evals;
+            larges += 1;
+        }
+    }
+    assert!(smalls >= 2 && larges >= 2, "{runs:?}");
+}
+
+#[test]
+fn restarts_stay_in_budget_and_do_not_depend_on_the_thread_count() {
+    let obj = SharpRidge { n: 5 };
+    for kind in [OptimizerKind::IpopCmaes, OptimizerKind::BipopCmaes] {
+        let s = settings(kind, 6000, 11, vec![0.7; 5]);
+        let mut outs = Vec::new();
+        for threads in [1, 2] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap_or_else(|e| panic!("pool: {e}"));
+            let (seen, out) = pool.install(|| run(&obj, &s));
+            check_invariants(&s, &seen, &out);
+            assert!(out.evaluations <= 6000);
+            assert!(runs_of(&seen).len() >= 2, "{kind}: no restart to test");
+            let tags: Vec<Restart> = seen.iter().map(|t| t.restart).collect();
+            outs.push((bits(&seen), tags, out));
+        }
+        assert_eq!(outs[0], outs[1], "{kind}: thread count changed the run");
+    }
+}
+
+#[test]
+fn a_warm_start_continues_from_the_stored_state() {
+    let obj = ShiftedSphere::new(8);
+    let first = settings(OptimizerKind::CmaesNoRestart, 400, 1, vec![0.5; 8]);
+    let (_, done) = run(&obj, &first);
+    let state = done.cmaes.clone().expect("a CMA-ES run leaves its state");
+    assert!(
+        state.sigma < 0.1,
+        "the first run contracted: σ {}",
+        state.sigma
+    );
+    // The resumed solver starts at the stored mean, σ and covariance.
+    let resumed = Cmaes::resume(&state, 0.3, 2).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(resumed.mean(), state.mean.as_slice());
+    assert_eq!(resumed.sigma(), state.sigma);
+    assert_eq!(resumed.snapshot(), state);
+    // Through minimize: the stored best first, then the stored distribution.
+    let mut warm = settings(OptimizerKind::CmaesNoRestart, 200, 2, done.best_x.clone());
+    warm.warm = Some(state.clone());
+    let (seen, out) = run(&obj, &warm);
+    check_invariants(&warm, &seen, &out);
+    assert_eq!(seen[0].x, done.best_x);
+    assert!(out.best_cost <= done.best_cost);
+    // Continuing beats starting over from the same point with σ0 at the
+    // same small budget.
+    let cold = settings(OptimizerKind::CmaesNoRestart, 200, 2, done.best_x.clone());
+    let (_, fresh) = run(&obj, &cold);
+    assert!(
+        out.best_cost < fresh.best_cost,
+        "warm {} vs fresh {}",
+        out.best_cost,
+        fresh.best_cost
+    );
+    // Its first generation is sampled around the stored mean with the
+    // stored σ: far closer to it than σ0 = 0.3 would put it.
+    let spread = seen[1..=state.lambda]
+        .iter()
+        .map(|t| {
+            t.x.iter()
+                .zip(&state.mean)
+                .map(|(a, b)| (a - b).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        })
+        .fold(0.0f64, f64::max);
+    assert!(spread < 10.0 * state.sigma, "{spread} vs σ {}", state.sigma);
+}
+
+#[test]
+fn a_bad_warm_state_is_refused_naming_the_field() {
+    let obj = ShiftedSphere::new(3);
+    let (_, done) = run(
+        &obj,
+        &settings(OptimizerKind::CmaesNoRestart, 60, 1, vec![0.5; 3]),
+    );
+    let good = done.cmaes.expect("state");
+    let mut s = settings(OptimizerKind::Cmaes, 60, 1, vec![0.5; 3]);
+    for (field, bad) in [
+        ("mean", {
+            let mut b = good.clone();
+            b.mean.push(0.5);
+            b
+        }),
+        ("sigma", {
+            let mut b = good.clone();
+            b.sigma = -1.0;
+            b
+        }),
+        ("cov", {
+            let mut b = good.clone();
+            b.cov[1][2] = f64::NAN;
+            b
+        }),
+    ] {
+        s.warm = Some(bad);
+        let e = minimize(&obj, &s, &mut |_| {}, &AtomicBool::new(false))
+            .expect_err("refused")
+            .to_string();
+        assert!(e.contains(&format!("optimizer state.{field}")), "{e}");
     }
 }

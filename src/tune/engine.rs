@@ -9,9 +9,12 @@ use serde::{Deserialize, Serialize};
 
 use super::objective::{Evaluation, Heat, Objective, REFERENCE_FACTOR, Raced};
 use super::pareto::{Pareto, ParetoPoint, knee};
+use super::warm::WarmStart;
 use crate::control::Gains;
 use crate::optim::pareto::{Costs, front::Archive};
-use crate::optim::{self, OptimError, OptimizerKind, Partial, Settings, Staged, Stop, Until};
+use crate::optim::{
+    self, CmaesSnapshot, OptimError, OptimizerKind, Partial, Restart, Settings, Staged, Stop, Until,
+};
 
 /// What to run, once the command line or the request has overridden the
 /// objective's defaults.
@@ -20,6 +23,9 @@ pub struct TuneOptions {
     pub optimizer: OptimizerKind,
     pub budget: usize,
     pub seed: u64,
+    /// Start from an earlier run (`--warm-start`, a job's `warm_start`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub warm: Option<WarmStart>,
 }
 
 impl TuneOptions {
@@ -30,6 +36,7 @@ impl TuneOptions {
             optimizer: objective.default_optimizer(),
             budget: d.budget,
             seed: d.seed,
+            warm: None,
         }
     }
 }
@@ -47,6 +54,9 @@ impl TuneOptions {
         }
         if !objective.is_multi() && self.optimizer == OptimizerKind::SmsEmoa {
             return Err("sms-emoa needs an objective with \"objectives\"".to_string());
+        }
+        if objective.is_multi() && self.warm.is_some() {
+            return Err("a trade-off run (\"objectives\") cannot warm-start".to_string());
         }
         Ok(())
     }
@@ -67,6 +77,10 @@ pub struct HistoryRow {
     /// A trade-off run's hypervolume of the front after this evaluation.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub hypervolume: Option<f64>,
+    /// The run of a restarting CMA-ES this evaluation is of, and why it
+    /// began (run 0 for every other optimiser).
+    #[serde(default)]
+    pub restart: Restart,
 }
 
 /// Reported after every evaluation.
@@ -82,6 +96,8 @@ pub struct TuneProgress {
     /// The cost of this evaluation (number `evaluations`, counting from 1),
     /// as the optimiser saw it: a raced candidate's partial lower bound.
     pub cost: f64,
+    /// The run of a restarting CMA-ES that evaluation is of.
+    pub restart: Restart,
 }
 
 /// What a run found.
@@ -104,6 +120,13 @@ pub struct TuneOutcome {
     /// A trade-off run's front; its knee is `best_gains`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pareto: Option<Pareto>,
+    /// The best point in the unit box (a single-objective run's), for a
+    /// later warm start.
+    #[serde(default)]
+    pub best_x: Vec<f64>,
+    /// A CMA-ES run's final state, for a later warm start.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cmaes: Option<CmaesSnapshot>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -372,12 +395,7 @@ fn tune_multi(
     let problem = Problem::new(objective, x0.clone());
     let (baseline, start_costs) = objective.evaluate_multi(&objective.start);
     let (reference, reference_source) = reference(objective, &start_costs)?;
-    let settings = Settings {
-        kind: options.optimizer,
-        budget: options.budget,
-        seed: options.seed,
-        x0,
-    };
+    let settings = Settings::new(options.optimizer, options.budget, options.seed, x0);
     let mut history = Vec::with_capacity(options.budget.min(100_000));
     let mut archive = Archive::new(reference.clone());
     let mut joined: HashMap<usize, ParetoPoint> = HashMap::new();
@@ -411,6 +429,7 @@ fn tune_multi(
             values: problem.values_of(&gains),
             objectives: t.cost.values.clone(),
             hypervolume: Some(archive.hypervolume()),
+            restart: t.restart,
         });
         best = best.min(cost);
         progress(&TuneProgress {
@@ -419,6 +438,7 @@ fn tune_multi(
             best_cost: best,
             hypervolume: Some(archive.hypervolume()),
             cost,
+            restart: t.restart,
         });
     };
     let outcome = optim::pareto::minimize_multi(&problem, &settings, &mut on_eval, cancel)?;
@@ -465,6 +485,8 @@ fn tune_multi(
         best,
         validation,
         pareto: Some(pareto),
+        best_x: Vec::new(),
+        cmaes: None,
     })
 }
 
@@ -479,14 +501,15 @@ pub fn tune(
     if objective.is_multi() {
         return tune_multi(objective, options, progress, cancel);
     }
-    let x0 = objective.space.unit_of(&objective.start);
-    let problem = Problem::new(objective, x0.clone());
-    let settings = Settings {
-        kind: options.optimizer,
-        budget: options.budget,
-        seed: options.seed,
-        x0,
+    let start = objective.space.unit_of(&objective.start);
+    let problem = Problem::new(objective, start.clone());
+    // A warm start evaluates the earlier best first, and CMA-ES continues
+    // from the earlier state.
+    let mut settings = match &options.warm {
+        Some(w) => Settings::new(options.optimizer, options.budget, options.seed, w.x.clone()),
+        None => Settings::new(options.optimizer, options.budget, options.seed, start),
     };
+    settings.warm = options.warm.as_ref().and_then(|w| w.cmaes.clone());
     // A budget is a ceiling, not a promise: do not reserve for a huge one.
     let mut history = Vec::with_capacity(options.budget.min(100_000));
     let mut best = f64::INFINITY;
@@ -502,6 +525,7 @@ pub fn tune(
             values: problem.values_of(&gains),
             objectives: Vec::new(),
             hypervolume: None,
+            restart: e.restart,
         });
         if e.cost < best {
             best = e.cost;
@@ -512,6 +536,7 @@ pub fn tune(
             best_cost: best,
             hypervolume: None,
             cost: e.cost,
+            restart: e.restart,
         });
     };
     let outcome = optim::minimize(&problem, &settings, &mut on_eval, cancel)?;
@@ -534,5 +559,7 @@ pub fn tune(
         best,
         validation,
         pareto: None,
+        best_x: outcome.best_x,
+        cmaes: outcome.cmaes,
     })
 }

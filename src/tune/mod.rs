@@ -8,6 +8,7 @@ pub mod pareto;
 pub mod rundir;
 pub mod space;
 pub mod validation;
+pub mod warm;
 pub mod whole;
 
 pub use engine::{HistoryRow, TuneError, TuneOptions, TuneOutcome, TuneProgress, tune};

@@ -3,11 +3,14 @@
 //!
 //! ```text
 //! objective.json   the objective as resolved (defaults filled in)
-//! history.csv      one row per evaluation: index, cost, its parts, the parameters
+//! history.csv      one row per evaluation: index, cost, its parts, the parameters,
+//!                  the CMA-ES run (restart) it is of and why that run began
 //! best.json        the tuned gains file (what `simulate --gains` reads), with provenance
 //! summary.json     best and baseline cost, evaluations, optimiser, seed, why it stopped
 //! result.json      the summary, the tuned table and each scenario's metrics before and after
 //! report.md        the tuned table beside the paper's, metrics before and after
+//! optimizer-state.json  the best point and CMA-ES's final state, for `--warm-start`
+//!                  (single-objective runs; `tune::warm`)
 //! convergence.png  cost of every evaluation and best so far
 //! plots/<scenario>/*.png  the paper's figures, start vs tuned
 //! ```
@@ -336,6 +339,20 @@ pub fn write_run_dir_with(
     write(&dir.join("report.md"), &report_markdown(objective, outcome))?;
     let result = ResultFile::new(objective, outcome, summary.clone());
     write(&dir.join("result.json"), &result.to_json())?;
+    if outcome.pareto.is_none() {
+        let state = super::warm::OptimizerState::new(
+            &objective.space,
+            outcome.options.optimizer,
+            outcome.best_x.clone(),
+            outcome.best_cost,
+            outcome.cmaes.clone(),
+        );
+        let json = serde_json::to_string(&state).expect("json");
+        write(
+            &dir.join(super::warm::OPTIMIZER_STATE),
+            &format!("{json}\n"),
+        )?;
+    }
     if let Some(p) = &outcome.pareto {
         let json = serde_json::to_string_pretty(p).expect("json");
         write(&dir.join("pareto.json"), &format!("{json}\n"))?;
@@ -683,6 +700,8 @@ fn write_history(
     }
     if objective.is_multi() {
         header.push_str(",hypervolume");
+    } else {
+        header.push_str(",restart,restart_reason");
     }
     writeln!(w, "{header}").map_err(io(path))?;
     for row in &outcome.history {
@@ -700,6 +719,10 @@ fn write_history(
             } else {
                 write!(line, ",{v:?}").expect("string");
             }
+        }
+        if !objective.is_multi() {
+            let reason = row.restart.reason.map_or("", |r| r.name());
+            write!(line, ",{},{reason}", row.restart.index).expect("string");
         }
         writeln!(w, "{line}").map_err(io(path))?;
     }
@@ -893,6 +916,7 @@ mod tests {
             optimizer: optimizer.parse().unwrap(),
             budget: 12,
             seed,
+            warm: None,
         };
         let cancel = std::sync::atomic::AtomicBool::new(false);
         let outcome = super::super::tune(&objective, &options, &mut |_| {}, &cancel).unwrap();
@@ -980,6 +1004,7 @@ mod tests {
             optimizer: "random".parse().unwrap(),
             budget: 4,
             seed: 1,
+            warm: None,
         };
         let cancel = std::sync::atomic::AtomicBool::new(false);
         let outcome = super::super::tune(&objective, &options, &mut |_| {}, &cancel).unwrap();

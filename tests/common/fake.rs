@@ -328,6 +328,7 @@ impl Engine for FakeEngine {
             .map(str::to_owned)
             .unwrap_or(default_name);
         Ok(PreparedJob {
+            warm: None,
             objective,
             objective_name,
             optimizer,
@@ -372,6 +373,7 @@ impl Engine for FakeEngine {
                 best_cost: Some(best),
                 cost: Some(cost_after(evaluations, job.seed)),
                 hypervolume: None,
+                restart: None,
             });
             if fail_at.is_some_and(|n| evaluations >= n) {
                 return Err(EngineError::Failed(format!(
@@ -520,6 +522,7 @@ mod tests {
             optimizer: None,
             budget: None,
             seed: None,
+            warm_start: None,
         }
     }
 
@@ -545,6 +548,7 @@ mod tests {
             optimizer: None,
             budget: None,
             seed: None,
+            warm_start: None,
         };
         let err = invalid(&inline);
         assert_eq!(err.code, "invalid_objective");

@@ -76,6 +76,7 @@ pub(crate) async fn evaluate(
             optimizer: None,
             budget: None,
             seed: None,
+            warm_start: None,
         };
         let prepared = st
             .engine

@@ -70,13 +70,14 @@ async fn pump_events(
             _ = tx.closed() => return,
             _ = poll.tick() => true,
             ev = sub.recv() => match ev {
-                Ok(JobEvent::Progress { evaluations, budget, best_cost, hypervolume, elapsed_seconds, recent }) => {
+                Ok(JobEvent::Progress { evaluations, budget, best_cost, hypervolume, restart, elapsed_seconds, recent }) => {
                     let data = ProgressEvent {
                         id: &id,
                         progress: ProgressView::new(
                             JobStatus::Running, evaluations, budget, best_cost, Some(elapsed_seconds),
                         ),
                         hypervolume,
+                        restart,
                         recent: &recent,
                     };
                     if tx.send(sse_event("progress", &data)).await.is_err() {

@@ -7,14 +7,18 @@ use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
 use serde_json::Value;
 
+use super::super::AppState;
+use super::super::artefact;
 use super::super::engine::{EngineError, JobRequest, ObjectiveRef, OptimizerKind, PreparedJob};
 use super::super::error::ApiError;
 use super::super::extract::{ApiJson, NoQueryParams};
 use super::super::limits;
 use super::super::time::now_ms;
-use super::super::views::{JobView, is_identifier, new_job_id};
-use super::{AppStateRef, blocking, db};
-use crate::store::{Created, JobRecord, NewJob};
+use super::super::views::{JobView, is_identifier, is_job_id, new_job_id};
+use super::{AppStateRef, blocking, db, run_dir};
+use crate::store::{Created, JobRecord, JobStatus, NewJob};
+use crate::tune::warm::{OPTIMIZER_STATE, OptimizerState};
+use std::sync::Arc;
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -27,6 +31,53 @@ pub(crate) struct SubmitBody {
     budget: Option<u64>,
     #[serde(default, deserialize_with = "crate::tune::whole::opt_u64")]
     seed: Option<u64>,
+    /// The id of a succeeded job to warm-start from.
+    #[serde(default)]
+    warm_start: Option<String>,
+}
+
+/// The optimiser state a succeeded job left, for `warm_start`.
+async fn warm_state(st: &Arc<AppState>, id: &str) -> Result<OptimizerState, ApiError> {
+    let field = |e: ApiError| e.with_field("warm_start");
+    let unknown = || {
+        field(ApiError::unprocessable(
+            "unknown_warm_start",
+            format!("no job {id:?} to warm-start from"),
+        ))
+    };
+    if !is_job_id(id) {
+        return Err(unknown());
+    }
+    let key = id.to_owned();
+    let job = db(st, move |s| s.get(&key)).await?.ok_or_else(unknown)?;
+    if job.status != JobStatus::Succeeded {
+        return Err(field(ApiError::conflict(
+            "warm_start_not_finished",
+            format!(
+                "job {id} is {}; only a succeeded job can be warm-started from",
+                job.status
+            ),
+        )));
+    }
+    let dir = run_dir(st, id)?;
+    let text = blocking("reading a warm start", move || {
+        artefact::read_to_string(&dir, &[OPTIMIZER_STATE])
+    })
+    .await?
+    .map_err(|_| {
+        field(ApiError::unprocessable(
+            "no_warm_start",
+            format!(
+                "job {id} left no {OPTIMIZER_STATE} (a trade-off job cannot be warm-started from)"
+            ),
+        ))
+    })?;
+    serde_json::from_str(&text).map_err(|e| {
+        field(ApiError::unprocessable(
+            "no_warm_start",
+            format!("job {id}'s {OPTIMIZER_STATE}: {e}"),
+        ))
+    })
 }
 
 pub(super) fn objective_ref(v: Value) -> Result<ObjectiveRef, ApiError> {
@@ -159,11 +210,16 @@ pub(crate) async fn submit_job(
             })
         })
         .transpose()?;
+    let warm_start = match &body.warm_start {
+        Some(id) => Some(warm_state(&state, id).await?),
+        None => None,
+    };
     let request = JobRequest {
         objective,
         optimizer,
         budget: body.budget,
         seed: body.seed,
+        warm_start,
     };
     let engine = state.engine.clone();
     let prepared = blocking("engine prepare", move || engine.prepare(&request))

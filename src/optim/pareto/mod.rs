@@ -136,12 +136,7 @@ mod tests {
     }
 
     fn run(kind: OptimizerKind, seed: u64, threads: usize) -> (Vec<Trial<Costs>>, MultiOutcome) {
-        let settings = Settings {
-            kind,
-            budget: 1500,
-            seed,
-            x0: vec![0.5; 6],
-        };
+        let settings = Settings::new(kind, 1500, seed, vec![0.5; 6]);
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
@@ -213,12 +208,7 @@ mod tests {
 
     #[test]
     fn single_objective_optimisers_are_refused_and_cancel_is_clean() {
-        let mut settings = Settings {
-            kind: OptimizerKind::Cmaes,
-            budget: 100,
-            seed: 1,
-            x0: vec![0.5; 6],
-        };
+        let mut settings = Settings::new(OptimizerKind::Cmaes, 100, 1, vec![0.5; 6]);
         let e = minimize_multi(&Zdt1, &settings, &mut |_| {}, &AtomicBool::new(false));
         assert!(e.unwrap_err().to_string().contains("nsga2"));
         settings.kind = OptimizerKind::Nsga2;
