@@ -7,7 +7,17 @@
 //! cargo bench --bench tuning -- robust       # robust vs paper wall time; racing on vs off
 //! cargo bench --bench tuning -- pareto       # NSGA-II vs random on pareto.json, 5 seeds; bookkeeping share
 //! cargo bench --bench tuning                 # all four
+//! cargo bench --bench tuning -- sigma paper asmc   # CMA-ES σ0 × restart regime, 5 seeds (not in "all")
 //! ```
+//!
+//! `sigma` runs CMA-ES for σ0 ∈ {0.1, 1/6, 0.25, 0.3} with IPOP, BIPOP and
+//! no restarts at a budget of 2000 and reports the best cost after 500 and
+//! after 2000 evaluations of the same run (CMA-ES never reads its budget, so
+//! the first 500 evaluations of a run of 2000 are a run of 500). Where no
+//! restart happened the three regimes are the same run (the same random
+//! numbers up to the first restart) and it is run once. About an hour of
+//! CPU per objective; `QUADTUNE_BENCH_SIGMAS=0.1,0.3` and
+//! `QUADTUNE_BENCH_SEEDS=1,2,3` narrow the grid.
 //!
 //! `quality` takes about ten minutes on two cores, `robust` and `pareto`
 //! about as long; each prints one line per run and a Markdown table of
@@ -18,7 +28,7 @@ use std::time::Instant;
 
 use quadtune::optim::pareto::front::Archive;
 use quadtune::optim::pareto::{BoxCosts, Costs, minimize_multi};
-use quadtune::optim::{OptimizerKind, Settings};
+use quadtune::optim::{BoxCost, OptimizerKind, Settings, Trial, minimize};
 use quadtune::tune::objective::builtin;
 use quadtune::tune::{Objective, TuneOptions, tune};
 use rand::{Rng, SeedableRng};
@@ -100,6 +110,7 @@ fn run_quality() {
                 optimizer: kind,
                 budget: 2000,
                 seed,
+                warm: None,
             };
             let t = Instant::now();
             let out = tune(&objective, &options, &mut |_| {}, &AtomicBool::new(false))
@@ -156,6 +167,7 @@ fn timed_run(objective: &Objective, seed: u64) -> Timed {
         optimizer: OptimizerKind::Cmaes,
         budget: 600,
         seed,
+        warm: None,
     };
     let (t, c) = (Instant::now(), cpu_secs());
     let out = tune(objective, &options, &mut |_| {}, &AtomicBool::new(false)).expect("tuning run");
@@ -251,6 +263,7 @@ fn front_run(objective: &Objective, optimizer: OptimizerKind, seed: u64) -> Fron
         optimizer,
         budget: 2000,
         seed,
+        warm: None,
     };
     let t = Instant::now();
     let out = tune(objective, &options, &mut |_| {}, &AtomicBool::new(false)).expect("tuning run");
@@ -299,12 +312,7 @@ impl BoxCosts for Zdt1 {
 /// `tune` keeps it), in seconds: the run on [`Zdt1`], whose evaluations
 /// cost nothing, with every trial offered to an [`Archive`].
 fn bookkeeping_secs() -> f64 {
-    let settings = Settings {
-        kind: OptimizerKind::Nsga2,
-        budget: 2000,
-        seed: 1,
-        x0: vec![0.5; 24],
-    };
+    let settings = Settings::new(OptimizerKind::Nsga2, 2000, 1, vec![0.5; 24]);
     let mut secs = Vec::new();
     for _ in 0..5 {
         let t = Instant::now();
@@ -383,6 +391,110 @@ fn run_pareto() {
     );
 }
 
+/// An objective as a plain cost on the unit box (no racing: none of the
+/// objectives `sigma` runs races).
+struct Plain<'a>(&'a Objective);
+
+impl BoxCost for Plain<'_> {
+    fn dim(&self) -> usize {
+        self.0.space.len()
+    }
+    fn cost(&self, x: &[f64]) -> f64 {
+        self.0
+            .evaluate(&self.0.space.apply(&self.0.start, x), None)
+            .cost
+    }
+}
+
+fn env_list<T: std::str::FromStr>(name: &str, default: Vec<T>) -> Vec<T> {
+    match std::env::var(name) {
+        Ok(v) => v
+            .split(',')
+            .map(|s| s.trim().parse().ok().expect("a list of numbers"))
+            .collect(),
+        Err(_) => default,
+    }
+}
+
+/// One CMA-ES run: best after 500 and after 2000 evaluations, and its restarts.
+fn sigma_run(
+    objective: &Objective,
+    kind: OptimizerKind,
+    sigma0: f64,
+    seed: u64,
+) -> (f64, f64, usize) {
+    let x0 = objective.space.unit_of(&objective.start);
+    let mut settings = Settings::new(kind, 2000, seed, x0);
+    settings.sigma0 = Some(sigma0);
+    let (mut at500, mut best, mut restarts) = (f64::INFINITY, f64::INFINITY, 0);
+    let mut on_eval = |t: &Trial| {
+        best = best.min(t.cost);
+        if t.index < 500 {
+            at500 = best;
+        }
+        restarts = restarts.max(t.restart.index);
+    };
+    minimize(
+        &Plain(objective),
+        &settings,
+        &mut on_eval,
+        &AtomicBool::new(false),
+    )
+    .expect("run");
+    (at500, best, restarts)
+}
+
+fn run_sigma(names: &[String]) {
+    let sigmas = env_list("QUADTUNE_BENCH_SIGMAS", vec![0.1, 1.0 / 6.0, 0.25, 0.3]);
+    let seeds = env_list("QUADTUNE_BENCH_SEEDS", vec![1u64, 2, 3, 4, 5]);
+    let regimes = [
+        OptimizerKind::IpopCmaes,
+        OptimizerKind::BipopCmaes,
+        OptimizerKind::CmaesNoRestart,
+    ];
+    for name in names {
+        let objective = shipped(name);
+        // (σ0, regime) → per-seed (best@500, best@2000)
+        let mut table: Vec<(f64, OptimizerKind, Vec<f64>, Vec<f64>)> = Vec::new();
+        for &sigma0 in &sigmas {
+            let mut cells: Vec<(Vec<f64>, Vec<f64>)> = vec![(Vec::new(), Vec::new()); 3];
+            for &seed in &seeds {
+                let t = cpu_secs();
+                let (a, b, r) = sigma_run(&objective, regimes[0], sigma0, seed);
+                println!(
+                    "{name} σ0 {sigma0:.4} seed {seed} ipop: {a:.4e} @500, {b:.4e} @2000, {r} restarts, {:.0} s CPU",
+                    cpu_secs() - t
+                );
+                cells[0].0.push(a);
+                cells[0].1.push(b);
+                for (k, &kind) in regimes.iter().enumerate().skip(1) {
+                    let (a, b) = if r == 0 {
+                        // No criterion fired: every regime is this run.
+                        (a, b)
+                    } else {
+                        let (a, b, r) = sigma_run(&objective, kind, sigma0, seed);
+                        println!(
+                            "{name} σ0 {sigma0:.4} seed {seed} {kind}: {a:.4e} @500, {b:.4e} @2000, {r} restarts"
+                        );
+                        (a, b)
+                    };
+                    cells[k].0.push(a);
+                    cells[k].1.push(b);
+                }
+            }
+            for (k, (mut a, mut b)) in cells.into_iter().enumerate() {
+                let (ma, mb) = (median(&mut a), median(&mut b));
+                table.push((sigma0, regimes[k], vec![ma], vec![mb]));
+            }
+        }
+        println!("\n## CMA-ES on objectives/{name}.json: median best cost over seeds {seeds:?}\n");
+        println!("| σ0 | restarts | budget 500 | budget 2000 |\n|---|---|---|---|");
+        for (sigma0, kind, a, b) in &table {
+            println!("| {sigma0:.4} | {kind} | {:.4e} | {:.4e} |", a[0], b[0]);
+        }
+    }
+}
+
 fn main() {
     let args: Vec<String> = std::env::args()
         .skip(1)
@@ -400,5 +512,14 @@ fn main() {
     }
     if all || args.iter().any(|a| a == "pareto") {
         run_pareto();
+    }
+    if let Some(at) = args.iter().position(|a| a == "sigma") {
+        let names: Vec<String> = args[at + 1..].to_vec();
+        let names = if names.is_empty() {
+            vec!["paper".to_string(), "asmc".to_string()]
+        } else {
+            names
+        };
+        run_sigma(&names);
     }
 }
