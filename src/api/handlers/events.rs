@@ -81,13 +81,14 @@ async fn pump_events(
             _ = tx.closed() => return,
             _ = poll.tick() => !state.workers.runs(&id) || last_read.elapsed() >= LOCAL_POLL,
             ev = sub.recv() => match ev {
-                Ok(JobEvent::Progress { evaluations, budget, best_cost, hypervolume, elapsed_seconds, recent }) => {
+                Ok(JobEvent::Progress { evaluations, budget, best_cost, hypervolume, restart, elapsed_seconds, recent }) => {
                     let data = ProgressEvent {
                         id: &id,
                         progress: ProgressView::new(
                             JobStatus::Running, evaluations, budget, best_cost, Some(elapsed_seconds),
                         ),
                         hypervolume,
+                        restart,
                         recent: &recent,
                     };
                     if tx.send(sse_event("progress", &data)).await.is_err() {
@@ -142,9 +143,10 @@ async fn pump_events(
                     job.best_cost,
                     elapsed,
                 ),
-                // Neither is in the store: the live plot of a job run
+                // None of these is in the store: the live plot of a job run
                 // elsewhere has the store's points only.
                 hypervolume: None,
+                restart: None,
                 recent: &[],
             };
             if tx.send(sse_event("progress", &data)).await.is_err() {

@@ -4,7 +4,10 @@
 //!
 //! * NSGA-II (Deb, Pratap, Agarwal & Meyarivan 2002): binary tournaments on
 //!   (rank, crowding), simulated binary crossover and polynomial mutation in
-//!   the unit box, survival by non-dominated rank then crowding distance.
+//!   the unit box, survival by non-dominated rank then crowding distance;
+//!   here with edge searches ([`Emoa::with_edges`]): a share of each
+//!   generation's offspring are steps from each objective's best member,
+//!   which extend the front where variation alone only fills it in.
 //! * SMS-EMOA (Beume, Naujoks & Emmerich 2007), in its (μ + λ) form with
 //!   λ = μ so that a generation is evaluated in parallel: the same variation,
 //!   and survival by rank, the last front cut down by removing its least
