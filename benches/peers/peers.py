@@ -1,0 +1,332 @@
+#!/usr/bin/env python3
+"""quadtune's optimisers against Optuna, pycma and Nevergrad at equal budgets.
+
+Every method searches the same box from the same start: the objective's unit
+box and its start point as `quadtune evaluate OBJECTIVE --space` prints them.
+The peers evaluate a point by writing it, as a JSON array, to
+`quadtune evaluate OBJECTIVE --stdin`, one process per run, and read the cost
+back; quadtune's own optimisers run as `quadtune tune`. So every method pays
+for its evaluations with the same simulator, and the costs are comparable.
+
+A benchmark, not a test: see benches/peers/README.md for the environment and
+the README's "Tuning results" for the tables it printed.
+
+    benches/peers/.venv/bin/python benches/peers/peers.py \
+        --objectives paper,asmc --budgets 500,2000 --seeds 1-5 --jobs 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import csv
+import json
+import math
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+import warnings
+from dataclasses import dataclass, asdict
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+SIGMA0 = 1.0 / 6.0  # of the box, as in the issue's table and quadtune's default
+
+# A method whose search depends on the budget it is given runs once per
+# budget; the others run once at the largest budget, and the best after the
+# first B evaluations of that run is their figure at budget B (the same
+# number a run stopped at B would report).
+BUDGET_AWARE = {"ngopt"}
+PEERS = ("optuna-cma", "pycma", "ngopt", "optuna-tpe", "random")
+
+
+@dataclass
+class Result:
+    objective: str
+    method: str
+    seed: int
+    budget: int
+    best: float
+    evaluations: int
+    seconds: float
+
+
+class Evaluator:
+    """One `quadtune evaluate OBJECTIVE --stdin` process: a point in, its cost out."""
+
+    def __init__(self, quadtune: str, objective: str):
+        env = dict(os.environ, RAYON_NUM_THREADS="1")
+        self.proc = subprocess.Popen(
+            [quadtune, "evaluate", objective, "--stdin"],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+            bufsize=1,
+            env=env,
+        )
+        self.best = math.inf
+        self.curve: list[float] = []  # best so far after each evaluation
+
+    def __call__(self, x) -> float:
+        point = [min(1.0, max(0.0, float(v))) for v in x]
+        self.proc.stdin.write(json.dumps(point) + "\n")
+        self.proc.stdin.flush()
+        line = self.proc.stdout.readline()
+        if not line:
+            raise RuntimeError("quadtune evaluate exited early")
+        answer = json.loads(line)
+        if "error" in answer:
+            raise RuntimeError(f"quadtune evaluate refused a point: {answer['error']}")
+        cost = float(answer["cost"])
+        self.best = min(self.best, cost)
+        self.curve.append(self.best)
+        return cost
+
+    def close(self):
+        self.proc.stdin.close()
+        self.proc.wait()
+
+
+def space(quadtune: str, objective: str) -> list[float]:
+    out = subprocess.run(
+        [quadtune, "evaluate", objective, "--space"],
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout
+    return json.loads(out)["start"]
+
+
+def run_optuna(ev, x0, budget, seed, sampler_name):
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    names = [f"x{i}" for i in range(len(x0))]
+    dists = {k: optuna.distributions.FloatDistribution(0.0, 1.0) for k in names}
+    if sampler_name == "cma":
+        sampler = optuna.samplers.CmaEsSampler(
+            x0=dict(zip(names, x0)), sigma0=SIGMA0, seed=seed
+        )
+    else:
+        sampler = optuna.samplers.TPESampler(seed=seed)
+    study = optuna.create_study(sampler=sampler)
+    # The start is the first trial, as it is quadtune's first evaluation.
+    study.enqueue_trial(dict(zip(names, x0)))
+    for _ in range(budget):
+        trial = study.ask(dists)
+        study.tell(trial, ev([trial.params[k] for k in names]))
+
+
+def run_pycma(ev, x0, budget, seed):
+    import cma
+
+    es = cma.CMAEvolutionStrategy(
+        x0,
+        SIGMA0,
+        {"bounds": [0.0, 1.0], "seed": seed, "verbose": -9, "maxfevals": budget},
+    )
+    ev(x0)
+    used = 1
+    while used < budget and not es.stop():
+        xs = es.ask()
+        left = budget - used
+        fs = [ev(x) for x in xs[:left]]
+        used += len(fs)
+        if len(fs) < len(xs):
+            break
+        es.tell(xs, fs)
+
+
+def run_ngopt(ev, x0, budget, seed):
+    import numpy as np
+    import nevergrad as ng
+
+    # The same initial step as the CMA-ES methods (nevergrad's default, 1,
+    # is the whole box).
+    param = ng.p.Array(init=np.array(x0)).set_bounds(0.0, 1.0).set_mutation(sigma=SIGMA0)
+    param.random_state = np.random.RandomState(seed)
+    opt = ng.optimizers.NGOpt(parametrization=param, budget=budget, num_workers=1)
+    for _ in range(budget):
+        cand = opt.ask()
+        opt.tell(cand, ev(cand.value))
+
+
+def run_random(ev, x0, budget, seed):
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    ev(x0)
+    for _ in range(budget - 1):
+        ev(rng.uniform(0.0, 1.0, len(x0)))
+
+
+def run_peer(quadtune, objective, method, seed, budget, x0):
+    # The peers' advice about their own settings (NGOpt's portfolio members
+    # on a small budget, say) is noise in a table run.
+    warnings.filterwarnings("ignore")
+    ev = Evaluator(quadtune, objective)
+    start = time.monotonic()
+    try:
+        if method == "optuna-cma":
+            run_optuna(ev, x0, budget, seed, "cma")
+        elif method == "optuna-tpe":
+            run_optuna(ev, x0, budget, seed, "tpe")
+        elif method == "pycma":
+            run_pycma(ev, x0, budget, seed)
+        elif method == "ngopt":
+            run_ngopt(ev, x0, budget, seed)
+        elif method == "random":
+            run_random(ev, x0, budget, seed)
+        else:
+            raise ValueError(method)
+    finally:
+        ev.close()
+    return ev.curve, time.monotonic() - start
+
+
+def run_quadtune(quadtune, objective, optimizer, seed, budget):
+    """A `quadtune tune` run: its best cost, from summary.json."""
+    with tempfile.TemporaryDirectory(prefix="quadtune-peers-") as out:
+        cmd = [
+            quadtune, "tune", objective, "--budget", str(budget), "--seed", str(seed),
+            "--threads", "1", "--out", out, "--json", "--quiet", "--no-plots",
+        ]
+        if optimizer:
+            cmd += ["--optimizer", optimizer]
+        start = time.monotonic()
+        done = subprocess.run(cmd, capture_output=True, text=True)
+        secs = time.monotonic() - start
+        # `tune` exits 1 when validation fails; its summary is still the result.
+        if done.returncode not in (0, 1) or not done.stdout.strip():
+            raise RuntimeError(f"{' '.join(cmd)} failed: {done.stderr.strip()}")
+        summary = json.loads(done.stdout)
+        return float(summary["best_cost"]), int(summary["evaluations"]), secs
+
+
+def task(args):
+    quadtune, objective, method, seed, budgets, x0 = args
+    if method.startswith("quadtune"):
+        optimizer = method.partition(":")[2]
+        out = []
+        for b in budgets:
+            best, evals, secs = run_quadtune(quadtune, objective, optimizer, seed, b)
+            out.append(Result(objective, method, seed, b, best, evals, secs))
+        return out
+    if method in BUDGET_AWARE:
+        out = []
+        for b in budgets:
+            curve, secs = run_peer(quadtune, objective, method, seed, b, x0)
+            out.append(Result(objective, method, seed, b, curve[-1], len(curve), secs))
+        return out
+    top = max(budgets)
+    curve, secs = run_peer(quadtune, objective, method, seed, top, x0)
+    return [
+        Result(objective, method, seed, b, curve[min(b, len(curve)) - 1], min(b, len(curve)),
+               secs * min(b, len(curve)) / len(curve))
+        for b in budgets
+    ]
+
+
+def quartiles(v):
+    if len(v) < 2:
+        return v[0], v[0]
+    q = statistics.quantiles(v, n=4, method="inclusive")
+    return q[0], q[2]
+
+
+def table(results, objectives, budgets, methods, seeds):
+    lines = []
+    for obj in objectives:
+        for b in budgets:
+            lines.append(f"\n**{obj}, budget {b}** (best cost; seeds {seeds[0]}–{seeds[-1]})\n")
+            lines.append("| method | median | IQR | per seed |")
+            lines.append("|---|--:|--:|---|")
+            rows = []
+            for m in methods:
+                v = [r.best for r in results if (r.objective, r.method, r.budget) == (obj, m, b)]
+                if not v:
+                    continue
+                v_by_seed = [
+                    r.best for s in seeds for r in results
+                    if (r.objective, r.method, r.budget, r.seed) == (obj, m, b, s)
+                ]
+                q1, q3 = quartiles(sorted(v))
+                rows.append((statistics.median(v), m, q1, q3, v_by_seed))
+            for med, m, q1, q3, v in sorted(rows):
+                per = ", ".join(f"{x:.3e}" for x in v)
+                lines.append(f"| {m} | {med:.3e} | {q1:.3e} – {q3:.3e} | {per} |")
+    return "\n".join(lines)
+
+
+def seeds_arg(text):
+    if "-" in text:
+        a, b = text.split("-")
+        return list(range(int(a), int(b) + 1))
+    return [int(s) for s in text.split(",")]
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--quadtune", default=str(ROOT / "target/release/quadtune"))
+    p.add_argument("--objectives", default="paper,asmc")
+    p.add_argument("--budgets", default="500,2000")
+    p.add_argument("--seeds", default="1-5", type=seeds_arg)
+    p.add_argument(
+        "--methods",
+        default="quadtune,optuna-cma,pycma,ngopt",
+        help="quadtune (its default optimiser), quadtune:NAME (another of its "
+        f"optimisers), or a peer: {', '.join(PEERS)}",
+    )
+    p.add_argument("--jobs", type=int, default=2, help="runs at a time")
+    p.add_argument("--out", type=Path, help="CSV of every run (default runs/peers-<time>.csv)")
+    a = p.parse_args()
+
+    objectives = a.objectives.split(",")
+    budgets = sorted(int(b) for b in a.budgets.split(","))
+    methods = a.methods.split(",")
+    for m in methods:
+        if not (m.startswith("quadtune") or m in PEERS):
+            p.error(f"--methods: unknown method {m!r}; valid: quadtune, quadtune:NAME, {', '.join(PEERS)}")
+    if not Path(a.quadtune).exists():
+        p.error(f"--quadtune: {a.quadtune} does not exist (cargo build --release)")
+    out = a.out or ROOT / "runs" / time.strftime("peers-%Y%m%dT%H%M%SZ.csv", time.gmtime())
+    out.parent.mkdir(parents=True, exist_ok=True)
+
+    starts = {o: space(a.quadtune, o) for o in objectives}
+    tasks = [
+        (a.quadtune, o, m, s, budgets, starts[o])
+        for o in objectives for s in a.seeds for m in methods
+    ]
+    results = []
+    t0 = time.monotonic()
+    with open(out, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(Result.__dataclass_fields__))
+        w.writeheader()
+        with concurrent.futures.ProcessPoolExecutor(max_workers=a.jobs) as pool:
+            futures = [pool.submit(task, t) for t in tasks]
+            for n, fut in enumerate(concurrent.futures.as_completed(futures), 1):
+                for r in fut.result():
+                    results.append(r)
+                    w.writerow(asdict(r))
+                f.flush()
+                last = results[-1]
+                print(
+                    f"[{n}/{len(tasks)}, {time.monotonic() - t0:.0f} s] {last.objective} "
+                    f"{last.method} seed {last.seed}: {last.best:.4e} @{last.budget}",
+                    file=sys.stderr,
+                    flush=True,
+                )
+    cpu = next(
+        (l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")),
+        "unknown CPU",
+    )
+    print(f"# quadtune against its peers ({cpu}, {os.cpu_count()} cores)")
+    print(f"runs: {out}")
+    print(table(results, objectives, budgets, methods, a.seeds))
+
+
+if __name__ == "__main__":
+    main()
