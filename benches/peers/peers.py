@@ -282,6 +282,11 @@ def main():
     )
     p.add_argument("--jobs", type=int, default=2, help="runs at a time")
     p.add_argument("--out", type=Path, help="CSV of every run (default runs/peers-<time>.csv)")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep the runs already in --out and run only the missing ones",
+    )
     a = p.parse_args()
 
     objectives = a.objectives.split(",")
@@ -292,23 +297,39 @@ def main():
             p.error(f"--methods: unknown method {m!r}; valid: quadtune, quadtune:NAME, {', '.join(PEERS)}")
     if not Path(a.quadtune).exists():
         p.error(f"--quadtune: {a.quadtune} does not exist (cargo build --release)")
+    if a.resume and not a.out:
+        p.error("--resume: name the CSV to resume with --out")
     out = a.out or ROOT / "runs" / time.strftime("peers-%Y%m%dT%H%M%SZ.csv", time.gmtime())
     out.parent.mkdir(parents=True, exist_ok=True)
+    results = []
+    if a.resume and out.exists():
+        with open(out, newline="") as f:
+            for row in csv.DictReader(f):
+                results.append(
+                    Result(
+                        row["objective"], row["method"], int(row["seed"]), int(row["budget"]),
+                        float(row["best"]), int(row["evaluations"]), float(row["seconds"]),
+                    )
+                )
+    done = {(r.objective, r.method, r.seed, r.budget) for r in results}
 
     starts = {o: space(a.quadtune, o) for o in objectives}
     tasks = [
         (a.quadtune, o, m, s, budgets, starts[o])
         for o in objectives for s in a.seeds for m in methods
+        if any((o, m, s, b) not in done for b in budgets)
     ]
-    results = []
     t0 = time.monotonic()
-    with open(out, "w", newline="") as f:
+    with open(out, "a" if results else "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(Result.__dataclass_fields__))
-        w.writeheader()
+        if not results:
+            w.writeheader()
         with concurrent.futures.ProcessPoolExecutor(max_workers=a.jobs) as pool:
             futures = [pool.submit(task, t) for t in tasks]
             for n, fut in enumerate(concurrent.futures.as_completed(futures), 1):
                 for r in fut.result():
+                    if (r.objective, r.method, r.seed, r.budget) in done:
+                        continue
                     results.append(r)
                     w.writerow(asdict(r))
                 f.flush()
