@@ -865,7 +865,12 @@ components:
         finished_at: {type: [string, 'null'], format: date-time}
         attempt:
           type: integer
-          description: How many times the job was started (a restart runs it again).
+          description: >-
+            How many times the job was started. A job interrupted (its worker was
+            killed, or its lease expired) runs again as the next attempt, resuming from
+            the checkpoint of its last generation when its optimiser writes them
+            (CMA-ES, DE, random search on one cost; the others start again from the
+            first evaluation); the result is the same either way.
         cancel_requested: {type: boolean}
         error: {type: [string, 'null']}
         best_cost: {type: [number, 'null']}

@@ -148,6 +148,8 @@ struct Opts {
     env_token: Option<String>,
     /// The token the test client sends.
     client_token: Option<String>,
+    /// More environment for the child (`RUST_LOG`, say).
+    env: Vec<(&'static str, String)>,
 }
 
 /// `quadtune serve` on `--data <dir>/data` with `args`, stdout piped and
@@ -172,6 +174,7 @@ fn spawn_serve(dir: &TestDir, opts: &Opts) -> (ChildGuard, PathBuf) {
     if let Some(t) = &opts.env_token {
         cmd.env("QUADTUNE_TOKEN", t);
     }
+    cmd.envs(opts.env.iter().map(|(k, v)| (k, v)));
     let child = cmd.spawn().expect("spawning quadtune serve");
     (ChildGuard(Some(child)), log)
 }
@@ -901,7 +904,8 @@ fn sigkill_keeps_the_queue_reruns_the_running_job_and_keeps_results() {
         "{jt}\n{jl}"
     );
 
-    // It ran again from the start: one history row per evaluation, no more.
+    // It resumed from its last checkpoint (random search checkpoints):
+    // one history row per evaluation, no more.
     let history =
         String::from_utf8(s.get_bytes(&format!("/v1/jobs/{interrupted}/history"))).unwrap();
     assert_eq!(history.lines().count() as u64, long + 1);
@@ -915,6 +919,120 @@ fn sigkill_keeps_the_queue_reruns_the_running_job_and_keeps_results() {
     assert_eq!(ri["scenarios"], rt["scenarios"]);
     let twin_history = String::from_utf8(s.get_bytes(&format!("/v1/jobs/{twin}/history"))).unwrap();
     assert_eq!(history, twin_history);
+}
+
+/// The value of `key=` in a log line (tracing's text format).
+fn log_field(line: &str, key: &str) -> Option<u64> {
+    let at = line.find(&format!(" {key}="))? + key.len() + 2;
+    let digits: String = line[at..]
+        .chars()
+        .take_while(char::is_ascii_digit)
+        .collect();
+    digits.parse().ok()
+}
+
+/// `history.csv` of a finished job's run directory, gzipped or not.
+fn run_dir_history(dir: &TestDir, id: &str) -> Vec<u8> {
+    let run = dir.data().join("jobs").join(id);
+    match std::fs::read(run.join("history.csv")) {
+        Ok(bytes) => bytes,
+        Err(_) => {
+            let gz = std::fs::File::open(run.join("history.csv.gz")).expect("a history");
+            let mut out = Vec::new();
+            std::io::Read::read_to_end(&mut flate2::read::GzDecoder::new(gz), &mut out)
+                .expect("gzip");
+            out
+        }
+    }
+}
+
+/// A CMA-ES job whose server is SIGKILLed mid-run resumes, on the restarted
+/// server (attempt 2), from the checkpoint of its last generation: its
+/// `best.json` and `history.csv` are byte for byte those of an uninterrupted
+/// run of the same request, and it repeats at most one generation.
+#[test]
+fn a_killed_job_resumes_from_its_last_checkpoint_byte_identical() {
+    let dir = TestDir::new();
+    let opts = Opts {
+        args: vec!["--jobs".into(), "1".into()],
+        env: vec![("RUST_LOG", "quadtune=debug".into())],
+        ..Opts::default()
+    };
+    let s = Server::start_with(&dir, &opts);
+    let n = budget(80, 1500);
+    let body = json!({"objective": small_objective("resume", true), "budget": n, "seed": 3});
+    let twin = s.submit(&body);
+    s.wait_status(&twin, "succeeded");
+    let id = s.submit(&body);
+    s.wait_job(&id, "a third through", |j| {
+        j["status"] == "running" && j["progress"]["evaluations"].as_u64() >= Some(n / 3)
+    });
+    let mut s = s;
+    assert_eq!(s.child.kill9().signal(), Some(9));
+    let first_log = s.stderr();
+    drop(s);
+    // What the killed attempt had checkpointed last.
+    let reached = first_log
+        .lines()
+        .filter(|l| l.contains("checkpoint") && l.contains(&id))
+        .filter_map(|l| log_field(l, "evaluations"))
+        .max()
+        .expect("the killed attempt wrote checkpoints");
+
+    let s = Server::start_with(&dir, &opts);
+    let j = s.wait_status(&id, "succeeded");
+    assert_eq!(j["attempt"], 2, "{j}");
+    assert_eq!(j["progress"]["evaluations"], n);
+    let log = s.stderr();
+    let resumed = log
+        .lines()
+        .find(|l| l.contains("resuming from the checkpoint"))
+        .unwrap_or_else(|| panic!("the job did not resume:\n{log}"));
+    let from = log_field(resumed, "evaluations").expect("evaluations in the log");
+    // λ = 4 + ⌊3 ln 3⌋ = 7 for the three gains.
+    let lambda = 7;
+    let repeated = reached - from;
+    eprintln!(
+        "resume: killed after {reached} checkpointed evaluations of {n}; resumed from {from}; \
+         repeated {repeated} completed evaluations (one generation is {lambda})"
+    );
+    assert!(
+        from > 0 && from <= reached && repeated <= lambda,
+        "{reached} {from}"
+    );
+    let run = |id: &str| dir.data().join("jobs").join(id);
+    let best = std::fs::read(run(&id).join("best.json")).unwrap();
+    assert!(
+        best == std::fs::read(run(&twin).join("best.json")).unwrap(),
+        "best.json differs"
+    );
+    assert!(
+        run_dir_history(&dir, &id) == run_dir_history(&dir, &twin),
+        "history.csv differs"
+    );
+    assert!(
+        s.get_bytes(&format!("/v1/jobs/{id}/history"))
+            == s.get_bytes(&format!("/v1/jobs/{twin}/history"))
+    );
+    // Checkpoint writes, as logged (milliseconds each).
+    let mut ms: Vec<f64> = first_log
+        .lines()
+        .chain(log.lines())
+        .filter(|l| l.contains(" checkpoint ") || l.ends_with("checkpoint"))
+        .filter_map(|l| {
+            let at = l.find(" ms=")? + 4;
+            l[at..].split_whitespace().next()?.parse().ok()
+        })
+        .collect();
+    ms.sort_by(f64::total_cmp);
+    if !ms.is_empty() {
+        eprintln!(
+            "resume: {} checkpoint writes on SQLite, median {:.3} ms, max {:.3} ms",
+            ms.len(),
+            ms[ms.len() / 2],
+            ms[ms.len() - 1]
+        );
+    }
 }
 
 // ------------------------------------------------------------------ SIGTERM
@@ -971,7 +1089,7 @@ fn sigterm_exits_quickly_and_requeues_the_running_job() {
         s.stderr()
     );
     assert_eq!(status_of(&s.job(&queued)), "queued");
-    // It runs again from the beginning.
+    // It runs again (from its last checkpoint).
     let j = s.wait_evaluating(&id);
     assert_eq!(j["attempt"], 2, "{j}");
     // Done with it: a user cancel is what makes it `cancelled`.

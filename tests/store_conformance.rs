@@ -15,7 +15,7 @@ use std::time::Duration;
 
 use quadtune::store::{
     CancelOutcome, Created, DeleteOutcome, Finish, JobProgress, JobRecord, JobStatus, JobStore,
-    Lease, ListQuery, NewJob, StoreError, StoreSpec, WorkerInfo, now_ms,
+    Lease, ListQuery, NewCheckpoint, NewJob, StoreError, StoreSpec, WorkerInfo, now_ms,
 };
 
 /// One backend's store, reopenable, with raw SQL access for set-ups that
@@ -100,6 +100,10 @@ conformance!(
     counts_name_every_status,
     reopening_keeps_every_job,
     refuses_a_newer_schema,
+    checkpoints_keep_the_last_state_and_every_history_row,
+    a_stale_attempt_cannot_write_a_checkpoint_or_history,
+    a_fresh_start_replaces_the_rows_of_an_earlier_attempt,
+    deleting_a_job_deletes_its_checkpoint_and_history,
 );
 
 /// The worker of the tests that are not about leases, and a lease they
@@ -989,4 +993,213 @@ fn refuses_a_newer_schema(f: Fixture) {
         Err(other) => panic!("expected SchemaTooNew, got {other:?}"),
         Ok(_) => panic!("a schema from the future was opened"),
     }
+}
+
+// ---- checkpoints ----
+
+/// History rows `from..to` of a run, as the service writes them.
+fn rows(from: u64, to: u64, tag: &str) -> Vec<(u64, String)> {
+    (from..to)
+        .map(|i| (i, format!("{{\"index\":{i},\"run\":\"{tag}\"}}")))
+        .collect()
+}
+
+fn save(
+    store: &dyn JobStore,
+    attempt: u32,
+    state: &str,
+    rows: &[(u64, String)],
+    evaluations: u64,
+) -> bool {
+    store
+        .save_checkpoint(
+            "a",
+            attempt,
+            &NewCheckpoint {
+                format: 7,
+                evaluations,
+                state,
+                rows,
+            },
+        )
+        .unwrap()
+}
+
+fn texts(rows: &[(u64, String)]) -> Vec<String> {
+    rows.iter().map(|r| r.1.clone()).collect()
+}
+
+/// Each checkpoint replaces the last; its history rows add to the earlier
+/// ones, and a reader gets the rows the checkpoint follows, in order, from
+/// any handle (another node), after a reopen too.
+fn checkpoints_keep_the_last_state_and_every_history_row(f: Fixture) {
+    let store = f.open();
+    created(store.create(new_job("a", None), None).unwrap());
+    assert_eq!(store.load_checkpoint("a").unwrap(), None);
+    let job = store.claim_next(W, LONG).unwrap().unwrap();
+    assert!(save(store.as_ref(), job.attempt, "s1", &rows(0, 5, "x"), 5));
+    assert!(save(
+        store.as_ref(),
+        job.attempt,
+        "s2",
+        &rows(5, 12, "x"),
+        12
+    ));
+    // A generation with no evaluation left to record still moves the state.
+    assert!(save(store.as_ref(), job.attempt, "s3", &[], 12));
+    for reader in [store.clone(), f.open()] {
+        let c = reader.load_checkpoint("a").unwrap().unwrap();
+        assert_eq!(
+            (c.attempt, c.format, c.evaluations, c.state.as_str()),
+            (job.attempt, 7, 12, "s3")
+        );
+        assert_eq!(c.history, texts(&rows(0, 12, "x")));
+    }
+    assert_eq!(store.load_checkpoint("other").unwrap(), None);
+    // Checkpointing changes nothing of the job's row.
+    let a = store.get("a").unwrap().unwrap();
+    assert_eq!(
+        (a.status, a.attempt, a.evaluations),
+        (JobStatus::Running, job.attempt, 0)
+    );
+}
+
+/// Fencing: once the job was reclaimed, its old attempt writes neither a
+/// checkpoint nor history rows, before and after the new attempt claims it;
+/// nor does anyone once the job has finished.
+fn a_stale_attempt_cannot_write_a_checkpoint_or_history(f: Fixture) {
+    let store = f.open();
+    created(store.create(new_job("a", None), None).unwrap());
+    let old = claim_expired(store.as_ref(), "frozen");
+    assert!(save(
+        store.as_ref(),
+        old.attempt,
+        "old",
+        &rows(0, 4, "old"),
+        4
+    ));
+    assert_eq!(store.reclaim_expired(5).unwrap().requeued, ["a"]);
+    // Queued: no attempt may write.
+    assert!(!save(
+        store.as_ref(),
+        old.attempt,
+        "late",
+        &rows(4, 9, "late"),
+        9
+    ));
+    let new = store.claim_next("fresh", LONG).unwrap().unwrap();
+    assert!(!save(
+        store.as_ref(),
+        old.attempt,
+        "late",
+        &rows(4, 9, "late"),
+        9
+    ));
+    // The new attempt resumes from what the old one left.
+    let c = store.load_checkpoint("a").unwrap().unwrap();
+    assert_eq!(
+        (c.attempt, c.evaluations, c.state.as_str()),
+        (old.attempt, 4, "old")
+    );
+    assert_eq!(c.history, texts(&rows(0, 4, "old")));
+    assert!(save(
+        store.as_ref(),
+        new.attempt,
+        "new",
+        &rows(4, 8, "new"),
+        8
+    ));
+    assert!(!save(
+        store.as_ref(),
+        old.attempt,
+        "late",
+        &rows(8, 9, "late"),
+        9
+    ));
+    let c = store.load_checkpoint("a").unwrap().unwrap();
+    assert_eq!(
+        (c.attempt, c.evaluations, c.state.as_str()),
+        (new.attempt, 8, "new")
+    );
+    let mut expected = texts(&rows(0, 4, "old"));
+    expected.extend(texts(&rows(4, 8, "new")));
+    assert_eq!(c.history, expected);
+    store
+        .finish("a", new.attempt, Finish::Succeeded { best_cost: 1.0 }, None)
+        .unwrap();
+    assert!(!save(
+        store.as_ref(),
+        new.attempt,
+        "after",
+        &rows(8, 9, "after"),
+        9
+    ));
+    assert_eq!(store.load_checkpoint("a").unwrap().unwrap().state, "new");
+}
+
+/// An attempt that starts again from the first evaluation (its checkpoint
+/// was refused) replaces the rows of the earlier one from where its own
+/// begin, and none of those are left beyond its checkpoint.
+fn a_fresh_start_replaces_the_rows_of_an_earlier_attempt(f: Fixture) {
+    let store = f.open();
+    created(store.create(new_job("a", None), None).unwrap());
+    let old = claim_expired(store.as_ref(), "gone");
+    assert!(save(
+        store.as_ref(),
+        old.attempt,
+        "old",
+        &rows(0, 10, "old"),
+        10
+    ));
+    store.reclaim_expired(5).unwrap();
+    let new = store.claim_next(W, LONG).unwrap().unwrap();
+    assert!(save(
+        store.as_ref(),
+        new.attempt,
+        "new",
+        &rows(0, 3, "new"),
+        3
+    ));
+    let c = store.load_checkpoint("a").unwrap().unwrap();
+    assert_eq!((c.evaluations, c.history), (3, texts(&rows(0, 3, "new"))));
+    assert!(save(
+        store.as_ref(),
+        new.attempt,
+        "new2",
+        &rows(3, 11, "new"),
+        11
+    ));
+    let c = store.load_checkpoint("a").unwrap().unwrap();
+    assert_eq!(c.history, texts(&rows(0, 11, "new")));
+}
+
+/// Deleting a finished job leaves nothing of its checkpoints: a job created
+/// later under the same id starts without one.
+fn deleting_a_job_deletes_its_checkpoint_and_history(f: Fixture) {
+    let store = f.open();
+    created(store.create(new_job("a", None), None).unwrap());
+    let job = store.claim_next(W, LONG).unwrap().unwrap();
+    assert!(save(store.as_ref(), job.attempt, "s", &rows(0, 6, "x"), 6));
+    store
+        .finish("a", job.attempt, Finish::Failed { error: "e".into() }, None)
+        .unwrap();
+    assert!(matches!(
+        store.delete("a").unwrap(),
+        DeleteOutcome::Deleted(_)
+    ));
+    assert_eq!(store.load_checkpoint("a").unwrap(), None);
+    created(store.create(new_job("a", None), None).unwrap());
+    let again = store.claim_next(W, LONG).unwrap().unwrap();
+    assert_eq!(store.load_checkpoint("a").unwrap(), None);
+    assert!(save(
+        store.as_ref(),
+        again.attempt,
+        "t",
+        &rows(0, 2, "y"),
+        2
+    ));
+    assert_eq!(
+        store.load_checkpoint("a").unwrap().unwrap().history,
+        texts(&rows(0, 2, "y"))
+    );
 }

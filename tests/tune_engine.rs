@@ -237,3 +237,104 @@ fn racing_on_and_off_make_the_same_run() {
         }
     }
 }
+
+/// A run interrupted after some generations and resumed from the stored
+/// form of its last checkpoint (the checkpoint's JSON and each history row's
+/// JSON, as the job store keeps them) ends with exactly the outcome of the
+/// run never interrupted: history (NaN parts of raced candidates included),
+/// best gains and costs. With racing (`early_stop`), whose flight order the
+/// checkpoint carries, and without.
+#[test]
+fn a_run_resumed_from_its_stored_checkpoint_ends_as_the_uninterrupted_one() {
+    use quadtune::tune::{HistoryRow, Resume, TuneCheckpoint, tune_from};
+    for (early_stop, kind, budget) in [
+        (true, OptimizerKind::Cmaes, 60),
+        (false, OptimizerKind::BipopCmaes, 40),
+        (true, OptimizerKind::De, 50),
+        (true, OptimizerKind::Random, 40),
+    ] {
+        let obj = objective(early_stop);
+        let opts = options(kind, budget, 4);
+        let (full, _) = run(&obj, &opts, None);
+        // Stop after the third checkpoint, keeping what the store keeps.
+        let cancel = AtomicBool::new(false);
+        let mut stored: Option<(String, Vec<String>)> = None;
+        let mut rows: Vec<String> = Vec::new();
+        let mut taken = 0;
+        let cut = tune_from(
+            &obj,
+            &opts,
+            &mut |_| {},
+            &cancel,
+            None,
+            &mut |c: &TuneCheckpoint, new: &[HistoryRow]| {
+                rows.extend(new.iter().map(|r| serde_json::to_string(r).unwrap()));
+                assert_eq!(rows.len(), c.evaluations());
+                stored = Some((c.to_json(), rows.clone()));
+                taken += 1;
+                if taken == 3 {
+                    cancel.store(true, Ordering::SeqCst);
+                }
+            },
+        )
+        .expect("tune runs");
+        assert_eq!(cut.stop, Stop::Cancelled, "{kind}");
+        let (state, history) = stored.expect("checkpoints were taken");
+        let history: Vec<HistoryRow> = history
+            .iter()
+            .map(|r| serde_json::from_str(r).expect("a stored row reads back"))
+            .collect();
+        let resume = Resume::new(TuneCheckpoint::from_json(&state).unwrap(), history).unwrap();
+        assert!(resume.checkpoint.evaluations() > 1, "{kind}");
+        let resumed = tune_from(
+            &obj,
+            &opts,
+            &mut |_| {},
+            &AtomicBool::new(false),
+            Some(resume),
+            &mut |_, _| {},
+        )
+        .expect("the resumed run");
+        assert_eq!(history_bits(&resumed), history_bits(&full), "{kind}");
+        assert_eq!(resumed.best_gains, full.best_gains, "{kind}");
+        assert_eq!(
+            resumed.best_cost.to_bits(),
+            full.best_cost.to_bits(),
+            "{kind}"
+        );
+        assert_eq!(
+            (resumed.evaluations, &resumed.stop),
+            (full.evaluations, &full.stop),
+            "{kind}"
+        );
+        assert_eq!(resumed.cmaes, full.cmaes, "{kind}");
+    }
+}
+
+/// A checkpoint of another format is refused with a message that says so.
+#[test]
+fn a_checkpoint_of_another_format_is_refused() {
+    use quadtune::tune::{CHECKPOINT_FORMAT, TuneCheckpoint};
+    let obj = objective(false);
+    let mut state = None;
+    quadtune::tune::tune_from(
+        &obj,
+        &options(OptimizerKind::Cmaes, 20, 1),
+        &mut |_| {},
+        &AtomicBool::new(false),
+        None,
+        &mut |c, _| state = Some(c.to_json()),
+    )
+    .unwrap();
+    let mut value: serde_json::Value = serde_json::from_str(&state.unwrap()).unwrap();
+    assert!(TuneCheckpoint::from_json(&value.to_string()).is_ok());
+    value["format"] = (CHECKPOINT_FORMAT + 1).into();
+    let err = TuneCheckpoint::from_json(&value.to_string())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains(&format!("format {}", CHECKPOINT_FORMAT + 1))
+            && err.contains("another version"),
+        "{err}"
+    );
+}

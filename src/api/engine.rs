@@ -45,12 +45,15 @@ pub trait Engine: Send + Sync + 'static {
     fn prepare(&self, req: &JobRequest) -> Result<PreparedJob, EngineError>;
     /// Run a job to the end on the calling (blocking, non-async) thread, writing its run directory `run_dir`.
     /// Calls `progress` after every generation/evaluation batch; polls `cancel` and returns early with Cancelled.
+    /// Resumes from the job's last checkpoint in `checkpoints` where it can,
+    /// and writes one there after every generation.
     fn run(
         &self,
         job: &PreparedJob,
         run_dir: &Path,
         progress: &(dyn Fn(RunProgress) + Sync),
         cancel: &AtomicBool,
+        checkpoints: &JobCheckpoints<'_>,
     ) -> Result<RunOutcome, EngineError>;
     /// One gains set on one (prepared) objective, synchronous (the caller
     /// runs it on spawn_blocking).
@@ -188,6 +191,62 @@ impl RunProgress {
             budget: self.budget,
             best_cost: self.best_cost.filter(|c| c.is_finite()),
         }
+    }
+}
+
+/// A job's checkpoints in the store, as its run sees them: the last one,
+/// to resume from, and the new ones, written under the attempt that runs it
+/// (so a worker that lost the job writes none).
+pub struct JobCheckpoints<'a> {
+    at: Option<(&'a dyn crate::store::JobStore, &'a str, u32)>,
+}
+
+impl<'a> JobCheckpoints<'a> {
+    /// Nowhere: nothing to resume from, and nothing is kept.
+    pub fn none() -> Self {
+        Self { at: None }
+    }
+
+    /// Job `id`'s checkpoints in `store`, written by attempt `attempt`.
+    pub fn new(store: &'a dyn crate::store::JobStore, id: &'a str, attempt: u32) -> Self {
+        Self {
+            at: Some((store, id, attempt)),
+        }
+    }
+
+    /// The attempt that runs the job (0 for [`Self::none`]).
+    pub fn attempt(&self) -> u32 {
+        self.at.map_or(0, |a| a.2)
+    }
+
+    /// The job's last checkpoint with its history rows.
+    pub fn load(&self) -> Result<Option<crate::store::StoredCheckpoint>, EngineError> {
+        match self.at {
+            Some((store, id, _)) => store.load_checkpoint(id).map_err(EngineError::failed),
+            None => Ok(None),
+        }
+    }
+
+    /// Writes a checkpoint (and its generation's history rows) in one
+    /// transaction. False when it was not written: the attempt lost the job
+    /// (its heartbeat stops the run), or the store failed (logged; the
+    /// previous checkpoint stays, so a later resume repeats more work).
+    pub fn save(&self, checkpoint: &crate::store::NewCheckpoint<'_>) -> bool {
+        let Some((store, id, attempt)) = self.at else {
+            return true;
+        };
+        match store.save_checkpoint(id, attempt, checkpoint) {
+            Ok(written) => written,
+            Err(e) => {
+                tracing::warn!("cannot write a checkpoint: {e}");
+                false
+            }
+        }
+    }
+
+    /// Does it write anywhere?
+    pub fn enabled(&self) -> bool {
+        self.at.is_some()
     }
 }
 

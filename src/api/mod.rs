@@ -105,7 +105,7 @@ use tokio::net::TcpListener;
 use tokio::sync::{Semaphore, watch};
 
 pub use engine::{
-    Engine, EngineError, Export, FieldError, JobProgress, JobRequest, ObjectiveRef,
+    Engine, EngineError, Export, FieldError, JobCheckpoints, JobProgress, JobRequest, ObjectiveRef,
     ObjectiveSummary, PreparedJob, RunOutcome, RunProgress,
 };
 pub use error::ApiError;
@@ -192,7 +192,7 @@ pub struct ServeConfig {
     pub header_read_timeout: Duration,
     /// See [`limits::BODY_READ_TIMEOUT`]; likewise.
     pub body_read_timeout: Duration,
-    /// Runs of one job (each from its first evaluation) before a job that
+    /// Runs of one job (each resuming from its last checkpoint, if any) before a job that
     /// was interrupted by a crash every time fails; at least 1
     /// (`--max-attempts`).
     pub max_attempts: u32,

@@ -6,16 +6,20 @@ use std::sync::atomic::AtomicBool;
 
 use super::artefact;
 use super::engine::{
-    Engine, EngineError, Evaluation, Export, JobRequest, NO_FRONT, ObjectiveRef, ObjectiveSummary,
-    Pareto, PreparedJob, ResultFile, RunOutcome, RunProgress, UNVALIDATED_GAINS,
+    Engine, EngineError, Evaluation, Export, JobCheckpoints, JobRequest, NO_FRONT, ObjectiveRef,
+    ObjectiveSummary, Pareto, PreparedJob, ResultFile, RunOutcome, RunProgress, UNVALIDATED_GAINS,
 };
 use crate::control::Gains;
 use crate::export::{self, Format};
 use crate::optim::Stop;
+use crate::store::NewCheckpoint;
 use crate::tune::objective::{BUILTIN, builtin, is_identifier};
 use crate::tune::pareto::Pick;
 use crate::tune::rundir::{self, PLOT_NAMES};
-use crate::tune::{Objective, TuneOptions, tune};
+use crate::tune::{
+    CHECKPOINT_FORMAT, CheckpointError, HistoryRow, Objective, Resume, TuneCheckpoint, TuneOptions,
+    tune_from,
+};
 
 /// Objectives come from the shipped set and, when given, a directory of
 /// `*.json` files (a file shadows a shipped objective of the same name).
@@ -213,6 +217,7 @@ impl Engine for TuningEngine {
         run_dir: &Path,
         progress: &(dyn Fn(RunProgress) + Sync),
         cancel: &AtomicBool,
+        checkpoints: &JobCheckpoints<'_>,
     ) -> Result<RunOutcome, EngineError> {
         let objective = Objective::from_value(&job.objective).map_err(EngineError::failed)?;
         let options = TuneOptions {
@@ -221,7 +226,49 @@ impl Engine for TuningEngine {
             seed: job.seed,
             warm: job.warm.clone(),
         };
-        let outcome = tune(
+        let resumable = options.optimizer.resumes() && !objective.is_multi();
+        let resume = if resumable {
+            resume_from(checkpoints)
+        } else {
+            if checkpoints.attempt() > 1 {
+                tracing::info!(
+                    "{} cannot resume from a checkpoint (only CMA-ES, DE and random search on one cost do): starting again from the first evaluation",
+                    options.optimizer
+                );
+            }
+            None
+        };
+        // Rows are written with the checkpoint that follows them, so a
+        // checkpoint's history is always whole.
+        let mut save = |c: &TuneCheckpoint, rows: &[HistoryRow]| {
+            if !checkpoints.enabled() {
+                return;
+            }
+            let rows: Vec<(u64, String)> = rows
+                .iter()
+                .map(|r| {
+                    let text = serde_json::to_string(r).expect("a history row is plain data");
+                    (r.index as u64, text)
+                })
+                .collect();
+            let state = c.to_json();
+            let t = std::time::Instant::now();
+            let written = checkpoints.save(&NewCheckpoint {
+                format: CHECKPOINT_FORMAT,
+                evaluations: c.evaluations() as u64,
+                state: &state,
+                rows: &rows,
+            });
+            tracing::debug!(
+                evaluations = c.evaluations(),
+                rows = rows.len(),
+                bytes = state.len(),
+                written,
+                ms = t.elapsed().as_secs_f64() * 1e3,
+                "checkpoint"
+            );
+        };
+        let outcome = tune_from(
             &objective,
             &options,
             &mut |p| {
@@ -235,6 +282,8 @@ impl Engine for TuningEngine {
                 })
             },
             cancel,
+            resume,
+            &mut save,
         )
         .map_err(EngineError::failed)?;
         if outcome.stop == Stop::Cancelled {
@@ -396,5 +445,52 @@ mod tests {
             Some("objective.scenarios[0].draws"),
             "{e:?}"
         );
+    }
+}
+
+/// The job's last checkpoint as a [`Resume`], or `None` (saying why in the
+/// log when there was one that cannot be used: the job then starts again
+/// from its first evaluation).
+fn resume_from(checkpoints: &JobCheckpoints<'_>) -> Option<Resume> {
+    let stored = match checkpoints.load() {
+        Ok(Some(stored)) => stored,
+        Ok(None) => return None,
+        Err(e) => {
+            tracing::warn!(
+                "cannot read the checkpoint ({e}): starting again from the first evaluation"
+            );
+            return None;
+        }
+    };
+    let decoded = (|| {
+        if stored.format != CHECKPOINT_FORMAT {
+            return Err(CheckpointError::Format {
+                found: stored.format.to_string(),
+            });
+        }
+        let checkpoint = TuneCheckpoint::from_json(&stored.state)?;
+        let history = stored
+            .history
+            .iter()
+            .map(|row| serde_json::from_str::<HistoryRow>(row))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| CheckpointError::Unreadable(format!("a history row: {e}")))?;
+        Resume::new(checkpoint, history)
+    })();
+    match decoded {
+        Ok(resume) => {
+            tracing::info!(
+                evaluations = resume.checkpoint.evaluations(),
+                "resuming from the checkpoint of attempt {}",
+                stored.attempt
+            );
+            Some(resume)
+        }
+        Err(e) => {
+            tracing::warn!(
+                "{e}: the checkpoint is refused, starting again from the first evaluation"
+            );
+            None
+        }
     }
 }

@@ -520,9 +520,13 @@ fn run_job(state: &AppState, job: JobRecord, handle: &RunningJob) {
     };
 
     let outcome = std::panic::catch_unwind(AssertUnwindSafe(|| {
-        state
-            .engine
-            .run(&prepared, &run_dir, &progress, &handle.cancel)
+        state.engine.run(
+            &prepared,
+            &run_dir,
+            &progress,
+            &handle.cancel,
+            &super::engine::JobCheckpoints::new(state.store.as_ref(), id, attempt),
+        )
     }));
     let last = lock(&tracker).last;
     if handle.lost.load(Ordering::SeqCst) {

@@ -475,6 +475,122 @@ impl Es {
     }
 }
 
+/// One CMA-ES run's state, exactly (its strategy parameters follow from
+/// `n` and `lambda`). Matrices by rows; `b` and `d` are the
+/// eigendecomposition the next generation samples from, kept rather than
+/// recomputed so that nothing depends on redoing it bit for bit.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EsCheckpoint {
+    lambda: usize,
+    mean: Vec<f64>,
+    sigma: f64,
+    sigma0: f64,
+    cov: Vec<Vec<f64>>,
+    b: Vec<Vec<f64>>,
+    d: Vec<f64>,
+    p_sigma: Vec<f64>,
+    p_c: Vec<f64>,
+    generation: u64,
+    history: Vec<f64>,
+    flat: usize,
+    bests: Vec<f64>,
+    medians: Vec<f64>,
+    evaluations: usize,
+    max_evaluations: Option<usize>,
+    stop: Option<CmaesStop>,
+}
+
+/// The CMA-ES solver's state with its restart regime's, exactly.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CmaesCheckpoint {
+    es: EsCheckpoint,
+    rng: super::checkpoint::RngState,
+    regime: Restarts,
+    sigma0: f64,
+    lambda_def: usize,
+    restart: Restart,
+    large_evaluations: usize,
+    small_evaluations: usize,
+    large_lambda: usize,
+    large_run_evaluations: usize,
+    small: bool,
+}
+
+fn rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
+    m.row_iter().map(|r| r.iter().copied().collect()).collect()
+}
+
+fn matrix(rows: &[Vec<f64>], n: usize, name: &str) -> Result<DMatrix<f64>, OptimError> {
+    if rows.len() != n || rows.iter().any(|r| r.len() != n) {
+        return Err(super::checkpoint::bad(format!("{name} must be {n}×{n}")));
+    }
+    Ok(DMatrix::from_fn(n, n, |i, j| rows[i][j]))
+}
+
+fn vector(v: &[f64], n: usize, name: &str) -> Result<DVector<f64>, OptimError> {
+    if v.len() != n {
+        return Err(super::checkpoint::bad(format!(
+            "{name} must have {n} entries"
+        )));
+    }
+    Ok(DVector::from_column_slice(v))
+}
+
+impl Es {
+    fn checkpoint(&self) -> EsCheckpoint {
+        EsCheckpoint {
+            lambda: self.lambda,
+            mean: self.mean.as_slice().to_vec(),
+            sigma: self.sigma,
+            sigma0: self.sigma0,
+            cov: rows(&self.cov),
+            b: rows(&self.b),
+            d: self.d.as_slice().to_vec(),
+            p_sigma: self.p_sigma.as_slice().to_vec(),
+            p_c: self.p_c.as_slice().to_vec(),
+            generation: self.generation,
+            history: self.history.iter().copied().collect(),
+            flat: self.flat,
+            bests: self.bests.iter().copied().collect(),
+            medians: self.medians.iter().copied().collect(),
+            evaluations: self.evaluations,
+            max_evaluations: self.max_evaluations,
+            stop: self.stop,
+        }
+    }
+
+    fn from_checkpoint(c: &EsCheckpoint, n: usize) -> Result<Self, OptimError> {
+        if c.lambda < 2 {
+            return Err(super::checkpoint::bad(format!(
+                "lambda must be at least 2, got {}",
+                c.lambda
+            )));
+        }
+        let mut es = Es::new(
+            vector(&c.mean, n, "mean")?.as_slice().to_vec(),
+            c.sigma0,
+            c.lambda,
+        );
+        es.sigma = c.sigma;
+        es.cov = matrix(&c.cov, n, "cov")?;
+        es.b = matrix(&c.b, n, "b")?;
+        es.d = vector(&c.d, n, "d")?;
+        es.p_sigma = vector(&c.p_sigma, n, "p_sigma")?;
+        es.p_c = vector(&c.p_c, n, "p_c")?;
+        es.generation = c.generation;
+        es.history = c.history.iter().copied().collect();
+        es.flat = c.flat;
+        es.bests = c.bests.iter().copied().collect();
+        es.medians = c.medians.iter().copied().collect();
+        es.evaluations = c.evaluations;
+        es.max_evaluations = c.max_evaluations;
+        es.stop = c.stop;
+        Ok(es)
+    }
+}
+
 fn median(v: &[f64]) -> f64 {
     let mut v = v.to_vec();
     v.sort_by(f64::total_cmp);
@@ -634,6 +750,44 @@ impl Cmaes {
     /// The state to warm-start a later run from.
     pub fn snapshot(&self) -> CmaesSnapshot {
         self.es.snapshot()
+    }
+
+    /// The whole state, for a per-generation checkpoint.
+    pub fn checkpoint(&self) -> CmaesCheckpoint {
+        CmaesCheckpoint {
+            es: self.es.checkpoint(),
+            rng: super::checkpoint::RngState::of(&self.rng),
+            regime: self.regime,
+            sigma0: self.sigma0,
+            lambda_def: self.lambda_def,
+            restart: self.restart,
+            large_evaluations: self.large_evaluations,
+            small_evaluations: self.small_evaluations,
+            large_lambda: self.large_lambda,
+            large_run_evaluations: self.large_run_evaluations,
+            small: self.small,
+        }
+    }
+
+    /// The solver exactly as it was when `c` was taken.
+    ///
+    /// # Errors
+    ///
+    /// A checkpoint whose shapes are not of dimension `n`.
+    pub fn from_checkpoint(c: &CmaesCheckpoint, n: usize) -> Result<Self, OptimError> {
+        Ok(Self {
+            es: Es::from_checkpoint(&c.es, n)?,
+            rng: c.rng.rng()?,
+            regime: c.regime,
+            sigma0: c.sigma0,
+            lambda_def: c.lambda_def,
+            restart: c.restart,
+            large_evaluations: c.large_evaluations,
+            small_evaluations: c.small_evaluations,
+            large_lambda: c.large_lambda,
+            large_run_evaluations: c.large_run_evaluations,
+            small: c.small,
+        })
     }
 
     /// Replaces the stopped run by the next one of the regime.

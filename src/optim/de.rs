@@ -211,6 +211,52 @@ impl DifferentialEvolution {
     }
 }
 
+/// DE's state between generations: its population, their costs and its
+/// generator's position (F, CR and the strategy are the run's settings).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DeCheckpoint {
+    rng: super::checkpoint::RngState,
+    population: Vec<Vec<f64>>,
+    costs: Vec<f64>,
+    converged: bool,
+}
+
+impl DifferentialEvolution {
+    /// The state a per-generation checkpoint keeps.
+    pub fn checkpoint(&self) -> DeCheckpoint {
+        DeCheckpoint {
+            rng: super::checkpoint::RngState::of(&self.rng),
+            population: self.population.clone(),
+            costs: self.costs.clone(),
+            converged: self.converged,
+        }
+    }
+
+    /// This solver (built with the run's settings) as it was when `c` was
+    /// taken.
+    ///
+    /// # Errors
+    ///
+    /// A population of another size or dimension.
+    pub fn restore(mut self, c: &DeCheckpoint) -> Result<Self, OptimError> {
+        if c.population.len() != self.pop_size
+            || c.costs.len() != self.pop_size
+            || c.population.iter().any(|x| x.len() != self.n)
+        {
+            return Err(super::checkpoint::bad(format!(
+                "DE's population must be {} points of {} coordinates with their costs",
+                self.pop_size, self.n
+            )));
+        }
+        self.rng = c.rng.rng()?;
+        self.population = c.population.clone();
+        self.costs = c.costs.clone();
+        self.converged = c.converged;
+        Ok(self)
+    }
+}
+
 impl<O> Solver<O, DeState> for DifferentialEvolution
 where
     O: RacingCost + SyncAlias,

@@ -9,6 +9,7 @@
 //! (our callback is a borrowed `FnMut`), and its interrupt flag is internal
 //! (set only by its optional `ctrlc` handler).
 
+use super::checkpoint::{Checkpoint, Observer, SolverState, StateCheckpoint, bad};
 use super::cmaes::{Cmaes, CmaesState};
 use super::de::{DeState, DifferentialEvolution};
 use super::ledger::{Evaluator, Ledger, MultiEvaluator, Score};
@@ -27,25 +28,41 @@ use std::sync::atomic::{AtomicBool, Ordering};
 /// spent (argmin has no reason of its own for it).
 const BUDGET_TEXT: &str = "evaluation budget exhausted";
 
+/// Takes a checkpoint of a solver and its argmin state after `u64`
+/// generations.
+type Snap<'g, S, I> = Box<dyn Fn(&S, &I, u64) -> Checkpoint + 'g>;
+
+/// How a run of a solver that can resume exactly is checkpointed.
+struct Resumption<'g, S, I> {
+    snap: Snap<'g, S, I>,
+    /// The checkpoint's generation count, when the run continues from one.
+    from: Option<u64>,
+}
+
 /// A solver with the budget and cancel checks and the callback around it.
-struct Guarded<'g, S, C = f64> {
+struct Guarded<'g, S, I, C = f64> {
     inner: S,
     ledger: &'g Ledger<C>,
     cancel: &'g AtomicBool,
-    on_eval: &'g mut dyn FnMut(&Trial<C>),
+    observer: &'g mut dyn Observer<C>,
     iterations: u64,
     stop: Option<Stop>,
+    snap: Option<Snap<'g, S, I>>,
+    /// Continuing from a checkpoint: `init` already ran before it.
+    resumed: bool,
+    /// The generation count of the last checkpoint given to the observer.
+    saved: Option<u64>,
 }
 
-impl<S, C: Score> Guarded<'_, S, C> {
+impl<S, I, C: Score> Guarded<'_, S, I, C> {
     fn flush(&mut self) {
         for e in self.ledger.drain() {
-            (self.on_eval)(&e);
+            self.observer.evaluated(&e);
         }
     }
 }
 
-impl<O, I, S, C> Solver<O, I> for Guarded<'_, S, C>
+impl<O, I, S, C> Solver<O, I> for Guarded<'_, S, I, C>
 where
     S: Solver<O, I>,
     I: State,
@@ -56,6 +73,11 @@ where
     }
 
     fn init(&mut self, problem: &mut Problem<O>, state: I) -> Result<(I, Option<KV>), Error> {
+        if self.resumed {
+            // The state is the checkpoint's; argmin calls `init` whenever
+            // the iteration count is 0, as after the first evaluations.
+            return Ok((state, None));
+        }
         let result = self.inner.init(problem, state);
         // Report what was evaluated even if the solver then failed.
         self.flush();
@@ -70,6 +92,17 @@ where
     }
 
     fn terminate(&mut self, state: &I) -> TerminationStatus {
+        // Every generation (and `init`) is followed by this call with the
+        // state argmin updated: the moment a checkpoint is whole. Not when
+        // the budget is spent: the run ends here.
+        if let Some(snap) = &self.snap
+            && self.saved != Some(self.iterations)
+            && self.ledger.remaining() > 0
+        {
+            self.saved = Some(self.iterations);
+            let checkpoint = snap(&self.inner, state, self.iterations);
+            self.observer.generation(&checkpoint);
+        }
         // Budget first: a run that spent its whole budget is complete even if
         // cancel was set meanwhile.
         if self.ledger.remaining() == 0 {
@@ -114,6 +147,13 @@ fn solver_error(kind: OptimizerKind) -> impl Fn(Error) -> OptimError {
     }
 }
 
+/// What watches a run: the ledger, the cancel flag, the observer.
+struct Watch<'g, C> {
+    ledger: &'g Ledger<C>,
+    cancel: &'g AtomicBool,
+    observer: &'g mut dyn Observer<C>,
+}
+
 /// Runs `solver` on `problem` from `state` in argmin's `Executor`; returns
 /// why it stopped and the solver as it ended.
 fn execute<P, S, I, C: Score>(
@@ -121,21 +161,29 @@ fn execute<P, S, I, C: Score>(
     problem: P,
     solver: S,
     state: I,
-    ledger: &Ledger<C>,
-    cancel: &AtomicBool,
-    on_eval: &mut dyn FnMut(&Trial<C>),
+    watch: Watch<'_, C>,
+    resumption: Option<Resumption<'_, S, I>>,
 ) -> Result<(Stop, S), OptimError>
 where
     S: Solver<P, I>,
     I: State,
 {
+    let Watch {
+        ledger,
+        cancel,
+        observer,
+    } = watch;
+    let from = resumption.as_ref().and_then(|r| r.from);
     let guarded = Guarded {
         inner: solver,
         ledger,
         cancel,
-        on_eval,
-        iterations: 0,
+        observer,
+        iterations: from.unwrap_or(0),
         stop: None,
+        snap: resumption.map(|r| r.snap),
+        resumed: from.is_some(),
+        saved: from,
     };
     let result = Executor::new(problem, guarded)
         .configure(|_| state)
@@ -151,17 +199,30 @@ where
     Ok((stop, result.solver.inner))
 }
 
-/// Dispatches on the kind; `settings` is already validated.
+/// A checkpoint's solver state, or the error that it is another solver's.
+fn expect<T>(found: Option<T>, kind: OptimizerKind) -> Result<T, OptimError> {
+    found.ok_or_else(|| bad(format!("it is not the state of {kind}")))
+}
+
+/// Dispatches on the kind; `settings` is already validated, and so is the
+/// `resume` checkpoint's kind and dimension.
 pub(crate) fn run<O: BoxCost + ?Sized>(
     obj: &O,
     settings: &Settings,
-    on_eval: &mut dyn FnMut(&Trial),
+    observer: &mut dyn Observer,
     cancel: &AtomicBool,
+    resume: Option<&Checkpoint>,
 ) -> Result<Outcome, OptimError> {
     let ledger = Ledger::new(settings.budget);
     let eval = Evaluator::new(obj, &ledger, cancel);
     let x0 = settings.x0.clone();
     let (kind, seed, budget) = (settings.kind, settings.seed, settings.budget);
+    let n = x0.len();
+    if let Some(c) = resume {
+        ledger.restore(c.evaluations, c.best.clone(), c.restart);
+    }
+    let start = |fresh: PopState| resume.map_or(fresh, |c| c.state.state());
+    let solver_state = resume.map(|c| &c.solver);
     let mut cmaes = None;
     let stop = match kind {
         OptimizerKind::Cmaes
@@ -169,19 +230,35 @@ pub(crate) fn run<O: BoxCost + ?Sized>(
         | OptimizerKind::BipopCmaes
         | OptimizerKind::CmaesNoRestart => {
             let sigma0 = settings.sigma0.unwrap_or(Cmaes::DEFAULT_SIGMA0);
-            let solver = match &settings.warm {
-                Some(w) => Cmaes::resume(w, sigma0, seed)?,
-                None => Cmaes::new(x0.clone(), sigma0, seed)?,
-            }
-            .with_restarts(kind.restarts().unwrap_or(Restarts::None));
+            let solver = match (solver_state, &settings.warm) {
+                (Some(c), _) => {
+                    let c = expect(
+                        match c {
+                            SolverState::Cmaes(c) => Some(c),
+                            _ => None,
+                        },
+                        kind,
+                    )?;
+                    Cmaes::from_checkpoint(c, n)?
+                }
+                (None, Some(w)) => Cmaes::resume(w, sigma0, seed)?
+                    .with_restarts(kind.restarts().unwrap_or(Restarts::None)),
+                (None, None) => Cmaes::new(x0.clone(), sigma0, seed)?
+                    .with_restarts(kind.restarts().unwrap_or(Restarts::None)),
+            };
             execute(
                 kind,
                 eval,
                 solver,
-                CmaesState::new().individual(x0),
-                &ledger,
-                cancel,
-                on_eval,
+                start(CmaesState::new().individual(x0)),
+                Watch {
+                    ledger: &ledger,
+                    cancel,
+                    observer,
+                },
+                resumption(kind, n, &ledger, resume, |s: &Cmaes| {
+                    SolverState::Cmaes(s.checkpoint())
+                }),
             )
             .map(|(stop, solver)| {
                 cmaes = Some(solver.snapshot());
@@ -190,48 +267,123 @@ pub(crate) fn run<O: BoxCost + ?Sized>(
         }
         OptimizerKind::De => {
             let size = DifferentialEvolution::default_pop_size(x0.len(), budget);
-            let solver = DifferentialEvolution::new(x0, size, seed)?;
-            execute(kind, eval, solver, DeState::new(), &ledger, cancel, on_eval).map(drop_solver)
-        }
-        OptimizerKind::Random => {
-            let solver = RandomSearch::new(x0, RandomSearch::DEFAULT_BATCH, seed)?;
+            let mut solver = DifferentialEvolution::new(x0, size, seed)?;
+            if let Some(c) = solver_state {
+                let c = expect(
+                    match c {
+                        SolverState::De(c) => Some(c),
+                        _ => None,
+                    },
+                    kind,
+                )?;
+                solver = solver.restore(c)?;
+            }
             execute(
                 kind,
                 eval,
                 solver,
-                RandomState::new(),
-                &ledger,
-                cancel,
-                on_eval,
+                start(DeState::new()),
+                Watch {
+                    ledger: &ledger,
+                    cancel,
+                    observer,
+                },
+                resumption(kind, n, &ledger, resume, |s: &DifferentialEvolution| {
+                    SolverState::De(s.checkpoint())
+                }),
+            )
+            .map(drop_solver)
+        }
+        OptimizerKind::Random => {
+            let mut solver = RandomSearch::new(x0, RandomSearch::DEFAULT_BATCH, seed)?;
+            if let Some(c) = solver_state {
+                let rng = expect(
+                    match c {
+                        SolverState::Random { rng } => Some(rng),
+                        _ => None,
+                    },
+                    kind,
+                )?;
+                solver = solver.restore(rng)?;
+            }
+            execute(
+                kind,
+                eval,
+                solver,
+                start(RandomState::new()),
+                Watch {
+                    ledger: &ledger,
+                    cancel,
+                    observer,
+                },
+                resumption(kind, n, &ledger, resume, |s: &RandomSearch| {
+                    SolverState::Random { rng: s.rng_state() }
+                }),
             )
             .map(drop_solver)
         }
         OptimizerKind::NelderMead => {
             let solver = wrapped::nelder_mead(&x0);
             let state: IterState<Vec<f64>, (), (), (), (), f64> = IterState::new();
-            execute(kind, eval, solver, state, &ledger, cancel, on_eval).map(drop_solver)
+            execute(
+                kind,
+                eval,
+                solver,
+                state,
+                Watch {
+                    ledger: &ledger,
+                    cancel,
+                    observer,
+                },
+                None,
+            )
+            .map(drop_solver)
         }
         OptimizerKind::Pso => {
             let (solver, swarm) = wrapped::particle_swarm(&eval, &x0, budget, seed);
             let state = PopulationState::new().population(swarm);
-            execute(kind, eval, solver, state, &ledger, cancel, on_eval).map(drop_solver)
+            execute(
+                kind,
+                eval,
+                solver,
+                state,
+                Watch {
+                    ledger: &ledger,
+                    cancel,
+                    observer,
+                },
+                None,
+            )
+            .map(drop_solver)
         }
         OptimizerKind::Nsga2 | OptimizerKind::SmsEmoa => {
             // One objective as a front of one: the ledger above stays
             // empty, and the best is the least cost the run reported.
-            return run_single_as_multi(obj, settings, on_eval, cancel);
+            return run_single_as_multi(obj, settings, observer, cancel);
         }
         OptimizerKind::Sa => {
             let c0 = eval.eval_one(&x0);
             let (problem, solver) = wrapped::simulated_annealing(eval, c0, budget, seed)?;
             let state: IterState<Vec<f64>, (), (), (), (), f64> =
                 IterState::new().param(x0).cost(c0);
-            execute(kind, problem, solver, state, &ledger, cancel, on_eval).map(drop_solver)
+            execute(
+                kind,
+                problem,
+                solver,
+                state,
+                Watch {
+                    ledger: &ledger,
+                    cancel,
+                    observer,
+                },
+                None,
+            )
+            .map(drop_solver)
         }
     };
     // Whatever happened, report every evaluation that was made.
     for e in ledger.drain() {
-        on_eval(&e);
+        observer.evaluated(&e);
     }
     let (stop, ()) = stop?;
     let best = ledger.best().ok_or(OptimError::NoEvaluation)?;
@@ -242,6 +394,33 @@ pub(crate) fn run<O: BoxCost + ?Sized>(
         evaluations: ledger.used(),
         stop,
         cmaes,
+    })
+}
+
+/// The state CMA-ES, DE and random search run on.
+type PopState = PopulationState<Vec<f64>, f64>;
+
+/// How a population solver's run is checkpointed: its own state by
+/// `solver`, argmin's and the ledger's alike for all.
+fn resumption<'a, S: 'a>(
+    kind: OptimizerKind,
+    n: usize,
+    ledger: &'a Ledger,
+    resume: Option<&Checkpoint>,
+    solver: fn(&S) -> SolverState,
+) -> Option<Resumption<'a, S, PopState>> {
+    Some(Resumption {
+        snap: Box::new(move |s, st, iterations| Checkpoint {
+            kind,
+            dim: n,
+            evaluations: ledger.used(),
+            iterations,
+            solver: solver(s),
+            state: StateCheckpoint::of(st),
+            best: ledger.best(),
+            restart: ledger.restart(),
+        }),
+        from: resume.map(|c| c.iterations),
     })
 }
 
@@ -292,9 +471,12 @@ pub(crate) fn run_multi<O: BoxCosts + ?Sized>(
         eval,
         solver,
         EmoaState::new(),
-        &ledger,
-        cancel,
-        &mut record,
+        Watch {
+            ledger: &ledger,
+            cancel,
+            observer: &mut record,
+        },
+        None,
     );
     for e in ledger.drain() {
         record(&e);
@@ -328,7 +510,7 @@ impl<O: BoxCost + ?Sized> BoxCosts for OneObjective<'_, O> {
 fn run_single_as_multi<O: BoxCost + ?Sized>(
     obj: &O,
     settings: &Settings,
-    on_eval: &mut dyn FnMut(&Trial),
+    on_eval: &mut dyn Observer,
     cancel: &AtomicBool,
 ) -> Result<Outcome, OptimError> {
     let mut best: Option<Trial> = None;
@@ -342,7 +524,7 @@ fn run_single_as_multi<O: BoxCost + ?Sized>(
         if best.as_ref().is_none_or(|b| t.cost < b.cost) {
             best = Some(t.clone());
         }
-        on_eval(&t);
+        on_eval.evaluated(&t);
     };
     let multi = run_multi(&OneObjective(obj), settings, &mut forward, cancel)?;
     let best = best.ok_or(OptimError::NoEvaluation)?;

@@ -151,6 +151,20 @@ impl<C: Score> Ledger<C> {
         self.book().restart = restart;
     }
 
+    /// The run of the evaluations from now on.
+    pub(crate) fn restart(&self) -> Restart {
+        self.book().restart
+    }
+
+    /// Continues a checkpointed run: `used` evaluations made, the best so
+    /// far, the current run.
+    pub(crate) fn restore(&self, used: usize, best: Option<Trial<C>>, restart: Restart) {
+        let mut book = self.book();
+        book.used = used;
+        book.best = best;
+        book.restart = restart;
+    }
+
     pub(crate) fn best(&self) -> Option<Trial<C>> {
         self.book().best.clone()
     }

@@ -39,6 +39,7 @@
 //!   timing; the reported sequence is still numbered 0, 1, 2, … in candidate
 //!   order. A flag set from `on_eval` is seen before the next batch.)
 
+pub mod checkpoint;
 pub mod cmaes;
 pub mod de;
 mod driver;
@@ -50,6 +51,7 @@ mod wrapped;
 #[cfg(test)]
 mod tests;
 
+pub use checkpoint::{Checkpoint, Observer};
 pub use cmaes::{Cmaes, CmaesSnapshot, CmaesStop, Restart, Restarts};
 pub use de::{DeStrategy, DifferentialEvolution};
 pub use ledger::FAILED_COST;
@@ -383,7 +385,48 @@ pub fn minimize<O: BoxCost + ?Sized>(
     cancel: &AtomicBool,
 ) -> Result<Outcome, OptimError> {
     check_settings(obj.dim(), settings)?;
-    driver::run(obj, settings, on_eval, cancel)
+    let mut on_eval = on_eval;
+    driver::run(obj, settings, &mut on_eval, cancel, None)
+}
+
+/// [`minimize`], reporting to `observer` its evaluations and, after every
+/// generation, a [`Checkpoint`]; with `resume`, continuing from such a
+/// checkpoint of the same settings, exactly as the run it was taken from
+/// continued (the same evaluations, the same outcome). CMA-ES (every
+/// restart regime), DE and random search checkpoint; the other optimisers
+/// run as [`minimize`] does and never call [`Observer::generation`].
+///
+/// # Errors
+///
+/// Those of [`minimize`], and a `resume` of another optimiser or dimension
+/// or with inconsistent shapes.
+pub fn minimize_from<O: BoxCost + ?Sized>(
+    obj: &O,
+    settings: &Settings,
+    observer: &mut dyn Observer,
+    cancel: &AtomicBool,
+    resume: Option<&Checkpoint>,
+) -> Result<Outcome, OptimError> {
+    check_settings(obj.dim(), settings)?;
+    if let Some(c) = resume {
+        c.check(settings.kind, obj.dim())?;
+    }
+    driver::run(obj, settings, observer, cancel, resume)
+}
+
+impl OptimizerKind {
+    /// Does a run of this optimiser write checkpoints it resumes from exactly?
+    pub fn resumes(self) -> bool {
+        matches!(
+            self,
+            OptimizerKind::Cmaes
+                | OptimizerKind::IpopCmaes
+                | OptimizerKind::BipopCmaes
+                | OptimizerKind::CmaesNoRestart
+                | OptimizerKind::De
+                | OptimizerKind::Random
+        )
+    }
 }
 
 /// The checks every run makes before its first evaluation.

@@ -50,6 +50,23 @@ impl RandomSearch {
     }
 }
 
+impl RandomSearch {
+    /// Its generator's position: all the state it has between batches.
+    pub fn rng_state(&self) -> super::checkpoint::RngState {
+        super::checkpoint::RngState::of(&self.rng)
+    }
+
+    /// This solver with its generator where `rng` says.
+    ///
+    /// # Errors
+    ///
+    /// An unreadable position.
+    pub fn restore(mut self, rng: &super::checkpoint::RngState) -> Result<Self, OptimError> {
+        self.rng = rng.rng()?;
+        Ok(self)
+    }
+}
+
 impl<O> Solver<O, RandomState> for RandomSearch
 where
     O: RacingCost + SyncAlias,

@@ -1246,3 +1246,165 @@ fn a_bad_warm_state_is_refused_naming_the_field() {
         assert!(e.contains(&format!("optimizer state.{field}")), "{e}");
     }
 }
+
+// ---- per-generation checkpoints ----
+
+/// Collects the evaluations and the checkpoints of a run; with `stop_after`,
+/// sets `cancel` once that many checkpoints were taken (an interruption
+/// after a generation, as a killed worker's last checkpoint).
+struct Collect<'a> {
+    seen: Vec<Trial>,
+    checkpoints: Vec<Checkpoint>,
+    stop_after: Option<usize>,
+    cancel: &'a AtomicBool,
+}
+
+impl Observer for Collect<'_> {
+    fn evaluated(&mut self, trial: &Trial) {
+        self.seen.push(trial.clone());
+    }
+    fn generation(&mut self, checkpoint: &Checkpoint) {
+        // Each checkpoint follows every evaluation it counts.
+        assert_eq!(checkpoint.evaluations, self.seen.len());
+        // Through the store's format: JSON and back, every bit kept.
+        let text = serde_json::to_string(checkpoint).expect("a checkpoint serialises");
+        let back: Checkpoint = serde_json::from_str(&text).expect("and reads back");
+        assert_eq!(&back, checkpoint);
+        self.checkpoints.push(back);
+        if self.stop_after == Some(self.checkpoints.len()) {
+            self.cancel.store(true, Ordering::SeqCst);
+        }
+    }
+}
+
+fn run_from<O: BoxCost + ?Sized>(
+    obj: &O,
+    s: &Settings,
+    resume: Option<&Checkpoint>,
+    stop_after: Option<usize>,
+) -> (Vec<Trial>, Vec<Checkpoint>, Outcome) {
+    let cancel = AtomicBool::new(false);
+    let mut c = Collect {
+        seen: Vec::new(),
+        checkpoints: Vec::new(),
+        stop_after,
+        cancel: &cancel,
+    };
+    let out = minimize_from(obj, s, &mut c, &cancel, resume)
+        .unwrap_or_else(|e| panic!("{} failed: {e}", s.kind));
+    (c.seen, c.checkpoints, out)
+}
+
+/// A run stopped after k generations and resumed from its last checkpoint
+/// makes exactly the evaluations, checkpoints and outcome of the run that
+/// was never stopped: every optimiser that checkpoints, with racing (the
+/// staged cost) and through CMA-ES's restarts (the flat cost; IPOP, BIPOP's
+/// small and large runs).
+#[test]
+fn a_resumed_run_continues_exactly() {
+    let staged = Stages::new(4, 3, true);
+    let flat = Flat { n: 3 };
+    let ridge = SharpRidge { n: 3 };
+    let cases: [(&dyn BoxCost, OptimizerKind, usize); 9] = [
+        (&staged, OptimizerKind::Cmaes, 400),
+        (&staged, OptimizerKind::De, 400),
+        (&staged, OptimizerKind::Random, 200),
+        (&staged, OptimizerKind::CmaesNoRestart, 300),
+        (&flat, OptimizerKind::IpopCmaes, 1500),
+        (&flat, OptimizerKind::BipopCmaes, 1500),
+        (&ridge, OptimizerKind::BipopCmaes, 4000),
+        (&ridge, OptimizerKind::De, 600),
+        (&flat, OptimizerKind::CmaesNoRestart, 1000),
+    ];
+    for (obj, kind, budget) in cases {
+        let s = settings(kind, budget, 7, vec![0.4; obj.dim()]);
+        let (full, checkpoints, out) = run_from(obj, &s, None, None);
+        check_invariants(&s, &full, &out);
+        assert!(
+            checkpoints.len() >= 4,
+            "{kind}: {} checkpoints",
+            checkpoints.len()
+        );
+        if kind.restarts().is_some_and(|r| r != Restarts::None) && budget >= 1500 {
+            assert!(
+                runs_of(&full).len() >= 3,
+                "{kind}: restarts to resume across"
+            );
+        }
+        let n = checkpoints.len();
+        for k in [1, 2, n / 2, n - 1, n] {
+            // Stopped after k checkpoints, as a killed run leaves it…
+            let (first, _, cut) = run_from(obj, &s, None, Some(k));
+            let last = &checkpoints[k - 1];
+            assert!(first.len() >= last.evaluations, "{kind}");
+            // …and resumed from the k-th.
+            let (rest, later, resumed) = run_from(obj, &s, Some(last), None);
+            let mut joined = full[..last.evaluations].to_vec();
+            joined.extend(rest);
+            assert_eq!(
+                bits(&joined),
+                bits(&full),
+                "{kind}: from checkpoint {k}/{n}"
+            );
+            assert_eq!(later, checkpoints[k..], "{kind}: checkpoints after {k}");
+            assert_eq!(
+                (
+                    resumed.best_x.clone(),
+                    resumed.best_cost.to_bits(),
+                    resumed.best_index
+                ),
+                (out.best_x.clone(), out.best_cost.to_bits(), out.best_index),
+                "{kind}"
+            );
+            assert_eq!(resumed.evaluations, out.evaluations, "{kind}");
+            assert_eq!(resumed.stop, out.stop, "{kind}");
+            assert_eq!(resumed.cmaes, out.cmaes, "{kind}");
+            assert!(cut.evaluations <= out.evaluations);
+        }
+    }
+}
+
+/// Nelder–Mead, PSO, SA and the front solvers cannot resume: they take no
+/// checkpoint, and a checkpoint of another optimiser or dimension is refused.
+#[test]
+fn checkpoints_of_other_runs_are_refused() {
+    let obj = ShiftedSphere::new(3);
+    for kind in [
+        OptimizerKind::NelderMead,
+        OptimizerKind::Pso,
+        OptimizerKind::Sa,
+        OptimizerKind::Nsga2,
+    ] {
+        assert!(!kind.resumes());
+        let (seen, checkpoints, _) =
+            run_from(&obj, &settings(kind, 200, 1, vec![0.5; 3]), None, None);
+        assert!(!seen.is_empty());
+        assert!(checkpoints.is_empty(), "{kind}");
+    }
+    let s = settings(OptimizerKind::Cmaes, 200, 1, vec![0.5; 3]);
+    let (_, checkpoints, _) = run_from(&obj, &s, None, None);
+    let cancel = AtomicBool::new(false);
+    let de = settings(OptimizerKind::De, 200, 1, vec![0.5; 3]);
+    let err = minimize_from(
+        &obj,
+        &de,
+        &mut |_: &Trial| {},
+        &cancel,
+        Some(&checkpoints[1]),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("optimizer cmaes"), "{err}");
+    let four = ShiftedSphere::new(4);
+    let s4 = settings(OptimizerKind::Cmaes, 200, 1, vec![0.5; 4]);
+    let err = minimize_from(
+        &four,
+        &s4,
+        &mut |_: &Trial| {},
+        &cancel,
+        Some(&checkpoints[1]),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("3 dimensions"), "{err}");
+}

@@ -406,6 +406,33 @@ pub enum Lease {
     Lost,
 }
 
+/// A running job's checkpoint to write ([`JobStore::save_checkpoint`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NewCheckpoint<'a> {
+    /// The version of `state`'s format.
+    pub format: u32,
+    /// The history rows it follows: rows `0..evaluations`.
+    pub evaluations: u64,
+    /// Opaque to the store (the service writes a `tune::TuneCheckpoint`).
+    pub state: &'a str,
+    /// History rows since the previous checkpoint, `(index, row)` in
+    /// index order and ending at `evaluations − 1`.
+    pub rows: &'a [(u64, String)],
+}
+
+/// A job's last checkpoint with the history rows it follows.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StoredCheckpoint {
+    /// The attempt that wrote it.
+    pub attempt: u32,
+    pub format: u32,
+    pub evaluations: u64,
+    pub state: String,
+    /// Rows `0..evaluations`, in index order (fewer only if rows were lost,
+    /// which the reader must treat as a checkpoint it cannot use).
+    pub history: Vec<String>,
+}
+
 /// A worker process, as it registers.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct WorkerInfo {
@@ -543,8 +570,7 @@ pub trait JobStore: Send + Sync + 'static {
     /// worker died, froze or was cut off), except one already claimed
     /// `max_attempts` times: that one fails with the reason, so that a job
     /// which crashes (or is killed) on every run cannot hold the queue
-    /// forever. (Until runs resume from a checkpoint, every attempt starts
-    /// from the first evaluation.) Jobs under a live lease are not touched.
+    /// forever. Jobs under a live lease are not touched.
     fn reclaim_expired(&self, max_attempts: u32) -> Result<Recovery, StoreError>;
     /// Record (or renew) a worker process as alive now.
     fn register_worker(&self, worker: &WorkerInfo) -> Result<(), StoreError>;
@@ -555,9 +581,23 @@ pub trait JobStore: Send + Sync + 'static {
     fn release_worker(&self, worker: &str) -> Result<(), StoreError>;
     /// Workers seen (registered or heartbeating) within `within` of now.
     fn workers_alive(&self, within: Duration) -> Result<u64, StoreError>;
+    /// In one transaction, only while the job is `running` under `attempt`:
+    /// store its history rows `checkpoint.rows` (replacing any row at or
+    /// after the first of them, such as those of an earlier attempt that
+    /// started from scratch) and make `checkpoint` its checkpoint. False
+    /// (and nothing written) when the attempt is no longer current.
+    fn save_checkpoint(
+        &self,
+        id: &str,
+        attempt: u32,
+        checkpoint: &NewCheckpoint<'_>,
+    ) -> Result<bool, StoreError>;
+    /// The job's last checkpoint, with its history rows; `None` if it has
+    /// none.
+    fn load_checkpoint(&self, id: &str) -> Result<Option<StoredCheckpoint>, StoreError>;
     fn cancel(&self, id: &str) -> Result<CancelOutcome, StoreError>;
-    /// Remove a finished (succeeded, failed or cancelled) job's row; a
-    /// queued or running one is kept.
+    /// Remove a finished (succeeded, failed or cancelled) job's row, its
+    /// checkpoint and history rows; a queued or running one is kept.
     fn delete(&self, id: &str) -> Result<DeleteOutcome, StoreError>;
     /// Every finished job, the one that finished first first.
     fn finished(&self) -> Result<Vec<FinishedJob>, StoreError>;

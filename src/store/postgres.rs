@@ -30,8 +30,8 @@ use r2d2_postgres::PostgresConnectionManager;
 
 use super::{
     ATTEMPTS_REASON, CancelOutcome, Created, DeleteOutcome, Finish, FinishedJob, JobPage,
-    JobProgress, JobRecord, JobStatus, JobStore, Lease, ListQuery, Migration, NewJob, Recovery,
-    StoreError, WorkerInfo, WorkerSeen, duration_ms,
+    JobProgress, JobRecord, JobStatus, JobStore, Lease, ListQuery, Migration, NewCheckpoint,
+    NewJob, Recovery, StoreError, StoredCheckpoint, WorkerInfo, WorkerSeen, duration_ms,
 };
 
 /// Every PostgreSQL migration, in the order they apply.
@@ -45,6 +45,11 @@ pub const POSTGRES_MIGRATIONS: &[Migration] = &[
         version: 2,
         name: "0002_leases",
         sql: include_str!("../../migrations/postgres/0002_leases.sql"),
+    },
+    Migration {
+        version: 3,
+        name: "0003_checkpoints",
+        sql: include_str!("../../migrations/postgres/0003_checkpoints.sql"),
     },
 ];
 
@@ -572,6 +577,101 @@ impl JobStore for PostgresStore {
         Ok(outcome(job))
     }
 
+    fn save_checkpoint(
+        &self,
+        id: &str,
+        attempt: u32,
+        checkpoint: &NewCheckpoint<'_>,
+    ) -> Result<bool, StoreError> {
+        let mut conn = self.conn()?;
+        let mut tx = conn.transaction()?;
+        // The job's row stays locked until the commit: a reclaim or a finish
+        // of the job waits for it, so no checkpoint lands after them.
+        let current = tx
+            .query_opt(
+                "SELECT 1 FROM jobs WHERE id = $1 AND attempt = $2 AND status = 'running'
+                 FOR UPDATE",
+                &[&id, &to_i32(attempt)],
+            )?
+            .is_some();
+        if !current {
+            return Ok(false);
+        }
+        let first = checkpoint
+            .rows
+            .first()
+            .map_or(checkpoint.evaluations, |r| r.0);
+        tx.execute(
+            "DELETE FROM job_history WHERE job_id = $1 AND idx >= $2",
+            &[&id, &to_i64(first)],
+        )?;
+        if !checkpoint.rows.is_empty() {
+            // One statement for the generation's rows, not one per row.
+            let idx: Vec<i64> = checkpoint.rows.iter().map(|r| to_i64(r.0)).collect();
+            let rows: Vec<&str> = checkpoint.rows.iter().map(|r| r.1.as_str()).collect();
+            tx.execute(
+                "INSERT INTO job_history (job_id, idx, row)
+                 SELECT $1, i, r FROM unnest($2::bigint[], $3::text[]) AS t (i, r)",
+                &[&id, &idx, &rows],
+            )?;
+        }
+        tx.execute(
+            &format!(
+                "INSERT INTO job_checkpoints (job_id, attempt, format, evaluations, state, updated_at)
+                 VALUES ($1, $2, $3, $4, $5, {NOW_MS})
+                 ON CONFLICT (job_id) DO UPDATE SET attempt = excluded.attempt,
+                     format = excluded.format, evaluations = excluded.evaluations,
+                     state = excluded.state, updated_at = excluded.updated_at"
+            ),
+            &[
+                &id,
+                &to_i32(attempt),
+                &i32::try_from(checkpoint.format).unwrap_or(i32::MAX),
+                &to_i64(checkpoint.evaluations),
+                &checkpoint.state,
+            ],
+        )?;
+        tx.commit()?;
+        Ok(true)
+    }
+
+    fn load_checkpoint(&self, id: &str) -> Result<Option<StoredCheckpoint>, StoreError> {
+        let mut conn = self.conn()?;
+        // One snapshot for the checkpoint and its rows.
+        let mut tx = conn
+            .build_transaction()
+            .isolation_level(postgres::IsolationLevel::RepeatableRead)
+            .read_only(true)
+            .start()?;
+        let Some(row) = tx.query_opt(
+            "SELECT attempt, format, evaluations, state FROM job_checkpoints WHERE job_id = $1",
+            &[&id],
+        )?
+        else {
+            return Ok(None);
+        };
+        let attempt: i32 = row.try_get(0)?;
+        let format: i32 = row.try_get(1)?;
+        let evaluations: i64 = row.try_get(2)?;
+        let state: String = row.try_get(3)?;
+        let history = tx
+            .query(
+                "SELECT row FROM job_history WHERE job_id = $1 AND idx < $2 ORDER BY idx",
+                &[&id, &evaluations],
+            )?
+            .iter()
+            .map(|r| r.try_get::<_, String>(0))
+            .collect::<Result<Vec<_>, _>>()?;
+        tx.commit()?;
+        Ok(Some(StoredCheckpoint {
+            attempt: attempt.max(0) as u32,
+            format: format.max(0) as u32,
+            evaluations: evaluations.max(0) as u64,
+            state,
+            history,
+        }))
+    }
+
     fn delete(&self, id: &str) -> Result<DeleteOutcome, StoreError> {
         let mut conn = self.conn()?;
         let mut tx = conn.transaction()?;
@@ -582,6 +682,8 @@ impl JobStore for PostgresStore {
             return Ok(DeleteOutcome::NotFinished(job));
         }
         tx.execute("DELETE FROM jobs WHERE id = $1", &[&id])?;
+        tx.execute("DELETE FROM job_checkpoints WHERE job_id = $1", &[&id])?;
+        tx.execute("DELETE FROM job_history WHERE job_id = $1", &[&id])?;
         tx.commit()?;
         Ok(DeleteOutcome::Deleted(job))
     }

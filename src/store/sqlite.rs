@@ -23,8 +23,8 @@ use rusqlite::{Connection, OptionalExtension, Row, TransactionBehavior, params};
 
 use super::{
     ATTEMPTS_REASON, CancelOutcome, Created, DeleteOutcome, Finish, FinishedJob, JobPage,
-    JobProgress, JobRecord, JobStatus, JobStore, Lease, ListQuery, Migration, NewJob, Recovery,
-    StoreError, WorkerInfo, WorkerSeen, duration_ms, now_ms,
+    JobProgress, JobRecord, JobStatus, JobStore, Lease, ListQuery, Migration, NewCheckpoint,
+    NewJob, Recovery, StoreError, StoredCheckpoint, WorkerInfo, WorkerSeen, duration_ms, now_ms,
 };
 
 /// A running job's lease has run out (a job from before leases has none).
@@ -41,6 +41,11 @@ pub const SQLITE_MIGRATIONS: &[Migration] = &[
         version: 2,
         name: "0002_leases",
         sql: include_str!("../../migrations/sqlite/0002_leases.sql"),
+    },
+    Migration {
+        version: 3,
+        name: "0003_checkpoints",
+        sql: include_str!("../../migrations/sqlite/0003_checkpoints.sql"),
     },
 ];
 
@@ -546,6 +551,97 @@ impl JobStore for SqliteStore {
         Ok(outcome(job))
     }
 
+    fn save_checkpoint(
+        &self,
+        id: &str,
+        attempt: u32,
+        checkpoint: &NewCheckpoint<'_>,
+    ) -> Result<bool, StoreError> {
+        let mut conn = lock(&self.writer);
+        let tx = conn.transaction_with_behavior(TransactionBehavior::Immediate)?;
+        let current = tx
+            .query_row(
+                "SELECT 1 FROM jobs WHERE id = ?1 AND attempt = ?2 AND status = 'running'",
+                params![id, attempt],
+                |_| Ok(()),
+            )
+            .optional()?
+            .is_some();
+        if !current {
+            return Ok(false);
+        }
+        let first = checkpoint
+            .rows
+            .first()
+            .map_or(checkpoint.evaluations, |r| r.0);
+        tx.execute(
+            "DELETE FROM job_history WHERE job_id = ?1 AND idx >= ?2",
+            params![id, to_i64(first)],
+        )?;
+        {
+            let mut insert = tx
+                .prepare_cached("INSERT INTO job_history (job_id, idx, row) VALUES (?1, ?2, ?3)")?;
+            for (idx, row) in checkpoint.rows {
+                insert.execute(params![id, to_i64(*idx), row])?;
+            }
+        }
+        tx.execute(
+            "INSERT INTO job_checkpoints (job_id, attempt, format, evaluations, state, updated_at)
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6)
+             ON CONFLICT (job_id) DO UPDATE SET attempt = excluded.attempt,
+                 format = excluded.format, evaluations = excluded.evaluations,
+                 state = excluded.state, updated_at = excluded.updated_at",
+            params![
+                id,
+                attempt,
+                checkpoint.format,
+                to_i64(checkpoint.evaluations),
+                checkpoint.state,
+                now_ms()
+            ],
+        )?;
+        tx.commit()?;
+        Ok(true)
+    }
+
+    fn load_checkpoint(&self, id: &str) -> Result<Option<StoredCheckpoint>, StoreError> {
+        let mut conn = lock(&self.reader);
+        // One read transaction: the checkpoint and its rows of one commit.
+        let tx = conn.transaction()?;
+        let Some((attempt, format, evaluations, state)) = tx
+            .query_row(
+                "SELECT attempt, format, evaluations, state FROM job_checkpoints WHERE job_id = ?1",
+                params![id],
+                |r| {
+                    Ok((
+                        r.get::<_, u32>(0)?,
+                        r.get::<_, u32>(1)?,
+                        r.get::<_, i64>(2)?,
+                        r.get::<_, String>(3)?,
+                    ))
+                },
+            )
+            .optional()?
+        else {
+            return Ok(None);
+        };
+        let history = {
+            let mut stmt = tx.prepare_cached(
+                "SELECT row FROM job_history WHERE job_id = ?1 AND idx < ?2 ORDER BY idx",
+            )?;
+            stmt.query_map(params![id, evaluations], |r| r.get::<_, String>(0))?
+                .collect::<Result<Vec<_>, _>>()?
+        };
+        tx.commit()?;
+        Ok(Some(StoredCheckpoint {
+            attempt,
+            format,
+            evaluations: evaluations.max(0) as u64,
+            state,
+            history,
+        }))
+    }
+
     fn delete(&self, id: &str) -> Result<DeleteOutcome, StoreError> {
         let mut conn = lock(&self.writer);
         let tx = conn.transaction_with_behavior(TransactionBehavior::Immediate)?;
@@ -556,6 +652,8 @@ impl JobStore for SqliteStore {
             return Ok(DeleteOutcome::NotFinished(job));
         }
         tx.execute("DELETE FROM jobs WHERE id = ?1", params![id])?;
+        tx.execute("DELETE FROM job_checkpoints WHERE job_id = ?1", params![id])?;
+        tx.execute("DELETE FROM job_history WHERE job_id = ?1", params![id])?;
         tx.commit()?;
         Ok(DeleteOutcome::Deleted(job))
     }

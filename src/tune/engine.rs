@@ -67,7 +67,9 @@ impl TuneOptions {
 pub struct HistoryRow {
     pub index: usize,
     pub cost: f64,
-    /// Cost of each scenario entry, NaN where early stopping skipped it.
+    /// Cost of each scenario entry, NaN where early stopping skipped it
+    /// (`null` in JSON).
+    #[serde(deserialize_with = "nan_for_null")]
     pub parts: Vec<f64>,
     /// The searched gains' values, in search-space order.
     pub values: Vec<f64>,
@@ -81,6 +83,100 @@ pub struct HistoryRow {
     /// began (run 0 for every other optimiser).
     #[serde(default)]
     pub restart: Restart,
+}
+
+/// JSON has no NaN: serde_json writes it as `null`, which reads back as NaN.
+fn nan_for_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
+    let v: Vec<Option<f64>> = Deserialize::deserialize(d)?;
+    Ok(v.into_iter().map(|x| x.unwrap_or(f64::NAN)).collect())
+}
+
+/// The version of [`TuneCheckpoint`]'s format. Raise it whenever what a
+/// checkpoint holds, or what the run does with it, changes: a checkpoint of
+/// another version is refused, and its job starts again from the first
+/// evaluation.
+pub const CHECKPOINT_FORMAT: u32 = 1;
+
+/// A single-objective run between two generations: the optimiser's whole
+/// state ([`optim::Checkpoint`]) and the racing state of the objective that
+/// orders the next batch's flights. The history so far is kept beside it
+/// (the store's rows), not in it, so that each checkpoint writes only its
+/// generation's rows.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TuneCheckpoint {
+    pub format: u32,
+    pub optim: optim::Checkpoint,
+    /// [`RaceOrder::leaders`].
+    leaders: Vec<(f64, PointKey, Vec<f64>)>,
+}
+
+/// Why a stored checkpoint cannot be resumed from.
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    #[error(
+        "the checkpoint is of format {found}, this quadtune reads format {CHECKPOINT_FORMAT} (written by another version)"
+    )]
+    Format { found: String },
+    #[error("the checkpoint cannot be read: {0}")]
+    Unreadable(String),
+    #[error(
+        "the checkpoint follows {expected} evaluations but {found} history rows are stored with it"
+    )]
+    History { expected: usize, found: usize },
+}
+
+impl TuneCheckpoint {
+    /// Reads a stored checkpoint, refusing another format with a clear message.
+    pub fn from_json(text: &str) -> Result<Self, CheckpointError> {
+        let value: serde_json::Value =
+            serde_json::from_str(text).map_err(|e| CheckpointError::Unreadable(e.to_string()))?;
+        match value.get("format").and_then(serde_json::Value::as_u64) {
+            Some(f) if f == u64::from(CHECKPOINT_FORMAT) => {}
+            found => {
+                return Err(CheckpointError::Format {
+                    found: found.map_or_else(|| "none".to_string(), |f| f.to_string()),
+                });
+            }
+        }
+        serde_json::from_value(value).map_err(|e| CheckpointError::Unreadable(e.to_string()))
+    }
+
+    pub fn to_json(&self) -> String {
+        serde_json::to_string(self).expect("a checkpoint is plain data")
+    }
+
+    /// Evaluations made before it (the history rows it follows).
+    pub fn evaluations(&self) -> usize {
+        self.optim.evaluations
+    }
+}
+
+/// Where a run continues from: a checkpoint and the history rows it follows.
+#[derive(Debug, Clone)]
+pub struct Resume {
+    pub checkpoint: TuneCheckpoint,
+    pub history: Vec<HistoryRow>,
+}
+
+impl Resume {
+    /// The checkpoint with its history, which must be rows `0..evaluations`.
+    pub fn new(
+        checkpoint: TuneCheckpoint,
+        history: Vec<HistoryRow>,
+    ) -> Result<Self, CheckpointError> {
+        let expected = checkpoint.evaluations();
+        if history.len() != expected || history.iter().enumerate().any(|(i, r)| r.index != i) {
+            return Err(CheckpointError::History {
+                expected,
+                found: history.len(),
+            });
+        }
+        Ok(Self {
+            checkpoint,
+            history,
+        })
+    }
 }
 
 /// Reported after every evaluation.
@@ -490,9 +586,87 @@ pub fn tune(
     progress: &mut dyn FnMut(&TuneProgress),
     cancel: &AtomicBool,
 ) -> Result<TuneOutcome, TuneError> {
+    tune_from(objective, options, progress, cancel, None, &mut |_, _| {})
+}
+
+/// The history and the callbacks of a single-objective run, as the
+/// optimiser's [`optim::Observer`].
+struct Recorder<'r, 'a> {
+    problem: &'r Problem<'a>,
+    budget: usize,
+    history: Vec<HistoryRow>,
+    /// History rows already handed to `save`.
+    saved: usize,
+    best: f64,
+    progress: &'r mut dyn FnMut(&TuneProgress),
+    save: &'r mut dyn FnMut(&TuneCheckpoint, &[HistoryRow]),
+}
+
+impl optim::Observer for Recorder<'_, '_> {
+    fn evaluated(&mut self, e: &optim::Trial) {
+        let problem = self.problem;
+        let key: Vec<u64> = e.x.iter().map(|v| v.to_bits()).collect();
+        let parts = take(&problem.parts, &key)
+            .unwrap_or_else(|| vec![f64::NAN; problem.objective.runs.len()]);
+        let gains = problem.gains_of(&e.x);
+        self.history.push(HistoryRow {
+            index: e.index,
+            cost: e.cost,
+            parts,
+            values: problem.values_of(&gains),
+            objectives: Vec::new(),
+            hypervolume: None,
+            restart: e.restart,
+        });
+        if e.cost < self.best {
+            self.best = e.cost;
+        }
+        (self.progress)(&TuneProgress {
+            evaluations: e.index + 1,
+            budget: self.budget,
+            best_cost: self.best,
+            hypervolume: None,
+            cost: e.cost,
+            restart: e.restart,
+        });
+    }
+
+    fn generation(&mut self, checkpoint: &optim::Checkpoint) {
+        let leaders = self
+            .problem
+            .race
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .leaders
+            .clone();
+        let checkpoint = TuneCheckpoint {
+            format: CHECKPOINT_FORMAT,
+            optim: checkpoint.clone(),
+            leaders,
+        };
+        (self.save)(&checkpoint, &self.history[self.saved..]);
+        self.saved = self.history.len();
+    }
+}
+
+/// [`tune`], calling `save` after every generation with a checkpoint and the
+/// history rows since the previous one, and with `resume` continuing from
+/// such a checkpoint: the outcome (history included) is the same, bit for
+/// bit, as that of the run the checkpoint was taken from. Only optimisers
+/// that [`OptimizerKind::resumes`] checkpoint, and never a trade-off run:
+/// the others ignore `resume` and `save`.
+pub fn tune_from(
+    objective: &Objective,
+    options: &TuneOptions,
+    progress: &mut dyn FnMut(&TuneProgress),
+    cancel: &AtomicBool,
+    resume: Option<Resume>,
+    save: &mut dyn FnMut(&TuneCheckpoint, &[HistoryRow]),
+) -> Result<TuneOutcome, TuneError> {
     if objective.is_multi() {
         return tune_multi(objective, options, progress, cancel);
     }
+    let resume = resume.filter(|_| options.optimizer.resumes());
     let start = objective.space.unit_of(&objective.start);
     let problem = Problem::new(objective);
     // A warm start evaluates the earlier best first, and CMA-ES continues
@@ -502,36 +676,35 @@ pub fn tune(
         None => Settings::new(options.optimizer, options.budget, options.seed, start),
     };
     settings.warm = options.warm.as_ref().and_then(|w| w.cmaes.clone());
-    // A budget is a ceiling, not a promise: do not reserve for a huge one.
-    let mut history = Vec::with_capacity(options.budget.min(100_000));
-    let mut best = f64::INFINITY;
-    let mut on_eval = |e: &optim::Trial| {
-        let key: Vec<u64> = e.x.iter().map(|v| v.to_bits()).collect();
-        let parts =
-            take(&problem.parts, &key).unwrap_or_else(|| vec![f64::NAN; objective.runs.len()]);
-        let gains = problem.gains_of(&e.x);
-        history.push(HistoryRow {
-            index: e.index,
-            cost: e.cost,
-            parts,
-            values: problem.values_of(&gains),
-            objectives: Vec::new(),
-            hypervolume: None,
-            restart: e.restart,
-        });
-        if e.cost < best {
-            best = e.cost;
-        }
-        progress(&TuneProgress {
-            evaluations: e.index + 1,
-            budget: options.budget,
-            best_cost: best,
-            hypervolume: None,
-            cost: e.cost,
-            restart: e.restart,
-        });
+    let (checkpoint, history) = match resume {
+        Some(r) => (Some(r.checkpoint), r.history),
+        // A budget is a ceiling, not a promise: do not reserve for a huge one.
+        None => (None, Vec::with_capacity(options.budget.min(100_000))),
     };
-    let outcome = optim::minimize(&problem, &settings, &mut on_eval, cancel)?;
+    if let Some(c) = &checkpoint {
+        problem
+            .race
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .leaders = c.leaders.clone();
+    }
+    let mut recorder = Recorder {
+        problem: &problem,
+        budget: options.budget,
+        best: history.iter().map(|r| r.cost).fold(f64::INFINITY, f64::min),
+        saved: history.len(),
+        history,
+        progress,
+        save,
+    };
+    let outcome = optim::minimize_from(
+        &problem,
+        &settings,
+        &mut recorder,
+        cancel,
+        checkpoint.as_ref().map(|c| &c.optim),
+    )?;
+    let history = recorder.history;
     let best_gains = problem.gains_of(&outcome.best_x);
     // Full evaluations for the report; these are not part of the budget.
     let (baseline, best) = rayon::join(

@@ -11,6 +11,9 @@ pub mod validation;
 pub mod warm;
 pub mod whole;
 
-pub use engine::{HistoryRow, TuneError, TuneOptions, TuneOutcome, TuneProgress, tune};
+pub use engine::{
+    CHECKPOINT_FORMAT, CheckpointError, HistoryRow, Resume, TuneCheckpoint, TuneError, TuneOptions,
+    TuneOutcome, TuneProgress, tune, tune_from,
+};
 pub use objective::{Combine, Evaluation, Objective, ObjectiveError, ObjectiveFile};
 pub use space::{Scale, SearchSpace};

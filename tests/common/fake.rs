@@ -38,8 +38,8 @@ use std::time::Duration;
 use serde_json::{Value, json};
 
 use quadtune::api::engine::{
-    Engine, EngineError, Evaluation, Export, Format, JobRequest, ObjectiveRef, ObjectiveSummary,
-    OptimizerKind, PreparedJob, ResultFile, RunOutcome, RunProgress,
+    Engine, EngineError, Evaluation, Export, Format, JobCheckpoints, JobRequest, ObjectiveRef,
+    ObjectiveSummary, OptimizerKind, PreparedJob, ResultFile, RunOutcome, RunProgress,
 };
 use quadtune::control::ControllerKind;
 use quadtune::control::gains::Gains;
@@ -345,6 +345,7 @@ impl Engine for FakeEngine {
         run_dir: &Path,
         progress: &(dyn Fn(RunProgress) + Sync),
         cancel: &AtomicBool,
+        _checkpoints: &JobCheckpoints<'_>,
     ) -> Result<RunOutcome, EngineError> {
         self.runs.fetch_add(1, Ordering::SeqCst);
         let step = knob(&job.objective, "step_ms").map_or(self.step, Duration::from_millis);
@@ -567,6 +568,7 @@ mod tests {
                 dir.path(),
                 &|p| reports.lock().unwrap().push(p.evaluations),
                 &AtomicBool::new(false),
+                &JobCheckpoints::none(),
             )
             .unwrap();
         assert!(matches!(out, RunOutcome::Succeeded { .. }));
@@ -589,7 +591,13 @@ mod tests {
         let p = e.prepare(&named("paper")).unwrap();
         let dir = tempfile::tempdir().unwrap();
         let out = e
-            .run(&p, dir.path(), &|_| {}, &AtomicBool::new(true))
+            .run(
+                &p,
+                dir.path(),
+                &|_| {},
+                &AtomicBool::new(true),
+                &JobCheckpoints::none(),
+            )
             .unwrap();
         assert_eq!(out, RunOutcome::Cancelled);
     }
