@@ -2030,6 +2030,7 @@ fn a_non_loopback_address_needs_a_token() {
             args: vec!["--addr".into(), "0.0.0.0:0".into()],
             env_token: Some(long.clone()),
             client_token: Some(long),
+            ..Opts::default()
         },
     );
     assert!(s.printed.starts_with("0.0.0.0:"), "{}", s.printed);
