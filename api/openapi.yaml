@@ -781,7 +781,7 @@ components:
         objective: {$ref: '#/components/schemas/ObjectiveRef'}
         optimizer:
           type: [string, 'null']
-          description: "Overrides the objective's optimiser: cmaes (CMA-ES restarting in its default regime), ipop-cmaes, bipop-cmaes, cmaes-no-restart, nelder-mead, pso, sa, de, random, nsga2 or sms-emoa (an objective with several objectives takes nsga2, sms-emoa or random)."
+          description: "Overrides the objective's optimiser: cmaes (CMA-ES restarting in its default regime), ipop-cmaes, bipop-cmaes, cmaes-no-restart, lq-cmaes (CMA-ES with a linear-quadratic surrogate), nelder-mead, pso, sa, de, random, nsga2 or sms-emoa (an objective with several objectives takes nsga2, sms-emoa or random)."
         budget:
           type: [integer, 'null']
           minimum: 1

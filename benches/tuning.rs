@@ -8,7 +8,14 @@
 //! cargo bench --bench tuning -- pareto       # NSGA-II vs random on pareto.json, 5 seeds; bookkeeping share
 //! cargo bench --bench tuning                 # all four
 //! cargo bench --bench tuning -- sigma paper asmc   # CMA-ES σ0 × restart regime, 5 seeds (not in "all")
+//! cargo bench --bench tuning -- surrogate paper asmc   # lq-cmaes vs cmaes, 5 seeds (not in "all")
 //! ```
+//!
+//! `surrogate` runs `lq-cmaes` and `cmaes` (σ0 = 1/6, IPOP) at a budget of
+//! 2000 per seed, one after the other in the same process, and reports the
+//! best after 500 and 2000 evaluations (neither reads its budget before it
+//! ends: the first 500 evaluations of a run of 2000 are a run of 500) and
+//! each run's wall and CPU time. `QUADTUNE_BENCH_SEEDS` narrows the seeds.
 //!
 //! `sigma` runs CMA-ES for σ0 ∈ {0.1, 1/6, 0.25, 0.3} with IPOP, BIPOP and
 //! no restarts at a budget of 2000 and reports the best cost after 500 and
@@ -426,6 +433,11 @@ fn sigma_run(
     let x0 = objective.space.unit_of(&objective.start);
     let mut settings = Settings::new(kind, 2000, seed, x0);
     settings.sigma0 = Some(sigma0);
+    best_at_500_and_2000(objective, &settings)
+}
+
+/// The best after 500 and after 2000 evaluations of a run, and its restarts.
+fn best_at_500_and_2000(objective: &Objective, settings: &Settings) -> (f64, f64, usize) {
     let (mut at500, mut best, mut restarts) = (f64::INFINITY, f64::INFINITY, 0);
     let mut on_eval = |t: &Trial| {
         best = best.min(t.cost);
@@ -436,12 +448,61 @@ fn sigma_run(
     };
     minimize(
         &Plain(objective),
-        &settings,
+        settings,
         &mut on_eval,
         &AtomicBool::new(false),
     )
     .expect("run");
     (at500, best, restarts)
+}
+
+fn run_surrogate(names: &[String]) {
+    let seeds = env_list("QUADTUNE_BENCH_SEEDS", vec![1u64, 2, 3, 4, 5]);
+    let kinds = [OptimizerKind::LqCmaes, OptimizerKind::Cmaes];
+    for name in names {
+        let objective = shipped(name);
+        let x0 = objective.space.unit_of(&objective.start);
+        // kind → per seed (best@500, best@2000, wall s, CPU s)
+        let mut cells: Vec<Vec<[f64; 4]>> = vec![Vec::new(); kinds.len()];
+        for &seed in &seeds {
+            for (k, &kind) in kinds.iter().enumerate() {
+                let settings = Settings::new(kind, 2000, seed, x0.clone());
+                let (wall, cpu) = (Instant::now(), cpu_secs());
+                let (a, b, r) = best_at_500_and_2000(&objective, &settings);
+                let (wall, cpu) = (wall.elapsed().as_secs_f64(), cpu_secs() - cpu);
+                println!(
+                    "{name} seed {seed} {kind}: {a:.4e} @500, {b:.4e} @2000, {r} restarts, {wall:.0} s wall, {cpu:.0} s CPU"
+                );
+                cells[k].push([a, b, wall, cpu]);
+            }
+        }
+        println!("\n## lq-cmaes vs cmaes on objectives/{name}.json, seeds {seeds:?}\n");
+        println!(
+            "| optimiser | median best @500 | median best @2000 | best @2000 per seed | median wall s | median CPU s |\n|---|---|---|---|---|---|"
+        );
+        let mut medians = Vec::new();
+        for (k, kind) in kinds.iter().enumerate() {
+            let col = |i: usize| median(&mut cells[k].iter().map(|c| c[i]).collect::<Vec<_>>());
+            let per_seed: Vec<String> = cells[k].iter().map(|c| format!("{:.4e}", c[1])).collect();
+            let m = [col(0), col(1), col(2), col(3)];
+            println!(
+                "| {kind} | {:.4e} | {:.4e} | {} | {:.0} | {:.0} |",
+                m[0],
+                m[1],
+                per_seed.join(", "),
+                m[2],
+                m[3]
+            );
+            medians.push(m);
+        }
+        println!(
+            "\nlq-cmaes / cmaes: best @500 {:.3}, best @2000 {:.3}, wall {:.2}, CPU {:.2}",
+            medians[0][0] / medians[1][0],
+            medians[0][1] / medians[1][1],
+            medians[0][2] / medians[1][2],
+            medians[0][3] / medians[1][3]
+        );
+    }
 }
 
 fn run_sigma(names: &[String]) {
@@ -521,5 +582,14 @@ fn main() {
             names
         };
         run_sigma(&names);
+    }
+    if let Some(at) = args.iter().position(|a| a == "surrogate") {
+        let names: Vec<String> = args[at + 1..].to_vec();
+        let names = if names.is_empty() {
+            vec!["paper".to_string(), "asmc".to_string()]
+        } else {
+            names
+        };
+        run_surrogate(&names);
     }
 }

@@ -1351,7 +1351,7 @@ fn bad_objective_files_exit_2_naming_the_field() {
         &[
             "--optimizer",
             "bfgs",
-            "cmaes, ipop-cmaes, bipop-cmaes, cmaes-no-restart, nelder-mead, pso, sa, de, random",
+            "cmaes, ipop-cmaes, bipop-cmaes, cmaes-no-restart, lq-cmaes, nelder-mead, pso, sa, de, random",
         ],
     );
     assert_rejected(

@@ -75,7 +75,7 @@ function say(text) { $('#live').textContent = text; }
 
 const TERMINAL = new Set(['succeeded', 'failed', 'cancelled']);
 const STATUSES = ['queued', 'running', 'succeeded', 'failed', 'cancelled'];
-const OPTIMIZERS = ['cmaes', 'nelder-mead', 'pso', 'sa', 'de', 'random'];
+const OPTIMIZERS = ['cmaes', 'lq-cmaes', 'nelder-mead', 'pso', 'sa', 'de', 'random'];
 const FORMATS = [
   ['c', 'C header'], ['rust', 'Rust'], ['matlab', 'MATLAB'], ['json', 'JSON'],
   ['toml', 'TOML'], ['yaml', 'YAML'], ['markdown', 'Markdown'], ['csv', 'CSV'],

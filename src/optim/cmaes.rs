@@ -46,6 +46,7 @@
 //! basin again; the incumbent itself is never lost (the ledger keeps the
 //! best evaluation of the whole run).
 
+use super::surrogate::Surrogate;
 use super::{OptimError, Race, RacingCost};
 use argmin::core::{
     Error, KV, PopulationState, Problem, Solver, State, SyncAlias, TerminationReason,
@@ -504,6 +505,8 @@ pub struct Cmaes {
     large_run_evaluations: usize,
     /// Whether the current run is a small BIPOP one.
     small: bool,
+    /// lq-CMA-ES's model, when the generations are ranked through it.
+    surrogate: Option<Surrogate>,
 }
 
 impl Cmaes {
@@ -571,6 +574,7 @@ impl Cmaes {
             large_lambda: lambda,
             large_run_evaluations: 0,
             small: false,
+            surrogate: None,
         })
     }
 
@@ -604,6 +608,19 @@ impl Cmaes {
     pub fn with_restarts(mut self, regime: Restarts) -> Self {
         self.regime = regime;
         self
+    }
+
+    /// The same solver ranking each generation through a linear-quadratic
+    /// surrogate (lq-CMA-ES; see [`super::surrogate`]): only as many
+    /// candidates are truly evaluated as the model needs to be trusted.
+    pub fn with_surrogate(mut self) -> Self {
+        self.surrogate = Some(Surrogate::new(self.es.n));
+        self
+    }
+
+    /// The surrogate, for lq-CMA-ES.
+    pub fn surrogate(&self) -> Option<&Surrogate> {
+        self.surrogate.as_ref()
     }
 
     /// Population size λ of the current run.
@@ -663,6 +680,9 @@ impl Cmaes {
         self.es = Es::new(mean, sigma, lambda);
         self.es.max_evaluations = cap;
         self.small = small;
+        if let Some(s) = &mut self.surrogate {
+            s.reset();
+        }
         self.restart = Restart {
             index: self.restart.index + 1,
             reason: Some(reason),
@@ -690,6 +710,9 @@ where
             None => self.es.mean.as_slice().to_vec(),
         };
         let cost = problem.cost(&x0)?;
+        if let Some(s) = &mut self.surrogate {
+            s.record(&x0, cost);
+        }
         Ok((state.individual(x0).cost(cost), None))
     }
 
@@ -713,10 +736,38 @@ where
         let (xs, ys): (Vec<Vec<f64>>, Vec<DVector<f64>>) = (0..lambda)
             .map(|_| self.es.sample(&mut self.rng, clip))
             .unzip();
-        // Only the μ parents' costs enter the update (positive weights only).
-        let race = Race::KeepBest(self.es.weights.len());
-        let costs = problem.bulk_problem("cost_count", xs.len(), |p| p.race_cost(&xs, &race))?;
-        self.es.evaluations += lambda;
+        let (costs, exact, evaluated, tau) = match &mut self.surrogate {
+            None => {
+                // Only the μ parents' costs enter the update (positive
+                // weights only).
+                let race = Race::KeepBest(self.es.weights.len());
+                let costs =
+                    problem.bulk_problem("cost_count", xs.len(), |p| p.race_cost(&xs, &race))?;
+                let exact = costs.iter().copied().map(Some).collect();
+                (costs, exact, lambda, None)
+            }
+            Some(surrogate) => {
+                // Exact costs, no racing: the model is fitted to them and
+                // Kendall's τ compares its ranking with theirs, so a lower
+                // bound would be a wrong data point, not just a loser.
+                let screened = surrogate.screen(&xs, |batch| {
+                    let left = problem
+                        .problem("remaining", |p| Ok(p.remaining()))?
+                        .unwrap_or(batch.len());
+                    let batch = &batch[..batch.len().min(left)];
+                    problem.bulk_problem("cost_count", batch.len(), |p| {
+                        p.race_cost(batch, &Race::Exact)
+                    })
+                })?;
+                (
+                    screened.values,
+                    screened.exact,
+                    screened.evaluated,
+                    Some(screened.tau),
+                )
+            }
+        };
+        self.es.evaluations += evaluated;
         // Stable sort: ties keep sampling order, so the ranking is a function
         // of the costs alone.
         let mut order: Vec<usize> = (0..lambda).collect();
@@ -738,15 +789,23 @@ where
         } else {
             Some(CmaesStop::EigenFailed)
         };
-        let best = order[0];
-        let kv = argmin::kv!(
+        // The generation's best true evaluation; with a surrogate the
+        // model's favourite may not have been evaluated.
+        let best = order
+            .iter()
+            .copied()
+            .filter_map(|i| exact[i].map(|c| (i, c)))
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .unwrap_or((order[0], costs[order[0]]));
+        let mut kv = argmin::kv!(
             "sigma" => self.es.sigma;
             "restart" => self.restart.index as u64;
+            "evaluated" => evaluated as u64;
         );
-        Ok((
-            state.individual(xs[best].clone()).cost(costs[best]),
-            Some(kv),
-        ))
+        if let Some(tau) = tau {
+            kv.insert("tau", tau.into());
+        }
+        Ok((state.individual(xs[best.0].clone()).cost(best.1), Some(kv)))
     }
 
     fn terminate(&mut self, _state: &CmaesState) -> TerminationStatus {

@@ -167,13 +167,19 @@ pub(crate) fn run<O: BoxCost + ?Sized>(
         OptimizerKind::Cmaes
         | OptimizerKind::IpopCmaes
         | OptimizerKind::BipopCmaes
-        | OptimizerKind::CmaesNoRestart => {
+        | OptimizerKind::CmaesNoRestart
+        | OptimizerKind::LqCmaes => {
             let sigma0 = settings.sigma0.unwrap_or(Cmaes::DEFAULT_SIGMA0);
             let solver = match &settings.warm {
                 Some(w) => Cmaes::resume(w, sigma0, seed)?,
                 None => Cmaes::new(x0.clone(), sigma0, seed)?,
             }
             .with_restarts(kind.restarts().unwrap_or(Restarts::None));
+            let solver = if kind.surrogate() {
+                solver.with_surrogate()
+            } else {
+                solver
+            };
             execute(
                 kind,
                 eval,

@@ -349,6 +349,10 @@ impl<O: BoxCost + ?Sized> super::RacingCost for Evaluator<'_, O> {
         self.ledger.set_restart(restart);
     }
 
+    fn remaining(&self) -> Option<usize> {
+        Some(self.ledger.remaining())
+    }
+
     fn race_cost(&self, xs: &[Vec<f64>], race: &Race) -> Result<Vec<f64>, Error> {
         Ok(self.eval_race(xs, race))
     }

@@ -2,7 +2,7 @@
 //!
 //! The caller maps the box to real gains (log scales and so on are its
 //! business); this module only sees a [`BoxCost`] on `[0, 1]^n` and a
-//! budget of cost evaluations. [`minimize`] runs one of six optimisers
+//! budget of cost evaluations. [`minimize`] runs one of the optimisers
 //! ([`OptimizerKind`]) and reports every evaluation through a callback.
 //!
 //! # Guarantees
@@ -45,6 +45,7 @@ mod driver;
 mod ledger;
 pub mod pareto;
 pub mod random;
+pub mod surrogate;
 mod wrapped;
 
 #[cfg(test)]
@@ -155,6 +156,13 @@ pub trait RacingCost: argmin::core::CostFunction<Param = Vec<f64>, Output = f64>
     fn restarted(&self, restart: Restart) {
         let _ = restart;
     }
+
+    /// Evaluations the budget still allows, if it is known: lq-CMA-ES
+    /// stops asking for true costs when none are left rather than feed its
+    /// model the refused candidates' [`FAILED_COST`]. The default: unknown.
+    fn remaining(&self) -> Option<usize> {
+        None
+    }
 }
 
 crate::names::named_enum! {
@@ -175,6 +183,11 @@ crate::names::named_enum! {
         BipopCmaes = "bipop-cmaes",
         /// CMA-ES that stops when a termination criterion fires.
         CmaesNoRestart = "cmaes-no-restart",
+        /// lq-CMA-ES (Hansen 2019): CMA-ES ranking each generation through a
+        /// linear-quadratic surrogate ([`surrogate`]), truly evaluating only
+        /// as many candidates as the model needs to be trusted; restarting
+        /// as `cmaes` does.
+        LqCmaes = "lq-cmaes",
         /// argmin's `NelderMead`, simplex around `x0`.
         NelderMead = "nelder-mead",
         /// argmin's `ParticleSwarm` (SPSO 2011 constants), bounds `[0, 1]`.
@@ -201,8 +214,14 @@ impl OptimizerKind {
             OptimizerKind::IpopCmaes => Some(Restarts::Ipop),
             OptimizerKind::BipopCmaes => Some(Restarts::Bipop),
             OptimizerKind::CmaesNoRestart => Some(Restarts::None),
+            OptimizerKind::LqCmaes => Some(Cmaes::DEFAULT_RESTARTS),
             _ => None,
         }
+    }
+
+    /// Does this kind rank CMA-ES's generations through a surrogate?
+    pub fn surrogate(self) -> bool {
+        self == OptimizerKind::LqCmaes
     }
 }
 

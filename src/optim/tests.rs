@@ -156,6 +156,7 @@ fn kind_names_round_trip() {
             "ipop-cmaes",
             "bipop-cmaes",
             "cmaes-no-restart",
+            "lq-cmaes",
             "nelder-mead",
             "pso",
             "sa",
@@ -1146,7 +1147,11 @@ fn bipop_alternates_large_and_small_runs_by_the_evaluations_used() {
 #[test]
 fn restarts_stay_in_budget_and_do_not_depend_on_the_thread_count() {
     let obj = SharpRidge { n: 5 };
-    for kind in [OptimizerKind::IpopCmaes, OptimizerKind::BipopCmaes] {
+    for kind in [
+        OptimizerKind::IpopCmaes,
+        OptimizerKind::BipopCmaes,
+        OptimizerKind::LqCmaes,
+    ] {
         let s = settings(kind, 6000, 11, vec![0.7; 5]);
         let mut outs = Vec::new();
         for threads in [1, 2] {
@@ -1244,5 +1249,75 @@ fn a_bad_warm_state_is_refused_naming_the_field() {
             .expect_err("refused")
             .to_string();
         assert!(e.contains(&format!("optimizer state.{field}")), "{e}");
+    }
+}
+
+// ---- lq-CMA-ES ----
+
+/// Evaluations until a cost below `target` (the budget + 1 if never); the
+/// run is cancelled there.
+fn evaluations_to(obj: &dyn BoxCost, kind: OptimizerKind, seed: u64, target: f64) -> usize {
+    let budget = 20_000;
+    let s = settings(kind, budget, seed, vec![0.5; obj.dim()]);
+    let cancel = AtomicBool::new(false);
+    let mut reached = None;
+    let mut on_eval = |t: &Trial| {
+        if t.cost < target && reached.is_none() {
+            reached = Some(t.index + 1);
+            cancel.store(true, Ordering::SeqCst);
+        }
+    };
+    minimize(obj, &s, &mut on_eval, &cancel).unwrap_or_else(|e| panic!("{kind}: {e}"));
+    reached.unwrap_or(budget + 1)
+}
+
+/// Median over seeds 1–5 of lq-cmaes's evaluations to `target`, divided by
+/// cmaes's.
+fn lq_ratio(obj: &dyn BoxCost, target: f64) -> f64 {
+    let mut ratios: Vec<f64> = (1..=5)
+        .map(|seed| {
+            let lq = evaluations_to(obj, OptimizerKind::LqCmaes, seed, target);
+            let cma = evaluations_to(obj, OptimizerKind::Cmaes, seed, target);
+            eprintln!("seed {seed}: lq-cmaes {lq}, cmaes {cma} evaluations to {target:e}");
+            lq as f64 / cma as f64
+        })
+        .collect();
+    ratios.sort_by(f64::total_cmp);
+    ratios[2]
+}
+
+#[test]
+fn lq_cmaes_needs_far_fewer_evaluations_on_a_10d_ellipsoid() {
+    let obj = Ellipsoid {
+        inner: ShiftedSphere::new(10),
+    };
+    let ratio = lq_ratio(&obj, 1e-8);
+    assert!(ratio < RATIO_ELLIPSOID, "median ratio {ratio}");
+}
+
+#[test]
+fn lq_cmaes_needs_fewer_evaluations_on_a_10d_rosenbrock() {
+    let ratio = lq_ratio(&RosenbrockBox { n: 10 }, 1e-6);
+    assert!(ratio < RATIO_ROSENBROCK, "median ratio {ratio}");
+}
+
+/// The most lq-cmaes may need, as a share of cmaes's evaluations, as the
+/// median over seeds 1–5. Measured when set: 0.10 on the ellipsoid (552 to
+/// 612 against 5604 to 5889; the paper reports about a tenth in 10-D) and
+/// 0.21 on Rosenbrock (seeds from 0.10 to 0.60). A surrogate that ranked
+/// nothing would make cmaes's runs, a ratio of 1.
+const RATIO_ELLIPSOID: f64 = 0.25;
+const RATIO_ROSENBROCK: f64 = 0.5;
+
+/// Every true evaluation lq-CMA-ES asks for is exact, even on a staged cost
+/// that could race: its model is fitted to them.
+#[test]
+fn lq_cmaes_never_races() {
+    let s = settings(OptimizerKind::LqCmaes, 300, 3, vec![0.6; 6]);
+    let raced = Stages::new(6, 10, true);
+    let truth = Stages::new(6, 10, false);
+    let (seen, _) = run(&raced, &s);
+    for t in &seen {
+        assert_eq!(t.cost.to_bits(), truth.cost(&t.x).to_bits(), "{}", t.index);
     }
 }
