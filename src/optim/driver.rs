@@ -228,7 +228,8 @@ pub(crate) fn run<O: BoxCost + ?Sized>(
         OptimizerKind::Cmaes
         | OptimizerKind::IpopCmaes
         | OptimizerKind::BipopCmaes
-        | OptimizerKind::CmaesNoRestart => {
+        | OptimizerKind::CmaesNoRestart
+        | OptimizerKind::LqCmaes => {
             let sigma0 = settings.sigma0.unwrap_or(Cmaes::DEFAULT_SIGMA0);
             let solver = match (solver_state, &settings.warm) {
                 (Some(c), _) => {
@@ -245,6 +246,13 @@ pub(crate) fn run<O: BoxCost + ?Sized>(
                     .with_restarts(kind.restarts().unwrap_or(Restarts::None)),
                 (None, None) => Cmaes::new(x0.clone(), sigma0, seed)?
                     .with_restarts(kind.restarts().unwrap_or(Restarts::None)),
+            };
+            // The surrogate's archive is not in a checkpoint: lq-cmaes does
+            // not resume (`OptimizerKind::resumes`).
+            let solver = if kind.surrogate() {
+                solver.with_surrogate()
+            } else {
+                solver
             };
             execute(
                 kind,
