@@ -2254,12 +2254,17 @@ struct Worker {
 
 impl Worker {
     fn start(dir: &TestDir, args: &[&str]) -> Self {
+        Self::start_at(dir, &dir.data(), args)
+    }
+
+    /// A worker whose `--data` is `data`.
+    fn start_at(dir: &TestDir, data: &Path, args: &[&str]) -> Self {
         let log = dir.next_log();
         let stderr = std::fs::File::create(&log).expect("log file");
         let child = Command::new(BIN)
             .arg("worker")
             .arg("--data")
-            .arg(dir.data())
+            .arg(data)
             .args(args)
             .env_remove("QUADTUNE_STORE")
             .env_remove("RUST_LOG")
@@ -2303,10 +2308,11 @@ fn wait_gauge(s: &Server, name: &str, want: u64) {
     }
 }
 
-/// An API-only node and one worker on the store `store` (extra flags for
-/// both; none: the SQLite file of their shared `--data`): the worker runs
+/// An API-only node and one worker on the store `store` (the flags for
+/// both), each with its own `--data`, as on two machines: the worker runs
 /// what the API node takes, the API node serves its progress (GET and SSE),
-/// its result, and a cancel that reaches the worker.
+/// every artefact from the store (result, history, exports, plots, the
+/// front's absence), and a cancel that reaches the worker.
 fn an_api_node_and_a_worker_share_the_store(dir: &TestDir, store: &[&str]) {
     let api_args: Vec<String> = ["--jobs", "0"]
         .iter()
@@ -2342,7 +2348,8 @@ fn an_api_node_and_a_worker_share_the_store(dir: &TestDir, store: &[&str]) {
         .copied()
         .chain(store.iter().copied())
         .collect();
-    let w = Worker::start(dir, &worker_args);
+    let worker_data = dir.root.path().join("worker-data");
+    let w = Worker::start_at(dir, &worker_data, &worker_args);
     wait_gauge(&s, "quadtune_workers_alive", 1);
     let live = s.wait_evaluating(&id);
     assert_eq!(live["attempt"], 1, "{live}");
@@ -2370,6 +2377,48 @@ fn an_api_node_and_a_worker_share_the_store(dir: &TestDir, store: &[&str]) {
     assert_eq!(result["best_cost"], done["best_cost"], "{result}");
     let history = String::from_utf8(s.get_bytes(&format!("/v1/jobs/{id}/history"))).unwrap();
     assert_eq!(history.lines().count() as u64, n + 1);
+    // The API node shares no file with the worker: what it served came
+    // from the store, byte for byte what the worker's run left.
+    let theirs = worker_data.join("jobs").join(&id);
+    let ours = dir.data().join("jobs").join(&id);
+    assert_ne!(theirs, ours);
+    let read = |file: &str| std::fs::read(theirs.join(file)).unwrap();
+    // The JSON export is the tuned table with its provenance: best.json.
+    let exported: Value =
+        serde_json::from_slice(&s.get_bytes(&format!("/v1/jobs/{id}/export?format=json")))
+            .unwrap();
+    let best: Value = serde_json::from_slice(&read("best.json")).unwrap();
+    assert_eq!(exported, best);
+    // The API node's copy is the worker's run directory, file for file.
+    let mut names = Vec::new();
+    for entry in std::fs::read_dir(&theirs).unwrap() {
+        let entry = entry.unwrap();
+        let name = entry.file_name().into_string().unwrap();
+        if entry.file_type().unwrap().is_file() && name != ".attempt" {
+            assert_eq!(std::fs::read(ours.join(&name)).unwrap(), read(&name), "{name}");
+            names.push(name);
+        }
+    }
+    for needed in ["result.json", "best.json", "optimizer-state.json"] {
+        assert!(names.iter().any(|n| n == needed), "{needed} not in {names:?}");
+    }
+    assert!(names.iter().any(|n| n.starts_with("history.csv")), "{names:?}");
+    let header = String::from_utf8(s.get_bytes(&format!(
+        "/v1/jobs/{id}/export?format=c&allow_unvalidated=true"
+    )))
+    .unwrap();
+    assert!(header.contains("#define"), "{header}");
+    assert_png(
+        s.get_ok(&format!("/v1/jobs/{id}/plots/convergence.png")),
+        "convergence plot drawn on the API node",
+    );
+    assert_eq!(
+        std::fs::read_to_string(ours.join(".attempt")).unwrap(),
+        "1",
+        "the API node's copy is of attempt 1"
+    );
+    let r = s.get(&format!("/v1/jobs/{id}/pareto"));
+    assert_eq!(r.status(), StatusCode::CONFLICT, "a single-cost job has no front");
 
     // A cancel on the API node reaches the worker at its next heartbeat.
     // Random search: CMA-ES could converge before the cancel arrives.
@@ -2401,7 +2450,9 @@ fn an_api_node_and_a_worker_share_the_store(dir: &TestDir, store: &[&str]) {
 
 #[test]
 fn an_api_node_and_a_worker_share_a_sqlite_store() {
-    an_api_node_and_a_worker_share_the_store(&TestDir::new(), &[]);
+    let dir = TestDir::new();
+    let store = format!("sqlite:{}", dir.root.path().join("store.db").display());
+    an_api_node_and_a_worker_share_the_store(&dir, &["--store", &store]);
 }
 
 #[test]

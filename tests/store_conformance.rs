@@ -15,7 +15,7 @@ use std::time::Duration;
 
 use quadtune::store::{
     CancelOutcome, Created, DeleteOutcome, Finish, JobProgress, JobRecord, JobStatus, JobStore,
-    Lease, ListQuery, NewJob, StoreError, StoreSpec, WorkerInfo, now_ms,
+    Lease, ListQuery, NewJob, RunFile, StoreError, StoreSpec, WorkerInfo, now_ms,
 };
 
 /// One backend's store, reopenable, with raw SQL access for set-ups that
@@ -100,6 +100,7 @@ conformance!(
     counts_name_every_status,
     reopening_keeps_every_job,
     refuses_a_newer_schema,
+    run_files_come_with_the_finish_of_the_current_attempt_only,
 );
 
 /// The worker of the tests that are not about leases, and a lease they
@@ -989,4 +990,78 @@ fn refuses_a_newer_schema(f: Fixture) {
         Err(other) => panic!("expected SchemaTooNew, got {other:?}"),
         Ok(_) => panic!("a schema from the future was opened"),
     }
+}
+
+fn run_file(name: &str, body: &[u8]) -> RunFile {
+    RunFile {
+        name: name.to_owned(),
+        body: body.to_vec(),
+    }
+}
+
+/// A job's run files are written with its end, in one transaction, by the
+/// attempt that ends it: a stale attempt writes neither its end nor its
+/// files, every byte comes back as it went in (names in byte order), and
+/// the files go with the job.
+fn run_files_come_with_the_finish_of_the_current_attempt_only(f: Fixture) {
+    let store = f.open();
+    for id in ["a", "b"] {
+        created(store.create(new_job(id, None), None).unwrap());
+    }
+    let old = claim_expired(store.as_ref(), "frozen");
+    assert_eq!(old.id, "a");
+    assert_eq!(store.run_files("a").unwrap(), None, "not finished yet");
+    assert_eq!(store.reclaim_expired(5).unwrap().requeued, ["a"]);
+    let new = store.claim_next("fresh", LONG).unwrap().unwrap();
+    assert_eq!((new.id.as_str(), new.attempt), ("a", old.attempt + 1));
+
+    let every_byte: Vec<u8> = (0..=255u8).chain((0..=255u8).rev()).collect();
+    let theirs = [run_file("best.json", b"{\"stale\":true}")];
+    assert!(
+        !store
+            .finish_with_files("a", old.attempt, Finish::Succeeded { best_cost: 9.0 }, None, &theirs)
+            .unwrap(),
+        "the frozen attempt is fenced"
+    );
+    assert_eq!(store.run_files("a").unwrap(), None);
+    // Out of order on purpose: they come back sorted by name, bytewise
+    // ("Z" < "_" < "a"), as on every backend.
+    let ours = vec![
+        run_file("plots/gusty/attitude.png", &every_byte),
+        run_file("best.json", b"{\"fresh\":true}"),
+        run_file("Zeta", b""),
+        run_file("_x", b"\0"),
+    ];
+    assert!(
+        store
+            .finish_with_files("a", new.attempt, Finish::Succeeded { best_cost: 1.0 }, None, &ours)
+            .unwrap()
+    );
+    let stored = store.run_files("a").unwrap().expect("files of a");
+    assert_eq!(stored.attempt, new.attempt);
+    let names: Vec<&str> = stored.files.iter().map(|f| f.name.as_str()).collect();
+    assert_eq!(names, ["Zeta", "_x", "best.json", "plots/gusty/attitude.png"]);
+    let mut want = ours.clone();
+    want.sort_by(|x, y| x.name.cmp(&y.name));
+    assert_eq!(stored.files, want);
+    // A finished job cannot be finished again, so its files stay.
+    assert!(
+        !store
+            .finish_with_files("a", new.attempt, Finish::Cancelled, None, &theirs)
+            .unwrap()
+    );
+    assert_eq!(store.run_files("a").unwrap().unwrap().files, want);
+    // Another handle (another node) reads the same.
+    drop(store);
+    let store = f.open();
+    assert_eq!(store.run_files("a").unwrap().unwrap().files, want);
+
+    // `finish` keeps no files.
+    let b = store.claim_next(W, LONG).unwrap().unwrap();
+    assert!(store.finish("b", b.attempt, Finish::Cancelled, None).unwrap());
+    assert_eq!(store.run_files("b").unwrap(), None);
+
+    assert!(matches!(store.delete("a").unwrap(), DeleteOutcome::Deleted(_)));
+    assert_eq!(store.run_files("a").unwrap(), None, "the files went with the job");
+    assert_eq!(store.run_files("b").unwrap(), None);
 }

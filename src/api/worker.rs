@@ -38,8 +38,10 @@ use tokio::task::JoinHandle;
 
 use super::engine::{PreparedJob, RunOutcome, RunProgress};
 use super::hub::JobEvent;
-use super::{AppState, PROGRESS_WRITES_PER_SECOND, wait_shutdown};
-use crate::store::{Finish, JobProgress, JobRecord, JobStatus, JobStore, Lease, WorkerInfo};
+use super::{AppState, PROGRESS_WRITES_PER_SECOND, artefact, wait_shutdown};
+use crate::store::{
+    Finish, JobProgress, JobRecord, JobStatus, JobStore, Lease, RunFile, WorkerInfo,
+};
 
 /// When nothing woke the dispatcher, it looks at the queue this often anyway.
 const IDLE_POLL: Duration = Duration::from_secs(5);
@@ -420,7 +422,7 @@ fn run_job(state: &AppState, job: JobRecord, handle: &RunningJob) {
         handle.cancel.store(true, Ordering::SeqCst);
     }
     if state.workers.shutting_down() && !handle.user_cancel.load(Ordering::SeqCst) {
-        record(state, id, attempt, Decision::Requeue, None);
+        record(state, id, attempt, Decision::Requeue, None, &[]);
         return;
     }
     // A job that cannot even start fails with the reason, and is not retried.
@@ -431,7 +433,8 @@ fn run_job(state: &AppState, job: JobRecord, handle: &RunningJob) {
             attempt,
             Decision::Finish(Finish::Failed { error }),
             None,
-        )
+            &[],
+        );
     };
     let prepared: PreparedJob = match serde_json::from_value(job.request.clone()) {
         Ok(p) => p,
@@ -548,7 +551,28 @@ fn run_job(state: &AppState, job: JobRecord, handle: &RunningJob) {
             error: format!("the engine panicked: {}", panic_message(panic.as_ref())),
         }),
     };
-    record(state, id, attempt, decision, last);
+    // What the run left goes into the store with its end, so that any API
+    // node can serve it; a run whose directory cannot be read has nothing
+    // to serve and fails.
+    let (decision, files) = match decision {
+        Decision::Finish(finish) => match artefact::collect(&run_dir) {
+            Ok(files) => (Decision::Finish(finish), files),
+            Err(e) => {
+                let error = format!("cannot read its run directory: {e}");
+                tracing::error!("{error}");
+                (Decision::Finish(Finish::Failed { error }), Vec::new())
+            }
+        },
+        requeue => (requeue, Vec::new()),
+    };
+    let kept = !files.is_empty();
+    if record(state, id, attempt, decision, last, &files) && kept {
+        // This node's run directory is now a whole copy of what the store
+        // holds: nothing to bring back for requests here.
+        if let Err(e) = artefact::mark_copy(&run_dir, attempt) {
+            tracing::warn!("cannot mark its run directory: {e}");
+        }
+    }
 }
 
 /// Retries a store write a few times: a job whose end is not recorded stays
@@ -572,17 +596,34 @@ fn with_retries<T>(
     f()
 }
 
-/// Commits how a run ended, then tells the subscribers.
-fn record(state: &AppState, id: &str, attempt: u32, decision: Decision, last: Option<JobProgress>) {
+/// Commits how a run ended (a finish with the run's `files`), then tells
+/// the subscribers. True when the job ended so.
+fn record(
+    state: &AppState,
+    id: &str,
+    attempt: u32,
+    decision: Decision,
+    last: Option<JobProgress>,
+    files: &[RunFile],
+) -> bool {
     match decision {
         Decision::Finish(finish) => match with_retries("record its end", id, || {
-            state.store.finish(id, attempt, finish.clone(), last)
+            state
+                .store
+                .finish_with_files(id, attempt, finish.clone(), last, files)
         }) {
-            Ok(true) => state.hub.publish(id, JobEvent::End),
-            Ok(false) => {
-                tracing::warn!("attempt {attempt} is no longer current")
+            Ok(true) => {
+                state.hub.publish(id, JobEvent::End);
+                true
             }
-            Err(e) => tracing::error!("cannot record its end: {e}"),
+            Ok(false) => {
+                tracing::warn!("attempt {attempt} is no longer current");
+                false
+            }
+            Err(e) => {
+                tracing::error!("cannot record its end: {e}");
+                false
+            }
         },
         Decision::Requeue => {
             match with_retries("re-queue", id, || state.store.requeue(id, attempt)) {
@@ -599,6 +640,7 @@ fn record(state: &AppState, id: &str, attempt: u32, decision: Decision, last: Op
                 }
                 Err(e) => tracing::error!("cannot re-queue: {e}"),
             }
+            false
         }
     }
 }

@@ -292,6 +292,22 @@ pub struct JobProgress {
     pub best_cost: Option<f64>,
 }
 
+/// One file of a job's run directory, as the store keeps it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunFile {
+    /// Its path inside the run directory, parts joined by `/`.
+    pub name: String,
+    pub body: Vec<u8>,
+}
+
+/// A finished job's run files and the attempt that wrote them.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunFiles {
+    pub attempt: u32,
+    /// Ordered by name.
+    pub files: Vec<RunFile>,
+}
+
 /// How a running job ended.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Finish {
@@ -309,6 +325,20 @@ impl Finish {
             Finish::Cancelled => (JobStatus::Cancelled, None, None),
         }
     }
+}
+
+/// The rows `(name, attempt, body)` of one job's run files, by name, as
+/// [`RunFiles`]. All rows of a job carry one attempt (they are written
+/// together); `None` for none.
+pub(crate) fn run_files_from(rows: Vec<(String, u32, Vec<u8>)>) -> Option<RunFiles> {
+    let attempt = rows.first()?.1;
+    Some(RunFiles {
+        attempt,
+        files: rows
+            .into_iter()
+            .map(|(name, _, body)| RunFile { name, body })
+            .collect(),
+    })
 }
 
 /// Every status with its count (zero when absent from `found`, the rows of
@@ -527,14 +557,33 @@ pub trait JobStore: Send + Sync + 'static {
         progress: JobProgress,
     ) -> Result<bool, StoreError>;
     /// End a running job (with its last progress, if any); false when the
-    /// claim `attempt` is no longer current.
+    /// claim `attempt` is no longer current. Keeps no run files: a job that
+    /// ran elsewhere before keeps none of that attempt's either.
     fn finish(
         &self,
         id: &str,
         attempt: u32,
         finish: Finish,
         progress: Option<JobProgress>,
+    ) -> Result<bool, StoreError> {
+        self.finish_with_files(id, attempt, finish, progress, &[])
+    }
+    /// [`Self::finish`], and in the same transaction the job's run files
+    /// become `files` (replacing any of an earlier attempt): nothing is
+    /// finished without what it left, nor are files kept of an attempt
+    /// that was not the one to finish.
+    fn finish_with_files(
+        &self,
+        id: &str,
+        attempt: u32,
+        finish: Finish,
+        progress: Option<JobProgress>,
+        files: &[RunFile],
     ) -> Result<bool, StoreError>;
+    /// The run files of a finished job, with the attempt that wrote them;
+    /// `None` when it has none (it has not finished, or it finished before
+    /// the store kept them).
+    fn run_files(&self, id: &str) -> Result<Option<RunFiles>, StoreError>;
     /// Put a running job back in the queue, at its original place (it keeps its
     /// `seq`); a job with a cancel requested becomes cancelled instead. Returns
     /// the new status, or `None` when the claim `attempt` is no longer current.

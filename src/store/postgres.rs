@@ -31,7 +31,7 @@ use r2d2_postgres::PostgresConnectionManager;
 use super::{
     ATTEMPTS_REASON, CancelOutcome, Created, DeleteOutcome, Finish, FinishedJob, JobPage,
     JobProgress, JobRecord, JobStatus, JobStore, Lease, ListQuery, Migration, NewJob, Recovery,
-    StoreError, WorkerInfo, WorkerSeen, duration_ms,
+    RunFile, RunFiles, StoreError, WorkerInfo, WorkerSeen, duration_ms,
 };
 
 /// Every PostgreSQL migration, in the order they apply.
@@ -45,6 +45,11 @@ pub const POSTGRES_MIGRATIONS: &[Migration] = &[
         version: 2,
         name: "0002_leases",
         sql: include_str!("../../migrations/postgres/0002_leases.sql"),
+    },
+    Migration {
+        version: 3,
+        name: "0003_run_files",
+        sql: include_str!("../../migrations/postgres/0003_run_files.sql"),
     },
 ];
 
@@ -409,12 +414,13 @@ impl JobStore for PostgresStore {
         Ok(n == 1)
     }
 
-    fn finish(
+    fn finish_with_files(
         &self,
         id: &str,
         attempt: u32,
         finish: Finish,
         progress: Option<JobProgress>,
+        files: &[RunFile],
     ) -> Result<bool, StoreError> {
         let (status, error, final_cost) = finish.parts();
         let params: [&(dyn ToSql + Sync); 8] = [
@@ -427,7 +433,9 @@ impl JobStore for PostgresStore {
             &id,
             &to_i32(attempt),
         ];
-        let n = self.conn()?.execute(
+        let mut conn = self.conn()?;
+        let mut tx = conn.transaction()?;
+        let n = tx.execute(
             &format!(
                 "UPDATE jobs SET status = $1, error = $2, finished_at = {NOW_MS},
                      updated_at = {NOW_MS}, lease_until = NULL,
@@ -438,7 +446,35 @@ impl JobStore for PostgresStore {
             ),
             &params,
         )?;
-        Ok(n == 1)
+        if n != 1 {
+            return Ok(false);
+        }
+        tx.execute("DELETE FROM run_files WHERE job_id = $1", &[&id])?;
+        if !files.is_empty() {
+            let insert = tx.prepare(
+                "INSERT INTO run_files (job_id, name, attempt, body) VALUES ($1, $2, $3, $4)",
+            )?;
+            for file in files {
+                tx.execute(&insert, &[&id, &file.name, &to_i32(attempt), &file.body])?;
+            }
+        }
+        tx.commit()?;
+        Ok(true)
+    }
+
+    fn run_files(&self, id: &str) -> Result<Option<RunFiles>, StoreError> {
+        let rows = self.conn()?.query(
+            "SELECT name, attempt, body FROM run_files WHERE job_id = $1 ORDER BY name COLLATE \"C\"",
+            &[&id],
+        )?;
+        let rows = rows
+            .iter()
+            .map(|r| {
+                let attempt: i32 = r.try_get(1)?;
+                Ok((r.try_get(0)?, attempt.max(0) as u32, r.try_get(2)?))
+            })
+            .collect::<Result<Vec<_>, StoreError>>()?;
+        Ok(super::run_files_from(rows))
     }
 
     fn requeue(&self, id: &str, attempt: u32) -> Result<Option<JobStatus>, StoreError> {

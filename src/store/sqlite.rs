@@ -24,7 +24,7 @@ use rusqlite::{Connection, OptionalExtension, Row, TransactionBehavior, params};
 use super::{
     ATTEMPTS_REASON, CancelOutcome, Created, DeleteOutcome, Finish, FinishedJob, JobPage,
     JobProgress, JobRecord, JobStatus, JobStore, Lease, ListQuery, Migration, NewJob, Recovery,
-    StoreError, WorkerInfo, WorkerSeen, duration_ms, now_ms,
+    RunFile, RunFiles, StoreError, WorkerInfo, WorkerSeen, duration_ms, now_ms,
 };
 
 /// A running job's lease has run out (a job from before leases has none).
@@ -41,6 +41,11 @@ pub const SQLITE_MIGRATIONS: &[Migration] = &[
         version: 2,
         name: "0002_leases",
         sql: include_str!("../../migrations/sqlite/0002_leases.sql"),
+    },
+    Migration {
+        version: 3,
+        name: "0003_run_files",
+        sql: include_str!("../../migrations/sqlite/0003_run_files.sql"),
     },
 ];
 
@@ -386,17 +391,19 @@ impl JobStore for SqliteStore {
         Ok(n == 1)
     }
 
-    fn finish(
+    fn finish_with_files(
         &self,
         id: &str,
         attempt: u32,
         finish: Finish,
         progress: Option<JobProgress>,
+        files: &[RunFile],
     ) -> Result<bool, StoreError> {
         let (status, error, final_cost) = finish.parts();
-        let conn = lock(&self.writer);
+        let mut conn = lock(&self.writer);
+        let tx = conn.transaction_with_behavior(TransactionBehavior::Immediate)?;
         let now = now_ms();
-        let n = conn.execute(
+        let n = tx.execute(
             "UPDATE jobs SET status = ?1, error = ?2, finished_at = ?3, updated_at = ?3,
                  lease_until = NULL,
                  evaluations = COALESCE(?4, evaluations),
@@ -415,7 +422,31 @@ impl JobStore for SqliteStore {
                 attempt
             ],
         )?;
-        Ok(n == 1)
+        if n != 1 {
+            return Ok(false);
+        }
+        tx.execute("DELETE FROM run_files WHERE job_id = ?1", params![id])?;
+        {
+            let mut insert = tx.prepare_cached(
+                "INSERT INTO run_files (job_id, name, attempt, body) VALUES (?1, ?2, ?3, ?4)",
+            )?;
+            for file in files {
+                insert.execute(params![id, file.name, attempt, file.body])?;
+            }
+        }
+        tx.commit()?;
+        Ok(true)
+    }
+
+    fn run_files(&self, id: &str) -> Result<Option<RunFiles>, StoreError> {
+        let conn = lock(&self.reader);
+        let mut stmt = conn.prepare_cached(
+            "SELECT name, attempt, body FROM run_files WHERE job_id = ?1 ORDER BY name",
+        )?;
+        let rows: Vec<(String, u32, Vec<u8>)> = stmt
+            .query_map(params![id], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))?
+            .collect::<Result<_, _>>()?;
+        Ok(super::run_files_from(rows))
     }
 
     fn requeue(&self, id: &str, attempt: u32) -> Result<Option<JobStatus>, StoreError> {

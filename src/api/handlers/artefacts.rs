@@ -9,7 +9,7 @@ use super::super::engine::EngineError;
 use super::super::error::ApiError;
 use super::super::extract::{ApiPath, ExportQueryParams, NoQueryParams, PlotQueryParams};
 use super::super::views::is_identifier;
-use super::{AppStateRef, blocking, load_job, require_succeeded, run_dir};
+use super::{AppStateRef, blocking, load_job, require_succeeded, job_dir};
 use crate::export::{Format, UnknownFormat};
 use crate::store::JobStatus;
 use crate::tune::pareto::Pick;
@@ -142,7 +142,7 @@ pub(crate) async fn job_export(
     };
     let job = load_job(&state, &id).await?;
     require_succeeded(&job)?;
-    let dir = run_dir(&state, &id)?;
+    let dir = job_dir(&state, &job).await?;
     let engine = state.engine.clone();
     let export = blocking("engine export", move || match &pick {
         Some(rule) => engine.export_pick(&dir, format, allow_unvalidated, rule),
@@ -179,7 +179,7 @@ pub(crate) async fn job_history(
     if !job.status.is_terminal() {
         require_succeeded(&job)?;
     }
-    let dir = run_dir(&state, &id)?;
+    let dir = job_dir(&state, &job).await?;
     let engine = state.engine.clone();
     match blocking("engine history", move || engine.history_csv(&dir)).await? {
         Ok(csv) => Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], csv).into_response()),
@@ -219,7 +219,7 @@ pub(crate) async fn job_plot(
         .find(|n| *n == stem && is_identifier(n))
         .ok_or_else(unknown)?;
     let job = load_job(&state, &id).await?;
-    let dir = run_dir(&state, &id)?;
+    let dir = job_dir(&state, &job).await?;
     if job.status == JobStatus::Succeeded {
         let engine = state.engine.clone();
         let at = dir.clone();

@@ -19,7 +19,7 @@ use std::sync::Arc;
 use axum::Json;
 use axum::extract::State;
 
-use super::AppState;
+use super::{AppState, artefact};
 use super::error::ApiError;
 use super::views::is_job_id;
 use crate::store::{JobRecord, JobStatus, JobStore, StoreError};
@@ -72,8 +72,34 @@ pub(super) async fn load_job(state: &Arc<AppState>, id: &str) -> Result<JobRecor
         .ok_or_else(|| ApiError::job_not_found(id))
 }
 
-pub(super) fn run_dir(state: &AppState, id: &str) -> Result<std::path::PathBuf, ApiError> {
-    state.run_dir(id).ok_or_else(|| ApiError::job_not_found(id))
+/// The run directory of `job` on this node. For a finished job it is a
+/// whole copy of what the finishing attempt left, brought from the store
+/// when this node has none (the job ran on another node, or this node's
+/// copy is of an earlier attempt); a job the store kept no files of (one
+/// that finished before it did) is served from the directory as it is.
+pub(super) async fn job_dir(
+    state: &Arc<AppState>,
+    job: &JobRecord,
+) -> Result<std::path::PathBuf, ApiError> {
+    let dir = state
+        .run_dir(&job.id)
+        .ok_or_else(|| ApiError::job_not_found(&job.id))?;
+    if !job.status.is_terminal() {
+        return Ok(dir);
+    }
+    let (store, id, attempt, at) = (state.store.clone(), job.id.clone(), job.attempt, dir.clone());
+    blocking("bringing a run directory", move || {
+        if artefact::is_copy_of(&at, attempt) {
+            return Ok(());
+        }
+        match store.run_files(&id).map_err(ApiError::from)? {
+            Some(stored) => artefact::current_copy(&at, &stored)
+                .map_err(|e| ApiError::internal("bringing the run directory from the store", e)),
+            None => Ok(()),
+        }
+    })
+    .await??;
+    Ok(dir)
 }
 
 pub(super) fn require_succeeded(job: &JobRecord) -> Result<(), ApiError> {

@@ -8,7 +8,7 @@ use serde_json::Value;
 use super::super::engine::NO_FRONT;
 use super::super::error::ApiError;
 use super::super::extract::{ApiPath, NoQueryParams};
-use super::{AppStateRef, blocking, load_job, require_succeeded, run_dir, sorted_json};
+use super::{AppStateRef, blocking, load_job, require_succeeded, job_dir, sorted_json};
 
 pub(crate) async fn job_result(
     State(state): AppStateRef,
@@ -17,7 +17,7 @@ pub(crate) async fn job_result(
 ) -> Result<Json<Value>, ApiError> {
     let job = load_job(&state, &id).await?;
     require_succeeded(&job)?;
-    let dir = run_dir(&state, &id)?;
+    let dir = job_dir(&state, &job).await?;
     let engine = state.engine.clone();
     let result = blocking("engine result", move || engine.result(&dir))
         .await?
@@ -32,7 +32,7 @@ pub(crate) async fn job_pareto(
 ) -> Result<Response, ApiError> {
     let job = load_job(&state, &id).await?;
     require_succeeded(&job)?;
-    let dir = run_dir(&state, &id)?;
+    let dir = job_dir(&state, &job).await?;
     let engine = state.engine.clone();
     match blocking("engine pareto", move || engine.pareto(&dir)).await? {
         Ok(Some(front)) => Ok(sorted_json(&front)?.into_response()),

@@ -15,7 +15,7 @@ use super::super::extract::{ApiJson, NoQueryParams};
 use super::super::limits;
 use super::super::time::now_ms;
 use super::super::views::{JobView, is_identifier, is_job_id, new_job_id};
-use super::{AppStateRef, blocking, db, run_dir};
+use super::{AppStateRef, blocking, db, job_dir};
 use crate::store::{Created, JobRecord, JobStatus, NewJob};
 use crate::tune::warm::{OPTIMIZER_STATE, OptimizerState};
 use std::sync::Arc;
@@ -59,7 +59,7 @@ async fn warm_state(st: &Arc<AppState>, id: &str) -> Result<OptimizerState, ApiE
             ),
         )));
     }
-    let dir = run_dir(st, id)?;
+    let dir = job_dir(st, &job).await?;
     let text = blocking("reading a warm start", move || {
         artefact::read_to_string(&dir, &[OPTIMIZER_STATE])
     })
