@@ -2504,8 +2504,7 @@ fn an_api_node_and_a_worker_share_the_store(dir: &TestDir, store: &[&str]) {
     let read = |file: &str| std::fs::read(theirs.join(file)).unwrap();
     // The JSON export is the tuned table with its provenance: best.json.
     let exported: Value =
-        serde_json::from_slice(&s.get_bytes(&format!("/v1/jobs/{id}/export?format=json")))
-            .unwrap();
+        serde_json::from_slice(&s.get_bytes(&format!("/v1/jobs/{id}/export?format=json"))).unwrap();
     let best: Value = serde_json::from_slice(&read("best.json")).unwrap();
     assert_eq!(exported, best);
     // The API node's copy is the worker's run directory, file for file.
@@ -2514,14 +2513,24 @@ fn an_api_node_and_a_worker_share_the_store(dir: &TestDir, store: &[&str]) {
         let entry = entry.unwrap();
         let name = entry.file_name().into_string().unwrap();
         if entry.file_type().unwrap().is_file() && name != ".attempt" {
-            assert_eq!(std::fs::read(ours.join(&name)).unwrap(), read(&name), "{name}");
+            assert_eq!(
+                std::fs::read(ours.join(&name)).unwrap(),
+                read(&name),
+                "{name}"
+            );
             names.push(name);
         }
     }
     for needed in ["result.json", "best.json", "optimizer-state.json"] {
-        assert!(names.iter().any(|n| n == needed), "{needed} not in {names:?}");
+        assert!(
+            names.iter().any(|n| n == needed),
+            "{needed} not in {names:?}"
+        );
     }
-    assert!(names.iter().any(|n| n.starts_with("history.csv")), "{names:?}");
+    assert!(
+        names.iter().any(|n| n.starts_with("history.csv")),
+        "{names:?}"
+    );
     let header = String::from_utf8(s.get_bytes(&format!(
         "/v1/jobs/{id}/export?format=c&allow_unvalidated=true"
     )))
@@ -2537,7 +2546,11 @@ fn an_api_node_and_a_worker_share_the_store(dir: &TestDir, store: &[&str]) {
         "the API node's copy is of attempt 1"
     );
     let r = s.get(&format!("/v1/jobs/{id}/pareto"));
-    assert_eq!(r.status(), StatusCode::CONFLICT, "a single-cost job has no front");
+    assert_eq!(
+        r.status(),
+        StatusCode::CONFLICT,
+        "a single-cost job has no front"
+    );
 
     // A cancel on the API node reaches the worker at its next heartbeat.
     // Random search: CMA-ES could converge before the cancel arrives.

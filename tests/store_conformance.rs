@@ -1232,7 +1232,13 @@ fn run_files_come_with_the_finish_of_the_current_attempt_only(f: Fixture) {
     let theirs = [run_file("best.json", b"{\"stale\":true}")];
     assert!(
         !store
-            .finish_with_files("a", old.attempt, Finish::Succeeded { best_cost: 9.0 }, None, &theirs)
+            .finish_with_files(
+                "a",
+                old.attempt,
+                Finish::Succeeded { best_cost: 9.0 },
+                None,
+                &theirs
+            )
             .unwrap(),
         "the frozen attempt is fenced"
     );
@@ -1247,13 +1253,22 @@ fn run_files_come_with_the_finish_of_the_current_attempt_only(f: Fixture) {
     ];
     assert!(
         store
-            .finish_with_files("a", new.attempt, Finish::Succeeded { best_cost: 1.0 }, None, &ours)
+            .finish_with_files(
+                "a",
+                new.attempt,
+                Finish::Succeeded { best_cost: 1.0 },
+                None,
+                &ours
+            )
             .unwrap()
     );
     let stored = store.run_files("a").unwrap().expect("files of a");
     assert_eq!(stored.attempt, new.attempt);
     let names: Vec<&str> = stored.files.iter().map(|f| f.name.as_str()).collect();
-    assert_eq!(names, ["Zeta", "_x", "best.json", "plots/gusty/attitude.png"]);
+    assert_eq!(
+        names,
+        ["Zeta", "_x", "best.json", "plots/gusty/attitude.png"]
+    );
     let mut want = ours.clone();
     want.sort_by(|x, y| x.name.cmp(&y.name));
     assert_eq!(stored.files, want);
@@ -1271,10 +1286,21 @@ fn run_files_come_with_the_finish_of_the_current_attempt_only(f: Fixture) {
 
     // `finish` keeps no files.
     let b = store.claim_next(W, LONG).unwrap().unwrap();
-    assert!(store.finish("b", b.attempt, Finish::Cancelled, None).unwrap());
+    assert!(
+        store
+            .finish("b", b.attempt, Finish::Cancelled, None)
+            .unwrap()
+    );
     assert_eq!(store.run_files("b").unwrap(), None);
 
-    assert!(matches!(store.delete("a").unwrap(), DeleteOutcome::Deleted(_)));
-    assert_eq!(store.run_files("a").unwrap(), None, "the files went with the job");
+    assert!(matches!(
+        store.delete("a").unwrap(),
+        DeleteOutcome::Deleted(_)
+    ));
+    assert_eq!(
+        store.run_files("a").unwrap(),
+        None,
+        "the files went with the job"
+    );
     assert_eq!(store.run_files("b").unwrap(), None);
 }

@@ -120,9 +120,9 @@ pub fn current_copy(run_dir: &Path, stored: &RunFiles) -> io::Result<()> {
     if is_copy_of(run_dir, stored.attempt) {
         return Ok(());
     }
-    let parent = run_dir
-        .parent()
-        .ok_or_else(|| io::Error::new(io::ErrorKind::InvalidInput, "a run directory has a parent"))?;
+    let parent = run_dir.parent().ok_or_else(|| {
+        io::Error::new(io::ErrorKind::InvalidInput, "a run directory has a parent")
+    })?;
     crate::store::private_dir(parent)?;
     let name = run_dir
         .file_name()
@@ -171,7 +171,10 @@ fn write_copy(dir: &Path, stored: &RunFiles) -> io::Result<()> {
         {
             return Err(io::Error::new(
                 io::ErrorKind::InvalidData,
-                format!("the store holds a run file named {:?}, not a plain path", file.name),
+                format!(
+                    "the store holds a run file named {:?}, not a plain path",
+                    file.name
+                ),
             ));
         }
         let path: PathBuf = parts.iter().fold(dir.to_path_buf(), |p, part| p.join(part));
@@ -298,10 +301,18 @@ mod tests {
         assert!(is_copy_of(&there, 2) && !is_copy_of(&there, 1));
         assert_eq!(collect(&there).unwrap(), want.files);
         let stale = root.path().join("stale/jobs/j1");
-        current_copy(&stale, &stored(1, &[("old.csv", b"x"), ("history.csv", b"old")])).unwrap();
+        current_copy(
+            &stale,
+            &stored(1, &[("old.csv", b"x"), ("history.csv", b"old")]),
+        )
+        .unwrap();
         std::fs::write(stale.join("convergence.png"), "drawn from attempt 1").unwrap();
         current_copy(&stale, &want).unwrap();
-        assert_eq!(collect(&stale).unwrap(), want.files, "nothing of attempt 1 is left");
+        assert_eq!(
+            collect(&stale).unwrap(),
+            want.files,
+            "nothing of attempt 1 is left"
+        );
         let leftovers: Vec<_> = std::fs::read_dir(stale.parent().unwrap())
             .unwrap()
             .map(|e| e.unwrap().file_name())
@@ -317,7 +328,14 @@ mod tests {
     fn a_stored_name_that_leaves_the_directory_is_refused() {
         let root = tempfile::tempdir().unwrap();
         let run = root.path().join("jobs/j1");
-        for bad in ["../escape", "/etc/passwd", "a//b", "plots/./x", COPY_MARKER, "a\\b"] {
+        for bad in [
+            "../escape",
+            "/etc/passwd",
+            "a//b",
+            "plots/./x",
+            COPY_MARKER,
+            "a\\b",
+        ] {
             let e = current_copy(&run, &stored(1, &[("ok", b"1"), (bad, b"2")])).unwrap_err();
             assert_eq!(e.kind(), io::ErrorKind::InvalidData, "{bad}: {e}");
             assert!(!run.exists(), "{bad}: a refused copy leaves nothing");

@@ -31,7 +31,8 @@ use r2d2_postgres::PostgresConnectionManager;
 use super::{
     ATTEMPTS_REASON, CancelOutcome, Created, DeleteOutcome, Finish, FinishedJob, JobPage,
     JobProgress, JobRecord, JobStatus, JobStore, Lease, ListQuery, Migration, NewCheckpoint,
-    NewJob, Recovery, RunFile, RunFiles, StoreError, StoredCheckpoint, WorkerInfo, WorkerSeen, duration_ms,
+    NewJob, Recovery, RunFile, RunFiles, StoreError, StoredCheckpoint, WorkerInfo, WorkerSeen,
+    duration_ms,
 };
 
 /// Every PostgreSQL migration, in the order they apply.

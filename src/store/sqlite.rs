@@ -24,7 +24,8 @@ use rusqlite::{Connection, OptionalExtension, Row, TransactionBehavior, params};
 use super::{
     ATTEMPTS_REASON, CancelOutcome, Created, DeleteOutcome, Finish, FinishedJob, JobPage,
     JobProgress, JobRecord, JobStatus, JobStore, Lease, ListQuery, Migration, NewCheckpoint,
-    NewJob, Recovery, RunFile, RunFiles, StoreError, StoredCheckpoint, WorkerInfo, WorkerSeen, duration_ms, now_ms,
+    NewJob, Recovery, RunFile, RunFiles, StoreError, StoredCheckpoint, WorkerInfo, WorkerSeen,
+    duration_ms, now_ms,
 };
 
 /// A running job's lease has run out (a job from before leases has none).

@@ -9,7 +9,7 @@ use super::super::engine::EngineError;
 use super::super::error::ApiError;
 use super::super::extract::{ApiPath, ExportQueryParams, NoQueryParams, PlotQueryParams};
 use super::super::views::is_identifier;
-use super::{AppStateRef, blocking, load_job, require_succeeded, job_dir};
+use super::{AppStateRef, blocking, job_dir, load_job, require_succeeded};
 use crate::export::{Format, UnknownFormat};
 use crate::store::JobStatus;
 use crate::tune::pareto::Pick;

@@ -19,9 +19,9 @@ use std::sync::Arc;
 use axum::Json;
 use axum::extract::State;
 
-use super::{AppState, artefact};
 use super::error::ApiError;
 use super::views::is_job_id;
+use super::{AppState, artefact};
 use crate::store::{JobRecord, JobStatus, JobStore, StoreError};
 
 pub(crate) use artefacts::{job_export, job_history, job_plot};
@@ -87,7 +87,12 @@ pub(super) async fn job_dir(
     if !job.status.is_terminal() {
         return Ok(dir);
     }
-    let (store, id, attempt, at) = (state.store.clone(), job.id.clone(), job.attempt, dir.clone());
+    let (store, id, attempt, at) = (
+        state.store.clone(),
+        job.id.clone(),
+        job.attempt,
+        dir.clone(),
+    );
     blocking("bringing a run directory", move || {
         if artefact::is_copy_of(&at, attempt) {
             return Ok(());

@@ -8,7 +8,7 @@ use serde_json::Value;
 use super::super::engine::NO_FRONT;
 use super::super::error::ApiError;
 use super::super::extract::{ApiPath, NoQueryParams};
-use super::{AppStateRef, blocking, load_job, require_succeeded, job_dir, sorted_json};
+use super::{AppStateRef, blocking, job_dir, load_job, require_succeeded, sorted_json};
 
 pub(crate) async fn job_result(
     State(state): AppStateRef,
