@@ -38,12 +38,16 @@ impl optim::BoxCost for Sphere {
     }
 }
 
+/// One generation's checkpoint (JSON), its history rows (index, CSV line)
+/// and the evaluation count.
+type Generation = (String, Vec<(u64, String)>, u64);
+
 /// Every checkpoint of a run with the rows of its generation.
 struct Gather {
     n: usize,
     rows: Vec<String>,
     saved: usize,
-    out: Vec<(String, Vec<(u64, String)>, u64)>,
+    out: Vec<Generation>,
 }
 
 impl Observer for Gather {
@@ -71,7 +75,7 @@ impl Observer for Gather {
     }
 }
 
-fn checkpoints(n: usize, generations: usize) -> Vec<(String, Vec<(u64, String)>, u64)> {
+fn checkpoints(n: usize, generations: usize) -> Vec<Generation> {
     let lambda = optim::Cmaes::default_lambda(n);
     let budget = 1 + lambda * generations;
     let mut g = Gather {

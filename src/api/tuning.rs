@@ -393,6 +393,53 @@ impl Engine for TuningEngine {
     }
 }
 
+/// The job's last checkpoint as a [`Resume`], or `None` (saying why in the
+/// log when there was one that cannot be used: the job then starts again
+/// from its first evaluation).
+fn resume_from(checkpoints: &JobCheckpoints<'_>) -> Option<Resume> {
+    let stored = match checkpoints.load() {
+        Ok(Some(stored)) => stored,
+        Ok(None) => return None,
+        Err(e) => {
+            tracing::warn!(
+                "cannot read the checkpoint ({e}): starting again from the first evaluation"
+            );
+            return None;
+        }
+    };
+    let decoded = (|| {
+        if stored.format != CHECKPOINT_FORMAT {
+            return Err(CheckpointError::Format {
+                found: stored.format.to_string(),
+            });
+        }
+        let checkpoint = TuneCheckpoint::from_json(&stored.state)?;
+        let history = stored
+            .history
+            .iter()
+            .map(|row| serde_json::from_str::<HistoryRow>(row))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| CheckpointError::Unreadable(format!("a history row: {e}")))?;
+        Resume::new(checkpoint, history)
+    })();
+    match decoded {
+        Ok(resume) => {
+            tracing::info!(
+                evaluations = resume.checkpoint.evaluations(),
+                "resuming from the checkpoint of attempt {}",
+                stored.attempt
+            );
+            Some(resume)
+        }
+        Err(e) => {
+            tracing::warn!(
+                "{e}: the checkpoint is refused, starting again from the first evaluation"
+            );
+            None
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -445,52 +492,5 @@ mod tests {
             Some("objective.scenarios[0].draws"),
             "{e:?}"
         );
-    }
-}
-
-/// The job's last checkpoint as a [`Resume`], or `None` (saying why in the
-/// log when there was one that cannot be used: the job then starts again
-/// from its first evaluation).
-fn resume_from(checkpoints: &JobCheckpoints<'_>) -> Option<Resume> {
-    let stored = match checkpoints.load() {
-        Ok(Some(stored)) => stored,
-        Ok(None) => return None,
-        Err(e) => {
-            tracing::warn!(
-                "cannot read the checkpoint ({e}): starting again from the first evaluation"
-            );
-            return None;
-        }
-    };
-    let decoded = (|| {
-        if stored.format != CHECKPOINT_FORMAT {
-            return Err(CheckpointError::Format {
-                found: stored.format.to_string(),
-            });
-        }
-        let checkpoint = TuneCheckpoint::from_json(&stored.state)?;
-        let history = stored
-            .history
-            .iter()
-            .map(|row| serde_json::from_str::<HistoryRow>(row))
-            .collect::<Result<Vec<_>, _>>()
-            .map_err(|e| CheckpointError::Unreadable(format!("a history row: {e}")))?;
-        Resume::new(checkpoint, history)
-    })();
-    match decoded {
-        Ok(resume) => {
-            tracing::info!(
-                evaluations = resume.checkpoint.evaluations(),
-                "resuming from the checkpoint of attempt {}",
-                stored.attempt
-            );
-            Some(resume)
-        }
-        Err(e) => {
-            tracing::warn!(
-                "{e}: the checkpoint is refused, starting again from the first evaluation"
-            );
-            None
-        }
     }
 }

@@ -65,7 +65,8 @@ pub(crate) fn bad(what: String) -> OptimError {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "solver", rename_all = "kebab-case")]
 pub enum SolverState {
-    Cmaes(super::cmaes::CmaesCheckpoint),
+    // Boxed: the others are small, and every checkpoint moves one.
+    Cmaes(Box<super::cmaes::CmaesCheckpoint>),
     De(super::de::DeCheckpoint),
     Random { rng: RngState },
 }

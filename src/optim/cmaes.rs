@@ -786,7 +786,9 @@ impl Cmaes {
         }
     }
 
-    /// The solver exactly as it was when `c` was taken.
+    /// The solver exactly as it was when `c` was taken, without a
+    /// surrogate: a checkpoint does not hold lq-CMA-ES's archive, so
+    /// `lq-cmaes` does not resume (`OptimizerKind::resumes`).
     ///
     /// # Errors
     ///
@@ -804,6 +806,7 @@ impl Cmaes {
             large_lambda: c.large_lambda,
             large_run_evaluations: c.large_run_evaluations,
             small: c.small,
+            surrogate: None,
         })
     }
 

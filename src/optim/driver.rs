@@ -265,7 +265,7 @@ pub(crate) fn run<O: BoxCost + ?Sized>(
                     observer,
                 },
                 resumption(kind, n, &ledger, resume, |s: &Cmaes| {
-                    SolverState::Cmaes(s.checkpoint())
+                    SolverState::Cmaes(Box::new(s.checkpoint()))
                 }),
             )
             .map(|(stop, solver)| {
