@@ -707,7 +707,8 @@ fn submit_poll_and_fetch_every_artefact() {
     let leftovers: Vec<String> = std::fs::read_dir(&run_dir)
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .filter(|n| n.starts_with('.'))
+        // The copy marker (`.attempt`) is no leftover.
+        .filter(|n| n.starts_with('.') && n != ".attempt")
         .collect();
     assert!(leftovers.is_empty(), "{leftovers:?}");
     assert_png(
