@@ -1258,6 +1258,9 @@ fn a_bad_warm_state_is_refused_naming_the_field() {
 /// sets `cancel` once that many checkpoints were taken (an interruption
 /// after a generation, as a killed worker's last checkpoint).
 struct Collect<'a> {
+    /// Evaluations done before this run started: those of the checkpoint it
+    /// resumes from, which a checkpoint's count includes.
+    before: usize,
     seen: Vec<Trial>,
     checkpoints: Vec<Checkpoint>,
     stop_after: Option<usize>,
@@ -1270,7 +1273,7 @@ impl Observer for Collect<'_> {
     }
     fn generation(&mut self, checkpoint: &Checkpoint) {
         // Each checkpoint follows every evaluation it counts.
-        assert_eq!(checkpoint.evaluations, self.seen.len());
+        assert_eq!(checkpoint.evaluations, self.before + self.seen.len());
         // Through the store's format: JSON and back, every bit kept.
         let text = serde_json::to_string(checkpoint).expect("a checkpoint serialises");
         let back: Checkpoint = serde_json::from_str(&text).expect("and reads back");
@@ -1290,6 +1293,7 @@ fn run_from<O: BoxCost + ?Sized>(
 ) -> (Vec<Trial>, Vec<Checkpoint>, Outcome) {
     let cancel = AtomicBool::new(false);
     let mut c = Collect {
+        before: resume.map_or(0, |c| c.evaluations),
         seen: Vec::new(),
         checkpoints: Vec::new(),
         stop_after,
