@@ -209,8 +209,30 @@ paths:
         (data: the final Job), after which the stream closes. A job that
         already ended gives `status` then `end`. The stream also closes
         (without `end`) when the server shuts down: reconnect.
+
+        Any API node follows any job, wherever it runs: a job of another
+        process is re-read from the store when the store announces a change
+        (PostgreSQL's LISTEN/NOTIFY; at most 2 s apart in any case), or
+        every 250 ms (SQLite, or while PostgreSQL's feed is down).
+
+        Each `progress` event has an `id:` line, `ATTEMPT.EVALUATIONS`: the
+        job's attempt and the last evaluation whose cost the stream has
+        sent. A client that reconnects with that id as `Last-Event-ID` (as
+        EventSource does by itself) gets, after the first `status` event,
+        `progress` events whose `recent` lists the costs of the evaluations
+        after it that the store holds (those up to the job's last
+        checkpoint, if the checkpoint is of the same attempt); then the
+        stream goes on as usual.
       parameters:
         - $ref: '#/components/parameters/JobId'
+        - name: Last-Event-ID
+          in: header
+          required: false
+          description: The `id` of the last `progress` event received.
+          schema:
+            type: string
+            pattern: '^[0-9]{1,10}\.[0-9]{1,20}$'
+            example: '1.240'
       responses:
         '200':
           description: |
@@ -228,6 +250,9 @@ paths:
                 required: [event, data]
                 properties:
                   event: {type: string, enum: [status, progress, end]}
+                  id:
+                    type: string
+                    description: "`progress` events only: ATTEMPT.EVALUATIONS, the value to send back as Last-Event-ID."
                   data:
                     type: string
                     description: One JSON object, on one line (a Job, or a Progress with `id`).
@@ -236,6 +261,7 @@ paths:
                 data: {"id": "5f0c…", "status": "running", …}
 
                 event: progress
+                id: 1.40
                 data: {"id": "5f0c…", "status": "running", "progress": {"evaluations": 40, …}}
 
                 event: end

@@ -2559,6 +2559,7 @@ fn an_api_node_and_a_worker_share_the_store(dir: &TestDir, store: &[&str]) {
     endless_body["optimizer"] = "random".into();
     let endless = s.submit(&endless_body);
     s.wait_evaluating(&endless);
+    resumes_after_the_last_event_id(&s, &endless);
     let asked = Instant::now();
     let r = s.post(&format!("/v1/jobs/{endless}/cancel"), &json!({}));
     assert_eq!(r.status(), StatusCode::ACCEPTED, "{:?}", r.text());
@@ -2579,6 +2580,90 @@ fn an_api_node_and_a_worker_share_the_store(dir: &TestDir, store: &[&str]) {
         "the API node ran a job"
     );
     drop(w);
+}
+
+/// The events of `id` up to the first `progress` one, `(event, id, data)`,
+/// asking to resume after `last` (`Last-Event-ID`).
+fn events_to_first_progress(s: &Server, id: &str, last: &str) -> Vec<(String, String, Value)> {
+    let r = s
+        .req(reqwest::Method::GET, &format!("/v1/jobs/{id}/events"))
+        .header("last-event-id", last)
+        .timeout(JOB_WAIT)
+        .send()
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::OK);
+    let mut events = Vec::new();
+    let (mut name, mut event_id, mut data) = (String::new(), String::new(), String::new());
+    for line in BufReader::new(r).lines() {
+        let line = line.expect("event stream");
+        if let Some(v) = line.strip_prefix("event:") {
+            name = v.trim().to_owned();
+        } else if let Some(v) = line.strip_prefix("id:") {
+            event_id = v.trim().to_owned();
+        } else if let Some(v) = line.strip_prefix("data:") {
+            data.push_str(v.trim_start());
+        } else if line.is_empty() && !name.is_empty() {
+            let value = serde_json::from_str(&data).expect("event data is JSON");
+            let progress = name == "progress";
+            events.push((std::mem::take(&mut name), std::mem::take(&mut event_id), value));
+            data.clear();
+            if progress {
+                break;
+            }
+        }
+    }
+    events
+}
+
+/// The evaluation numbers of a progress event's `recent` costs.
+fn recent_numbers(data: &Value) -> Vec<u64> {
+    data["recent"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p[0].as_u64().unwrap())
+        .collect()
+}
+
+/// A client that reconnects with `Last-Event-ID` gets the costs it missed
+/// that the store holds (the running job `id`'s checkpointed history),
+/// from the one after that id, on an API node that does not run the job.
+fn resumes_after_the_last_event_id(s: &Server, id: &str) {
+    let deadline = Instant::now() + JOB_WAIT;
+    // From the start, once the job has a checkpoint of a few evaluations.
+    let (event_id, numbers) = loop {
+        let events = events_to_first_progress(s, id, "1.0");
+        assert_eq!(events[0].0, "status", "{events:?}");
+        assert_eq!(events[0].1, "", "status events carry no id");
+        let (name, event_id, data) = events.last().unwrap();
+        assert_eq!(name, "progress", "{events:?}");
+        let numbers = recent_numbers(data);
+        if numbers.first() == Some(&1) && numbers.len() >= 4 {
+            break (event_id.clone(), numbers);
+        }
+        assert!(Instant::now() < deadline, "no replay: {events:?}");
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    let k = numbers.len() as u64;
+    assert_eq!(numbers, (1..=k).collect::<Vec<_>>(), "every evaluation, in order");
+    assert_eq!(event_id, format!("1.{k}"));
+    // From the middle: only what comes after.
+    let events = events_to_first_progress(s, id, &format!("1.{}", k / 2));
+    let numbers = recent_numbers(&events.last().unwrap().2);
+    assert_eq!(numbers.first(), Some(&(k / 2 + 1)), "{numbers:?}");
+    assert!(numbers.windows(2).all(|w| w[1] == w[0] + 1), "{numbers:?}");
+    // An id of another attempt replays nothing; a malformed one is refused.
+    let events = events_to_first_progress(s, id, "7.0");
+    let numbers = recent_numbers(&events.last().unwrap().2);
+    assert!(numbers.first().is_none_or(|&n| n > k), "{numbers:?}");
+    let r = s
+        .req(reqwest::Method::GET, &format!("/v1/jobs/{id}/events"))
+        .header("last-event-id", "one")
+        .send()
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::BAD_REQUEST);
+    let err: Value = r.json().unwrap();
+    assert_eq!(err["error"]["field"], "Last-Event-ID", "{err}");
 }
 
 #[test]

@@ -14,7 +14,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use quadtune::store::{
-    CancelOutcome, Created, DeleteOutcome, Finish, JobProgress, JobRecord, JobStatus, JobStore,
+    CancelOutcome, ChangeFeed, Created, DeleteOutcome, Finish, JobProgress, JobRecord, JobStatus, JobStore,
     Lease, ListQuery, NewCheckpoint, NewJob, RunFile, StoreError, StoreSpec, WorkerInfo, now_ms,
 };
 
@@ -105,6 +105,7 @@ conformance!(
     a_fresh_start_replaces_the_rows_of_an_earlier_attempt,
     deleting_a_job_deletes_its_checkpoint_and_history,
     run_files_come_with_the_finish_of_the_current_attempt_only,
+    a_change_feed_announces_every_change_of_a_job,
 );
 
 /// The worker of the tests that are not about leases, and a lease they
@@ -1303,4 +1304,68 @@ fn run_files_come_with_the_finish_of_the_current_attempt_only(f: Fixture) {
         "the files went with the job"
     );
     assert_eq!(store.run_files("b").unwrap(), None);
+}
+
+/// Whether `feed` announces `id` within a few seconds; other ids (other
+/// tests' jobs: PostgreSQL's channels span the database) are passed over.
+fn announces(feed: &mut dyn ChangeFeed, id: &str) -> bool {
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    while let Some(left) = deadline.checked_duration_since(std::time::Instant::now()) {
+        if feed.next(left).unwrap().as_deref() == Some(id) {
+            // A change may come as more than one notice: take them all.
+            while feed.next(Duration::from_millis(100)).unwrap().is_some() {}
+            return true;
+        }
+    }
+    false
+}
+
+/// PostgreSQL announces each change of a job's row, whichever handle made
+/// it (API nodes follow jobs of other processes so); SQLite has no feed,
+/// and its readers poll.
+fn a_change_feed_announces_every_change_of_a_job(f: Fixture) {
+    let store = f.open();
+    let Some(mut feed) = store.changes().unwrap() else {
+        assert!(
+            matches!(f, Fixture::Sqlite { .. }),
+            "PostgreSQL must have a change feed"
+        );
+        return;
+    };
+    // Another handle, as another process's: the feed hears them all.
+    let other = f.open();
+    let id = "changes-feed-job";
+    let feed = feed.as_mut();
+    assert!(!announces_soon(feed, id), "announced before it existed");
+    created(other.create(new_job(id, None), None).unwrap());
+    assert!(announces(feed, id), "created");
+    let job = other.claim_next(W, LONG).unwrap().unwrap();
+    assert_eq!(job.id, id);
+    assert!(announces(feed, id), "claimed");
+    assert!(
+        other
+            .update_progress(id, job.attempt, progress(3, Some(0.5)))
+            .unwrap()
+    );
+    assert!(announces(feed, id), "progress");
+    assert!(!announces_soon(feed, id), "announced without a change");
+    assert!(
+        other
+            .finish(id, job.attempt, Finish::Succeeded { best_cost: 0.5 }, None)
+            .unwrap()
+    );
+    assert!(announces(feed, id), "finished");
+    assert!(matches!(other.delete(id).unwrap(), DeleteOutcome::Deleted(_)));
+    assert!(announces(feed, id), "deleted");
+}
+
+/// Whether `feed` announces `id` within 300 ms.
+fn announces_soon(feed: &mut dyn ChangeFeed, id: &str) -> bool {
+    let deadline = std::time::Instant::now() + Duration::from_millis(300);
+    while let Some(left) = deadline.checked_duration_since(std::time::Instant::now()) {
+        if feed.next(left).unwrap().as_deref() == Some(id) {
+            return true;
+        }
+    }
+    false
 }

@@ -203,8 +203,13 @@ function setupLogin() {
  * Reads a text/event-stream with the token header. Calls onEvent(name, data)
  * for each event; resolves when the stream ends or `signal` aborts.
  */
-async function streamEvents(path, onEvent, signal) {
-  const r = await request('GET', path, { raw: true, signal, headers: { Accept: 'text/event-stream' } });
+// `at.id` is the id of the last event with one (updated as events come);
+// when set, it is sent as Last-Event-ID, and the server then starts with
+// what the stream sent after it (what its store still holds).
+async function streamEvents(path, onEvent, signal, at = {}) {
+  const headers = { Accept: 'text/event-stream' };
+  if (at.id) headers['Last-Event-ID'] = at.id;
+  const r = await request('GET', path, { raw: true, signal, headers });
   const reader = r.body.pipeThrough(new TextDecoderStream()).getReader();
   let buf = '';
   for (;;) {
@@ -224,6 +229,7 @@ async function streamEvents(path, onEvent, signal) {
         const val = i < 0 ? '' : line.slice(i + 1).replace(/^ /, '');
         if (field === 'event') name = val;
         else if (field === 'data') data.push(val);
+        else if (field === 'id') at.id = val;
       }
       if (data.length) {
         let parsed;
@@ -749,13 +755,16 @@ function jobView(id) {
       } catch (e) { showError(body, e); cancel.disabled = false; }
     });
     let ended = null;
+    // A reconnect resumes after the last progress event (Last-Event-ID), so
+    // the plot gets the evaluations it missed that the store has.
+    const at = {};
     while (!stopped && !ended) {
       try {
         await streamEvents('/v1/jobs/' + id + '/events', (name, data) => {
           if (name === 'progress') show(data);
           else if (name === 'status') { renderHead(data); if (data.progress) show(data.progress); }
           else if (name === 'end') ended = data;
-        }, ctl.signal);
+        }, ctl.signal, at);
       } catch (e) {
         if (stopped || e.name === 'AbortError') return;
       }

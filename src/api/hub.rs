@@ -33,6 +33,9 @@ pub(crate) enum JobEvent {
     Status,
     /// The job reached a terminal status.
     End,
+    /// The store announced that some process changed the job's row
+    /// (`api::changes`).
+    Stored,
 }
 
 const CAPACITY: usize = 64;

@@ -78,6 +78,7 @@
 //! contains.
 
 pub mod artefact;
+mod changes;
 pub mod dashboard;
 pub mod engine;
 mod error;
@@ -98,6 +99,7 @@ use std::future::Future;
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 use std::path::PathBuf;
 use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use anyhow::Context as _;
@@ -372,6 +374,9 @@ pub(crate) struct AppState {
     pub node: worker::Node,
     /// Becomes true when the shutdown future resolved.
     pub shutdown: watch::Receiver<bool>,
+    /// The store's change feed is followed (`changes`): event streams get
+    /// a hint when another process changes their job, and need not poll.
+    pub changes_live: AtomicBool,
     pub evaluate_slots: Arc<Semaphore>,
 }
 
@@ -547,10 +552,16 @@ async fn run_node(
         slots: config.jobs,
         node,
         shutdown: stop_rx.clone(),
+        changes_live: AtomicBool::new(false),
         evaluate_slots: Arc::new(Semaphore::new(limits::EVALUATE_CONCURRENCY)),
     });
     let dispatcher = runs_jobs.then(|| tokio::spawn(worker::dispatch(state.clone())));
     let maintainer = tokio::spawn(worker::maintain(state.clone()));
+    // Only event streams use the feed, and only API nodes have them.
+    let follower = match listener {
+        Some(_) => Some(changes::follow(state.clone()).context("starting the change feed")?),
+        None => None,
+    };
 
     match listener {
         Some(listener) => {
@@ -568,6 +579,9 @@ async fn run_node(
     }
     worker::stop(&state, dispatcher, WORKER_GRACE).await;
     let _ = maintainer.await;
+    if let Some(follower) = follower {
+        let _ = tokio::task::spawn_blocking(move || follower.join()).await;
+    }
     if let Some(sweeper) = sweeper {
         let _ = sweeper.await;
     }

@@ -654,6 +654,21 @@ pub trait JobStore: Send + Sync + 'static {
     fn counts(&self) -> Result<Vec<(JobStatus, u64)>, StoreError>;
     /// Cheap liveness check of the backend.
     fn ping(&self) -> Result<(), StoreError>;
+    /// A feed of the jobs that any process changes, where the backend can
+    /// announce them (PostgreSQL: `LISTEN`); `None` where readers must poll
+    /// (SQLite). Each call opens a feed of its own.
+    fn changes(&self) -> Result<Option<Box<dyn ChangeFeed>>, StoreError> {
+        Ok(None)
+    }
+}
+
+/// Job changes as a backend announces them ([`JobStore::changes`]): hints
+/// to re-read a job, never its state, and possibly repeated.
+pub trait ChangeFeed: Send {
+    /// The id of a job whose row changed (was created, updated or deleted),
+    /// waiting at most `timeout`: `Ok(None)` when none did. An error means
+    /// the feed is gone (its connection broke): open another.
+    fn next(&mut self, timeout: Duration) -> Result<Option<String>, StoreError>;
 }
 
 #[cfg(test)]

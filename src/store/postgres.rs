@@ -29,10 +29,10 @@ use postgres::types::ToSql;
 use r2d2_postgres::PostgresConnectionManager;
 
 use super::{
-    ATTEMPTS_REASON, CancelOutcome, Created, DeleteOutcome, Finish, FinishedJob, JobPage,
-    JobProgress, JobRecord, JobStatus, JobStore, Lease, ListQuery, Migration, NewCheckpoint,
-    NewJob, Recovery, RunFile, RunFiles, StoreError, StoredCheckpoint, WorkerInfo, WorkerSeen,
-    duration_ms,
+    ATTEMPTS_REASON, CancelOutcome, ChangeFeed, Created, DeleteOutcome, Finish, FinishedJob,
+    JobPage, JobProgress, JobRecord, JobStatus, JobStore, Lease, ListQuery, Migration,
+    NewCheckpoint, NewJob, Recovery, RunFile, RunFiles, StoreError, StoredCheckpoint, WorkerInfo,
+    WorkerSeen, duration_ms,
 };
 
 /// Every PostgreSQL migration, in the order they apply.
@@ -57,7 +57,15 @@ pub const POSTGRES_MIGRATIONS: &[Migration] = &[
         name: "0004_run_files",
         sql: include_str!("../../migrations/postgres/0004_run_files.sql"),
     },
+    Migration {
+        version: 5,
+        name: "0005_notify",
+        sql: include_str!("../../migrations/postgres/0005_notify.sql"),
+    },
 ];
+
+/// The channel `migrations/postgres/0005_notify.sql` announces job changes on.
+const CHANGES_CHANNEL: &str = "quadtune_jobs";
 
 const COLUMNS: &str = "seq, id, idempotency_key, request, status, created_at, started_at, \
      finished_at, updated_at, attempt, evaluations, budget, best_cost, cancel_requested, error, \
@@ -86,6 +94,8 @@ type Pool = r2d2::Pool<PostgresConnectionManager<NoTls>>;
 /// The PostgreSQL job store. See the module docs.
 pub struct PostgresStore {
     pool: Pool,
+    /// For connections of their own (the change feed's `LISTEN`).
+    config: postgres::Config,
     /// The URL without its password, for messages.
     shown: String,
 }
@@ -250,7 +260,7 @@ impl PostgresStore {
         })?;
         migrate(&mut first)?;
         drop(first);
-        let manager = PostgresConnectionManager::new(config, NoTls);
+        let manager = PostgresConnectionManager::new(config.clone(), NoTls);
         let pool = r2d2::Pool::builder()
             .max_size(POOL_SIZE)
             .min_idle(Some(1))
@@ -259,7 +269,11 @@ impl PostgresStore {
             // connection errors reach the caller through `get` instead.
             .error_handler(Box::new(r2d2::NopErrorHandler))
             .build_unchecked(manager);
-        Ok(Self { pool, shown })
+        Ok(Self {
+            pool,
+            config,
+            shown,
+        })
     }
 
     /// The URL without its password.
@@ -756,6 +770,44 @@ impl JobStore for PostgresStore {
     fn ping(&self) -> Result<(), StoreError> {
         self.conn()?.query_one("SELECT 1", &[])?;
         Ok(())
+    }
+
+    fn changes(&self) -> Result<Option<Box<dyn ChangeFeed>>, StoreError> {
+        // A connection of its own: LISTEN belongs to a session, and this one
+        // stays blocked waiting for notifications.
+        let mut client = self
+            .config
+            .connect(NoTls)
+            .map_err(|e| StoreError::Connect {
+                url: self.shown.clone(),
+                error: super::error_chain(&e),
+            })?;
+        client.batch_execute(&format!("LISTEN {CHANGES_CHANNEL}"))?;
+        Ok(Some(Box::new(PgChanges {
+            client,
+            shown: self.shown.clone(),
+        })))
+    }
+}
+
+/// [`ChangeFeed`] of a connection that listens on [`CHANGES_CHANNEL`].
+struct PgChanges {
+    client: postgres::Client,
+    shown: String,
+}
+
+impl ChangeFeed for PgChanges {
+    fn next(&mut self, timeout: Duration) -> Result<Option<String>, StoreError> {
+        use postgres::fallible_iterator::FallibleIterator as _;
+        let next = self.client.notifications().timeout_iter(timeout).next()?;
+        // The iterator ends alike on a timeout and on a closed connection.
+        if next.is_none() && self.client.is_closed() {
+            return Err(StoreError::Connect {
+                url: self.shown.clone(),
+                error: "the change feed's connection closed".to_owned(),
+            });
+        }
+        Ok(next.map(|n| n.payload().to_owned()))
     }
 }
 

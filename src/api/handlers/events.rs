@@ -2,9 +2,11 @@
 
 use std::convert::Infallible;
 use std::sync::Arc;
+use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use axum::extract::State;
+use axum::http::HeaderMap;
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
 use tokio::sync::{broadcast, mpsc};
@@ -24,17 +26,72 @@ fn sse_event(name: &str, data: &impl serde::Serialize) -> Result<Event, Infallib
     Ok(Event::default().event(name).data(text))
 }
 
+/// Where a stream stands, as the `id` of its `progress` events says it:
+/// `ATTEMPT.EVALUATIONS`, the job's attempt and the last evaluation whose
+/// cost the client was sent. A client that reconnects sends the last one
+/// back as `Last-Event-ID`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct EventId {
+    pub attempt: u32,
+    pub evaluations: u64,
+}
+
+impl EventId {
+    fn text(self) -> String {
+        format!("{}.{}", self.attempt, self.evaluations)
+    }
+
+    /// Two whole numbers, the attempt of at most 10 digits and the
+    /// evaluations of at most 20 (larger values than any job's saturate:
+    /// they are well-formed, and match no attempt or evaluation).
+    fn parse(s: &str) -> Option<Self> {
+        let (a, e) = s.split_once('.')?;
+        let number = |t: &str, most: usize| -> Option<u64> {
+            let ok = (1..=most).contains(&t.len()) && t.bytes().all(|b| b.is_ascii_digit());
+            ok.then(|| {
+                t.parse::<u128>()
+                    .map_or(u64::MAX, |v| u64::try_from(v).unwrap_or(u64::MAX))
+            })
+        };
+        Some(Self {
+            attempt: u32::try_from(number(a, 10)?).unwrap_or(u32::MAX),
+            evaluations: number(e, 20)?,
+        })
+    }
+}
+
+/// The `Last-Event-ID` header, if the client sent one.
+fn last_event_id(headers: &HeaderMap) -> Result<Option<EventId>, ApiError> {
+    let Some(v) = headers.get("last-event-id") else {
+        return Ok(None);
+    };
+    v.to_str()
+        .ok()
+        .and_then(EventId::parse)
+        .map(Some)
+        .ok_or_else(|| {
+            ApiError::bad_request(
+                "invalid_last_event_id",
+                "Last-Event-ID must be ATTEMPT.EVALUATIONS (whole numbers of at most 10 and 20 \
+                 digits), the id of a progress event of this stream",
+            )
+            .with_field("Last-Event-ID")
+        })
+}
+
 pub(crate) async fn job_events(
     State(state): AppStateRef,
     ApiPath(id): ApiPath<String>,
     _q: NoQueryParams,
+    headers: HeaderMap,
 ) -> Result<Response, ApiError> {
     check_job_id(&id)?;
+    let resume = last_event_id(&headers)?;
     // Subscribe before reading, so the end cannot slip between the two.
     let sub = state.hub.subscribe(&id);
     let job = load_job(&state, &id).await?;
     let (tx, rx) = mpsc::channel(16);
-    tokio::spawn(pump_events(state.clone(), sub, job, tx));
+    tokio::spawn(pump_events(state.clone(), sub, job, resume, tx));
     Ok(Sse::new(ReceiverStream::new(rx))
         .keep_alive(KeepAlive::default())
         .into_response())
@@ -43,10 +100,16 @@ pub(crate) async fn job_events(
 /// Feeds one SSE connection: a `status` event with the job, `progress` events
 /// while it runs, `status` on changes, and `end` with the final job, after
 /// which the stream closes. Ends early (without `end`) on server shutdown.
+///
+/// With `resume` (the client's `Last-Event-ID`) of the job's current
+/// attempt, the costs the client has not been sent and the store holds
+/// (the history up to the job's last checkpoint) come first, in `progress`
+/// events after the `status` one.
 async fn pump_events(
     state: Arc<AppState>,
     mut sub: Subscription,
     job: JobRecord,
+    resume: Option<EventId>,
     tx: mpsc::Sender<Result<Event, Infallible>>,
 ) {
     let id = job.id.clone();
@@ -60,6 +123,12 @@ async fn pump_events(
     if tx.send(sse_event("status", &first)).await.is_err() {
         return;
     }
+    if let Some(from) = resume.filter(|r| r.attempt == job.attempt)
+        && !replay(&state, &job, from.evaluations, &tx).await
+    {
+        return;
+    }
+    let mut attempt = job.attempt;
     let mut last_status = job.status;
     // What the last progress event read from the store said, so that a job
     // of another process sends each change once.
@@ -79,9 +148,13 @@ async fn pump_events(
         let reread = tokio::select! {
             _ = wait_shutdown(&mut shutdown) => return,
             _ = tx.closed() => return,
-            _ = poll.tick() => !state.workers.runs(&id) || last_read.elapsed() >= LOCAL_POLL,
+            // With the store's change feed, a hint comes with every change;
+            // a slow re-read stays, in case one is lost.
+            _ = poll.tick() => (!state.workers.runs(&id) && !state.changes_live.load(Ordering::SeqCst))
+                || last_read.elapsed() >= LOCAL_POLL,
             ev = sub.recv() => match ev {
                 Ok(JobEvent::Progress { evaluations, budget, best_cost, hypervolume, restart, elapsed_seconds, recent }) => {
+                    let at = EventId { attempt, evaluations };
                     let data = ProgressEvent {
                         id: &id,
                         progress: ProgressView::new(
@@ -91,12 +164,14 @@ async fn pump_events(
                         restart,
                         recent: &recent,
                     };
-                    if tx.send(sse_event("progress", &data)).await.is_err() {
+                    if tx.send(progress_event(at, &data)).await.is_err() {
                         return;
                     }
                     false
                 }
                 Ok(JobEvent::Status | JobEvent::End) => true,
+                // This process's own jobs come with their events.
+                Ok(JobEvent::Stored) => !state.workers.runs(&id),
                 Err(broadcast::error::RecvError::Lagged(_)) => true,
                 Err(broadcast::error::RecvError::Closed) => return,
             },
@@ -117,6 +192,7 @@ async fn pump_events(
             let _ = tx.send(sse_event("end", &data)).await;
             return;
         }
+        attempt = job.attempt;
         if job.status != last_status {
             last_status = job.status;
             if tx.send(sse_event("status", &data)).await.is_err() {
@@ -149,14 +225,148 @@ async fn pump_events(
                 restart: None,
                 recent: &[],
             };
-            if tx.send(sse_event("progress", &data)).await.is_err() {
+            let at = EventId {
+                attempt: job.attempt,
+                evaluations: job.evaluations,
+            };
+            if tx.send(progress_event(at, &data)).await.is_err() {
                 return;
             }
         }
     }
 }
 
+fn progress_event(at: EventId, data: &ProgressEvent<'_>) -> Result<Event, Infallible> {
+    sse_event("progress", data).map(|e| e.id(at.text()))
+}
+
+/// Costs per replayed `progress` event: a long history goes in several.
+const REPLAY_CHUNK: usize = 1000;
+
+/// Sends the costs of evaluations `after + 1 ..` that the job's checkpoint
+/// holds, if the checkpoint is of the job's attempt (one that started again
+/// from scratch has another history). False when the client left.
+async fn replay(
+    state: &Arc<AppState>,
+    job: &JobRecord,
+    after: u64,
+    tx: &mpsc::Sender<Result<Event, Infallible>>,
+) -> bool {
+    let key = job.id.clone();
+    let Ok(Some(checkpoint)) = db(state, move |s| s.load_checkpoint(&key)).await else {
+        return true;
+    };
+    if checkpoint.attempt != job.attempt {
+        return true;
+    }
+    let costs: Vec<(u64, f64)> = checkpoint
+        .history
+        .iter()
+        .skip(usize::try_from(after).unwrap_or(usize::MAX))
+        .filter_map(|row| history_cost(row))
+        .collect();
+    let elapsed = job
+        .started_at_ms
+        .map(|start| (now_ms().max(start) - start) as f64 / 1000.0);
+    for chunk in costs.chunks(REPLAY_CHUNK) {
+        let Some(&(last, _)) = chunk.last() else {
+            continue;
+        };
+        let data = ProgressEvent {
+            id: &job.id,
+            progress: ProgressView::new(
+                JobStatus::Running,
+                job.evaluations,
+                job.budget,
+                job.best_cost,
+                elapsed,
+            ),
+            hypervolume: None,
+            restart: None,
+            recent: chunk,
+        };
+        let at = EventId {
+            attempt: job.attempt,
+            evaluations: last,
+        };
+        if tx.send(progress_event(at, &data)).await.is_err() {
+            return false;
+        }
+    }
+    true
+}
+
+/// `(evaluation number, cost)` of a stored history row (a `HistoryRow` as
+/// JSON, whose `index` counts from 0), if its cost is a number.
+fn history_cost(row: &str) -> Option<(u64, f64)> {
+    #[derive(serde::Deserialize)]
+    struct Row {
+        index: u64,
+        cost: Option<f64>,
+    }
+    let r: Row = serde_json::from_str(row).ok()?;
+    Some((r.index + 1, r.cost.filter(|c| c.is_finite())?))
+}
+
 /// How often the stream re-reads a job that another process runs.
 const REMOTE_POLL: Duration = Duration::from_millis(250);
 /// How often it re-reads a job of this process (whose events it gets).
 const LOCAL_POLL: Duration = Duration::from_secs(2);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn event_ids_read_back_and_anything_else_is_refused() {
+        let at = EventId {
+            attempt: 2,
+            evaluations: 240,
+        };
+        assert_eq!(at.text(), "2.240");
+        assert_eq!(EventId::parse(&at.text()), Some(at));
+        for bad in [
+            "",
+            "2",
+            "2.",
+            ".240",
+            "2.240.1",
+            "-1.3",
+            "2.24a",
+            " 2.240",
+            "12345678901.1",
+        ] {
+            assert_eq!(EventId::parse(bad), None, "{bad:?}");
+        }
+        // Well-formed but beyond any job: saturates, matches nothing.
+        assert_eq!(
+            EventId::parse("9999999999.99999999999999999999"),
+            Some(EventId {
+                attempt: u32::MAX,
+                evaluations: u64::MAX
+            })
+        );
+    }
+
+    #[test]
+    fn history_rows_give_their_evaluation_number_and_cost() {
+        // Rows as the service stores them: `tune::HistoryRow` as JSON.
+        let row = |index, cost| {
+            serde_json::to_string(&crate::tune::HistoryRow {
+                index,
+                cost,
+                parts: vec![cost],
+                values: vec![1.0],
+                objectives: Vec::new(),
+                hypervolume: None,
+                restart: Default::default(),
+            })
+            .unwrap()
+        };
+        assert_eq!(history_cost(&row(0, 0.5)), Some((1, 0.5)));
+        assert_eq!(history_cost(&row(41, 2e-5)), Some((42, 2e-5)));
+        // NaN costs are stored as null: no point to plot.
+        assert_eq!(history_cost(&row(4, f64::NAN)), None);
+        assert_eq!(history_cost("not json"), None);
+    }
+}
