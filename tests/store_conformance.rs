@@ -14,7 +14,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use quadtune::store::{
-    CancelOutcome, ChangeFeed, Created, DeleteOutcome, Finish, JobProgress, JobRecord, JobStatus, JobStore,
+    CancelOutcome, Change, ChangeFeed, Created, DeleteOutcome, Finish, JobProgress, JobRecord, JobStatus, JobStore,
     Lease, ListQuery, NewCheckpoint, NewJob, RunFile, StoreError, StoreSpec, WorkerInfo, now_ms,
 };
 
@@ -1306,23 +1306,31 @@ fn run_files_come_with_the_finish_of_the_current_attempt_only(f: Fixture) {
     assert_eq!(store.run_files("b").unwrap(), None);
 }
 
-/// Whether `feed` announces `id` within a few seconds; other ids (other
-/// tests' jobs: PostgreSQL's channels span the database) are passed over.
-fn announces(feed: &mut dyn ChangeFeed, id: &str) -> bool {
-    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+/// The changes of `id` that `feed` announces: those that come within
+/// 300 ms of the first, which must come within 10 s (none then). Other
+/// ids (other tests' jobs: PostgreSQL's channels span the database) are
+/// passed over.
+fn heard(feed: &mut dyn ChangeFeed, id: &str) -> Vec<Change> {
+    let mut deadline = std::time::Instant::now() + Duration::from_secs(10);
+    let mut got = Vec::new();
     while let Some(left) = deadline.checked_duration_since(std::time::Instant::now()) {
-        if feed.next(left).unwrap().as_deref() == Some(id) {
-            // A change may come as more than one notice: take them all.
-            while feed.next(Duration::from_millis(100)).unwrap().is_some() {}
-            return true;
+        match feed.next(left).unwrap() {
+            Some(c) if c.id() == id => {
+                if got.is_empty() {
+                    deadline = std::time::Instant::now() + Duration::from_millis(300);
+                }
+                got.push(c);
+            }
+            _ => {}
         }
     }
-    false
+    got
 }
 
 /// PostgreSQL announces each change of a job's row, whichever handle made
-/// it (API nodes follow jobs of other processes so); SQLite has no feed,
-/// and its readers poll.
+/// it (API nodes follow jobs of other processes so), and those that leave
+/// it queued besides (workers claim new jobs so); SQLite has no feed, and
+/// its readers poll.
 fn a_change_feed_announces_every_change_of_a_job(f: Fixture) {
     let store = f.open();
     let Some(mut feed) = store.changes().unwrap() else {
@@ -1336,36 +1344,23 @@ fn a_change_feed_announces_every_change_of_a_job(f: Fixture) {
     let other = f.open();
     let id = "changes-feed-job";
     let feed = feed.as_mut();
-    assert!(!announces_soon(feed, id), "announced before it existed");
+    let job = || Change::Job(id.to_owned());
+    let queued = || Change::Queued(id.to_owned());
     created(other.create(new_job(id, None), None).unwrap());
-    assert!(announces(feed, id), "created");
-    let job = other.claim_next(W, LONG).unwrap().unwrap();
-    assert_eq!(job.id, id);
-    assert!(announces(feed, id), "claimed");
-    assert!(
-        other
-            .update_progress(id, job.attempt, progress(3, Some(0.5)))
-            .unwrap()
-    );
-    assert!(announces(feed, id), "progress");
-    assert!(!announces_soon(feed, id), "announced without a change");
-    assert!(
-        other
-            .finish(id, job.attempt, Finish::Succeeded { best_cost: 0.5 }, None)
-            .unwrap()
-    );
-    assert!(announces(feed, id), "finished");
+    assert_eq!(heard(feed, id), [job(), queued()], "created");
+    let claimed = other.claim_next(W, LONG).unwrap().unwrap();
+    assert_eq!(claimed.id, id);
+    assert_eq!(heard(feed, id), [job()], "claimed");
+    let p = progress(3, Some(0.5));
+    assert!(other.update_progress(id, claimed.attempt, p).unwrap());
+    assert_eq!(heard(feed, id), [job()], "progress");
+    assert_eq!(other.requeue(id, claimed.attempt).unwrap(), Some(JobStatus::Queued));
+    assert_eq!(heard(feed, id), [job(), queued()], "requeued");
+    let again = other.claim_next(W, LONG).unwrap().unwrap();
+    assert_eq!(heard(feed, id), [job()], "claimed again");
+    let done = Finish::Succeeded { best_cost: 0.5 };
+    assert!(other.finish(id, again.attempt, done, None).unwrap());
+    assert_eq!(heard(feed, id), [job()], "finished");
     assert!(matches!(other.delete(id).unwrap(), DeleteOutcome::Deleted(_)));
-    assert!(announces(feed, id), "deleted");
-}
-
-/// Whether `feed` announces `id` within 300 ms.
-fn announces_soon(feed: &mut dyn ChangeFeed, id: &str) -> bool {
-    let deadline = std::time::Instant::now() + Duration::from_millis(300);
-    while let Some(left) = deadline.checked_duration_since(std::time::Instant::now()) {
-        if feed.next(left).unwrap().as_deref() == Some(id) {
-            return true;
-        }
-    }
-    false
+    assert_eq!(heard(feed, id), [job()], "deleted");
 }

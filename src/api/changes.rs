@@ -1,8 +1,10 @@
-//! Follows the store's change feed ([`JobStore::changes`]) on an API node:
-//! each job another process changes becomes a [`JobEvent::Stored`] hint to
-//! that job's event streams, which then re-read it at once. With no feed
-//! (SQLite), or while it is broken, the streams poll the store instead;
-//! [`AppState::changes_live`] says which.
+//! Follows the store's change feed ([`JobStore::changes`]): each job another
+//! process changes becomes a [`JobEvent::Stored`] hint to that job's event
+//! streams (on an API node), which then re-read it at once, and each job
+//! that becomes queued wakes the dispatcher (on a node that runs jobs), which
+//! then claims it at once instead of at its next idle poll. With no feed
+//! (SQLite), or while it is broken, streams and dispatcher poll the store
+//! instead; [`AppState::changes_live`] says which.
 //!
 //! The feed blocks on its connection, so it runs on a thread of its own,
 //! never on the async runtime; it notices shutdown within [`WAIT`].
@@ -13,6 +15,7 @@ use std::time::Duration;
 
 use super::AppState;
 use super::hub::JobEvent;
+use crate::store::Change;
 
 /// How long one wait for a notification lasts (and so how late shutdown
 /// is noticed).
@@ -51,7 +54,8 @@ fn run(state: &AppState) {
         }
         while !stopped() {
             match feed.next(WAIT) {
-                Ok(Some(id)) => state.hub.publish(&id, JobEvent::Stored),
+                Ok(Some(Change::Job(id))) => state.hub.publish(&id, JobEvent::Stored),
+                Ok(Some(Change::Queued(_))) => state.workers.wake.notify_one(),
                 Ok(None) => {}
                 Err(e) => {
                     tracing::warn!("store change feed: {e}; event streams poll the store");

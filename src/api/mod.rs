@@ -557,10 +557,12 @@ async fn run_node(
     });
     let dispatcher = runs_jobs.then(|| tokio::spawn(worker::dispatch(state.clone())));
     let maintainer = tokio::spawn(worker::maintain(state.clone()));
-    // Only event streams use the feed, and only API nodes have them.
-    let follower = match listener {
-        Some(_) => Some(changes::follow(state.clone()).context("starting the change feed")?),
-        None => None,
+    // Event streams (API nodes) and the dispatcher (nodes that run jobs)
+    // use the feed.
+    let follower = if listener.is_some() || runs_jobs {
+        Some(changes::follow(state.clone()).context("starting the change feed")?)
+    } else {
+        None
     };
 
     match listener {

@@ -695,7 +695,7 @@ fn solver_constructors_reject_bad_parameters() {
 }
 
 /// Prints the measurements quoted in the docs and the report:
-/// `cargo test --release --lib optim::tests::report -- --ignored --nocapture`.
+/// `cargo test --profile test-release --lib optim::tests::report -- --ignored --nocapture`.
 #[test]
 #[ignore = "measurement, not a check"]
 fn report() {

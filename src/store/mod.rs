@@ -665,10 +665,28 @@ pub trait JobStore: Send + Sync + 'static {
 /// Job changes as a backend announces them ([`JobStore::changes`]): hints
 /// to re-read a job, never its state, and possibly repeated.
 pub trait ChangeFeed: Send {
-    /// The id of a job whose row changed (was created, updated or deleted),
-    /// waiting at most `timeout`: `Ok(None)` when none did. An error means
-    /// the feed is gone (its connection broke): open another.
-    fn next(&mut self, timeout: Duration) -> Result<Option<String>, StoreError>;
+    /// A job whose row changed (was created, updated or deleted), waiting
+    /// at most `timeout`: `Ok(None)` when none did. An error means the feed
+    /// is gone (its connection broke): open another.
+    fn next(&mut self, timeout: Duration) -> Result<Option<Change>, StoreError>;
+}
+
+/// One announced change of a job.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Change {
+    /// The job's row changed.
+    Job(String),
+    /// The job is queued after the change (submitted or requeued): a
+    /// worker with a free slot may claim it. Announced besides its `Job`.
+    Queued(String),
+}
+
+impl Change {
+    pub fn id(&self) -> &str {
+        match self {
+            Change::Job(id) | Change::Queued(id) => id,
+        }
+    }
 }
 
 #[cfg(test)]

@@ -29,7 +29,7 @@ use postgres::types::ToSql;
 use r2d2_postgres::PostgresConnectionManager;
 
 use super::{
-    ATTEMPTS_REASON, CancelOutcome, ChangeFeed, Created, DeleteOutcome, Finish, FinishedJob,
+    ATTEMPTS_REASON, CancelOutcome, Change, ChangeFeed, Created, DeleteOutcome, Finish, FinishedJob,
     JobPage, JobProgress, JobRecord, JobStatus, JobStore, Lease, ListQuery, Migration,
     NewCheckpoint, NewJob, Recovery, RunFile, RunFiles, StoreError, StoredCheckpoint, WorkerInfo,
     WorkerSeen, duration_ms,
@@ -64,8 +64,10 @@ pub const POSTGRES_MIGRATIONS: &[Migration] = &[
     },
 ];
 
-/// The channel `migrations/postgres/0005_notify.sql` announces job changes on.
+/// The channels `migrations/postgres/0005_notify.sql` announces job changes
+/// on: every change, and those that leave a job queued.
 const CHANGES_CHANNEL: &str = "quadtune_jobs";
+const QUEUE_CHANNEL: &str = "quadtune_queue";
 
 const COLUMNS: &str = "seq, id, idempotency_key, request, status, created_at, started_at, \
      finished_at, updated_at, attempt, evaluations, budget, best_cost, cancel_requested, error, \
@@ -782,7 +784,7 @@ impl JobStore for PostgresStore {
                 url: self.shown.clone(),
                 error: super::error_chain(&e),
             })?;
-        client.batch_execute(&format!("LISTEN {CHANGES_CHANNEL}"))?;
+        client.batch_execute(&format!("LISTEN {CHANGES_CHANNEL}; LISTEN {QUEUE_CHANNEL}"))?;
         Ok(Some(Box::new(PgChanges {
             client,
             shown: self.shown.clone(),
@@ -797,7 +799,7 @@ struct PgChanges {
 }
 
 impl ChangeFeed for PgChanges {
-    fn next(&mut self, timeout: Duration) -> Result<Option<String>, StoreError> {
+    fn next(&mut self, timeout: Duration) -> Result<Option<Change>, StoreError> {
         use postgres::fallible_iterator::FallibleIterator as _;
         let next = self.client.notifications().timeout_iter(timeout).next()?;
         // The iterator ends alike on a timeout and on a closed connection.
@@ -807,7 +809,14 @@ impl ChangeFeed for PgChanges {
                 error: "the change feed's connection closed".to_owned(),
             });
         }
-        Ok(next.map(|n| n.payload().to_owned()))
+        Ok(next.map(|n| {
+            let id = n.payload().to_owned();
+            if n.channel() == QUEUE_CHANNEL {
+                Change::Queued(id)
+            } else {
+                Change::Job(id)
+            }
+        }))
     }
 }
 

@@ -2,7 +2,8 @@
 // driven by playwright-core, against real `quadtune serve` processes on
 // loopback, with the real tuning engine and small objectives.
 //
-// Run: `npm ci && npm test` in this folder, after `cargo build --release`.
+// Run: `npm ci && npm test` in this folder, after `cargo build --release`
+// (or with QUADTUNE_BIN=…/target/test-release/quadtune after the tests' build).
 // QUADTUNE_BIN overrides the binary, CHROMIUM the browser, and
 // QUADTUNE_BROWSER_OUT where screenshots go (default runs/browser-tests/).
 import { test, before, after } from 'node:test';
