@@ -2605,7 +2605,11 @@ fn events_to_first_progress(s: &Server, id: &str, last: &str) -> Vec<(String, St
         } else if line.is_empty() && !name.is_empty() {
             let value = serde_json::from_str(&data).expect("event data is JSON");
             let progress = name == "progress";
-            events.push((std::mem::take(&mut name), std::mem::take(&mut event_id), value));
+            events.push((
+                std::mem::take(&mut name),
+                std::mem::take(&mut event_id),
+                value,
+            ));
             data.clear();
             if progress {
                 break;
@@ -2645,7 +2649,11 @@ fn resumes_after_the_last_event_id(s: &Server, id: &str) {
         std::thread::sleep(Duration::from_millis(200));
     };
     let k = numbers.len() as u64;
-    assert_eq!(numbers, (1..=k).collect::<Vec<_>>(), "every evaluation, in order");
+    assert_eq!(
+        numbers,
+        (1..=k).collect::<Vec<_>>(),
+        "every evaluation, in order"
+    );
     assert_eq!(event_id, format!("1.{k}"));
     // From the middle: only what comes after.
     let events = events_to_first_progress(s, id, &format!("1.{}", k / 2));

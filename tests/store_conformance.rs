@@ -14,8 +14,9 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use quadtune::store::{
-    CancelOutcome, Change, ChangeFeed, Created, DeleteOutcome, Finish, JobProgress, JobRecord, JobStatus, JobStore,
-    Lease, ListQuery, NewCheckpoint, NewJob, RunFile, StoreError, StoreSpec, WorkerInfo, now_ms,
+    CancelOutcome, Change, ChangeFeed, Created, DeleteOutcome, Finish, JobProgress, JobRecord,
+    JobStatus, JobStore, Lease, ListQuery, NewCheckpoint, NewJob, RunFile, StoreError, StoreSpec,
+    WorkerInfo, now_ms,
 };
 
 /// One backend's store, reopenable, with raw SQL access for set-ups that
@@ -1354,13 +1355,19 @@ fn a_change_feed_announces_every_change_of_a_job(f: Fixture) {
     let p = progress(3, Some(0.5));
     assert!(other.update_progress(id, claimed.attempt, p).unwrap());
     assert_eq!(heard(feed, id), [job()], "progress");
-    assert_eq!(other.requeue(id, claimed.attempt).unwrap(), Some(JobStatus::Queued));
+    assert_eq!(
+        other.requeue(id, claimed.attempt).unwrap(),
+        Some(JobStatus::Queued)
+    );
     assert_eq!(heard(feed, id), [job(), queued()], "requeued");
     let again = other.claim_next(W, LONG).unwrap().unwrap();
     assert_eq!(heard(feed, id), [job()], "claimed again");
     let done = Finish::Succeeded { best_cost: 0.5 };
     assert!(other.finish(id, again.attempt, done, None).unwrap());
     assert_eq!(heard(feed, id), [job()], "finished");
-    assert!(matches!(other.delete(id).unwrap(), DeleteOutcome::Deleted(_)));
+    assert!(matches!(
+        other.delete(id).unwrap(),
+        DeleteOutcome::Deleted(_)
+    ));
     assert_eq!(heard(feed, id), [job()], "deleted");
 }

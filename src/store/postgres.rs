@@ -29,8 +29,8 @@ use postgres::types::ToSql;
 use r2d2_postgres::PostgresConnectionManager;
 
 use super::{
-    ATTEMPTS_REASON, CancelOutcome, Change, ChangeFeed, Created, DeleteOutcome, Finish, FinishedJob,
-    JobPage, JobProgress, JobRecord, JobStatus, JobStore, Lease, ListQuery, Migration,
+    ATTEMPTS_REASON, CancelOutcome, Change, ChangeFeed, Created, DeleteOutcome, Finish,
+    FinishedJob, JobPage, JobProgress, JobRecord, JobStatus, JobStore, Lease, ListQuery, Migration,
     NewCheckpoint, NewJob, Recovery, RunFile, RunFiles, StoreError, StoredCheckpoint, WorkerInfo,
     WorkerSeen, duration_ms,
 };

@@ -53,6 +53,11 @@ pub const SQLITE_MIGRATIONS: &[Migration] = &[
         name: "0004_run_files",
         sql: include_str!("../../migrations/sqlite/0004_run_files.sql"),
     },
+    Migration {
+        version: 5,
+        name: "0005_notify",
+        sql: include_str!("../../migrations/sqlite/0005_notify.sql"),
+    },
 ];
 
 const COLUMNS: &str = "seq, id, idempotency_key, request, status, created_at, started_at, \

@@ -1,0 +1,4 @@
+-- PostgreSQL's 0005 announces job changes (NOTIFY, for API nodes and
+-- workers on other hosts). SQLite has no such feed: its readers poll
+-- (`JobStore::changes` is `None`). This migration changes nothing; it
+-- keeps both backends at one version of the one contract.
