@@ -2803,3 +2803,153 @@ fn worker_flags_are_checked_like_serve_flags() {
     }
     assert!(!dir.data().join("quadtune.db").exists());
 }
+
+// ------------------------------------------------------------------ soak
+
+/// `(job id, attempt)` of every job a worker's log says it started.
+fn started_attempts(log: &str) -> Vec<(String, u64)> {
+    log.lines()
+        .filter(|l| l.trim_end().ends_with(": started"))
+        .filter_map(|l| {
+            let at = l.find("job{id=")? + "job{id=".len();
+            let (id, rest) = l[at..].split_once(" attempt=")?;
+            let attempt = rest.split('}').next()?.parse().ok()?;
+            Some((id.to_owned(), attempt))
+        })
+        .collect()
+}
+
+#[test]
+fn started_attempts_are_read_from_the_log_lines() {
+    let log = "2026-12-21T21:00:00Z  INFO job{id=ab12 attempt=2}: quadtune::api::worker: started\n\
+               2026-12-21T21:00:01Z  INFO job{id=ab12 attempt=2}: quadtune::api::worker: checkpoint evaluations=7\n\
+               2026-12-21T21:00:02Z  INFO job{id=cd34 attempt=1}: quadtune::api::worker: started";
+    assert_eq!(
+        started_attempts(log),
+        [("ab12".to_owned(), 2), ("cd34".to_owned(), 1)]
+    );
+}
+
+/// The soak (issue 9): one PostgreSQL, two API-only nodes and three worker
+/// processes; 12 jobs submitted through both nodes; a worker SIGKILLed and
+/// restarted at 10 moments drawn from a seeded generator. Every job
+/// finishes, once (its history is one run's); its `best.json` and history
+/// are byte for byte those of the same request on one node that nobody
+/// interrupted; no attempt of a job was started by two workers; nothing is
+/// left running.
+#[test]
+fn soak_two_api_nodes_three_workers_ten_kills() {
+    use rand::{Rng as _, SeedableRng as _};
+    let Some(schema) = pg::fresh_schema("soak") else {
+        return;
+    };
+    // Ten kills may all hit one job, whose attempts would run out at the
+    // default 5 (every node that reclaims applies the limit).
+    let store: Vec<String> = ["--store", &schema.url, "--max-attempts", "20"]
+        .map(String::from)
+        .to_vec();
+    let api_args: Vec<String> = ["--jobs", "0"]
+        .iter()
+        .map(|s| s.to_string())
+        .chain(store.clone())
+        .collect();
+    let (dir_a, dir_b, dir_w) = (TestDir::new(), TestDir::new(), TestDir::new());
+    let api = |d: &TestDir| {
+        Server::start_with(
+            d,
+            &Opts {
+                args: api_args.clone(),
+                ..Opts::default()
+            },
+        )
+    };
+    let nodes = [api(&dir_a), api(&dir_b)];
+    let worker_args: Vec<&str> = QUICK_HEARTBEAT
+        .iter()
+        .copied()
+        .chain(store.iter().map(String::as_str))
+        .collect();
+    let worker_data = |k: usize| dir_w.root.path().join(format!("w{k}"));
+    let mut workers: Vec<Worker> = (0..3)
+        .map(|k| Worker::start_at(&dir_w, &worker_data(k), &worker_args))
+        .collect();
+    let mut logs: Vec<PathBuf> = workers.iter().map(|w| w.log.clone()).collect();
+
+    // Resumable optimisers, a few seconds each: 20 s flights.
+    let n = budget(20, 300);
+    let bodies: Vec<Value> = (0..12)
+        .map(|k| {
+            let mut objective = small_objective(&format!("soak-{k}"), k % 3 == 0);
+            objective["scenarios"][0]["duration"] = 20.into();
+            let optimizer = if k % 2 == 0 { "cmaes" } else { "random" };
+            json!({"objective": objective, "budget": n, "seed": k + 1, "optimizer": optimizer})
+        })
+        .collect();
+    let ids: Vec<String> = bodies
+        .iter()
+        .enumerate()
+        .map(|(k, b)| nodes[k % 2].submit(b))
+        .collect();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+    for _ in 0..10 {
+        std::thread::sleep(Duration::from_millis(rng.random_range(200..1200)));
+        let k = rng.random_range(0..3);
+        assert_eq!(workers[k].child.kill9().signal(), Some(9));
+        workers[k] = Worker::start_at(&dir_w, &worker_data(k), &worker_args);
+        logs.push(workers[k].log.clone());
+    }
+    let mut attempts = 0;
+    for (k, id) in ids.iter().enumerate() {
+        // Through the other node than the one that took it.
+        let j = nodes[(k + 1) % 2].wait_status(id, "succeeded");
+        assert_eq!(j["progress"]["evaluations"], n, "{j}");
+        attempts += j["attempt"].as_u64().unwrap();
+    }
+    for s in &nodes {
+        let running = s.get_json("/v1/jobs?status=running");
+        assert_eq!(running["jobs"], json!([]), "{running}");
+    }
+    drop(workers);
+    // No attempt was started twice, by any worker.
+    let mut started: Vec<(String, u64)> = logs
+        .iter()
+        .flat_map(|p| started_attempts(&std::fs::read_to_string(p).unwrap_or_default()))
+        .collect();
+    let total = started.len();
+    started.sort();
+    started.dedup();
+    assert_eq!(
+        started.len(),
+        total,
+        "an attempt started twice: {started:?}"
+    );
+    for id in &ids {
+        assert!(started.iter().any(|(s, _)| s == id), "{id} never started");
+    }
+    eprintln!(
+        "soak: 12 jobs, 10 worker kills: {total} attempts started, {} beyond the first",
+        attempts - 12
+    );
+
+    // The same requests on one node, uninterrupted.
+    let dir_r = TestDir::new();
+    let single = Server::start_with(
+        &dir_r,
+        &Opts {
+            args: ["--jobs", "2"].map(String::from).to_vec(),
+            ..Opts::default()
+        },
+    );
+    let twins: Vec<String> = bodies.iter().map(|b| single.submit(b)).collect();
+    for (k, (id, twin)) in ids.iter().zip(&twins).enumerate() {
+        single.wait_status(twin, "succeeded");
+        let s = &nodes[k % 2];
+        for path in ["history", "export?format=json"] {
+            assert!(
+                s.get_bytes(&format!("/v1/jobs/{id}/{path}"))
+                    == single.get_bytes(&format!("/v1/jobs/{twin}/{path}")),
+                "job {k}: {path} differs from the uninterrupted run's"
+            );
+        }
+    }
+}

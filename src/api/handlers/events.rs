@@ -207,29 +207,8 @@ async fn pump_events(
         if job.status == JobStatus::Running && progress != last_progress && !state.workers.runs(&id)
         {
             last_progress = progress;
-            let elapsed = job
-                .started_at_ms
-                .map(|start| (now.max(start) - start) as f64 / 1000.0);
-            let data = ProgressEvent {
-                id: &id,
-                progress: ProgressView::new(
-                    JobStatus::Running,
-                    job.evaluations,
-                    job.budget,
-                    job.best_cost,
-                    elapsed,
-                ),
-                // None of these is in the store: the live plot of a job run
-                // elsewhere has the store's points only.
-                hypervolume: None,
-                restart: None,
-                recent: &[],
-            };
-            let at = EventId {
-                attempt: job.attempt,
-                evaluations: job.evaluations,
-            };
-            if tx.send(progress_event(at, &data)).await.is_err() {
+            let event = stored_progress(&job, now, &[], job.evaluations);
+            if tx.send(event).await.is_err() {
                 return;
             }
         }
@@ -238,6 +217,39 @@ async fn pump_events(
 
 fn progress_event(at: EventId, data: &ProgressEvent<'_>) -> Result<Event, Infallible> {
     sse_event("progress", data).map(|e| e.id(at.text()))
+}
+
+/// A `progress` event of a job as the store has it, with `recent` costs
+/// and the id of evaluation `through` (of the job's attempt).
+fn stored_progress(
+    job: &JobRecord,
+    now: i64,
+    recent: &[(u64, f64)],
+    through: u64,
+) -> Result<Event, Infallible> {
+    let elapsed = job
+        .started_at_ms
+        .map(|start| (now.max(start) - start) as f64 / 1000.0);
+    let data = ProgressEvent {
+        id: &job.id,
+        progress: ProgressView::new(
+            JobStatus::Running,
+            job.evaluations,
+            job.budget,
+            job.best_cost,
+            elapsed,
+        ),
+        // Neither is in the store: the live plot of a job run elsewhere
+        // has the store's points only.
+        hypervolume: None,
+        restart: None,
+        recent,
+    };
+    let at = EventId {
+        attempt: job.attempt,
+        evaluations: through,
+    };
+    progress_event(at, &data)
 }
 
 /// Costs per replayed `progress` event: a long history goes in several.
@@ -265,31 +277,16 @@ async fn replay(
         .skip(usize::try_from(after).unwrap_or(usize::MAX))
         .filter_map(|row| history_cost(row))
         .collect();
-    let elapsed = job
-        .started_at_ms
-        .map(|start| (now_ms().max(start) - start) as f64 / 1000.0);
+    let now = now_ms();
     for chunk in costs.chunks(REPLAY_CHUNK) {
         let Some(&(last, _)) = chunk.last() else {
             continue;
         };
-        let data = ProgressEvent {
-            id: &job.id,
-            progress: ProgressView::new(
-                JobStatus::Running,
-                job.evaluations,
-                job.budget,
-                job.best_cost,
-                elapsed,
-            ),
-            hypervolume: None,
-            restart: None,
-            recent: chunk,
-        };
-        let at = EventId {
-            attempt: job.attempt,
-            evaluations: last,
-        };
-        if tx.send(progress_event(at, &data)).await.is_err() {
+        if tx
+            .send(stored_progress(job, now, chunk, last))
+            .await
+            .is_err()
+        {
             return false;
         }
     }
