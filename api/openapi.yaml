@@ -13,16 +13,19 @@ info:
     `quadtune worker` processes run the jobs and serve no HTTP. Every API node
     answers for every job: its status and progress are read from the store, a
     cancel reaches the job's worker at its next heartbeat, and the event stream
-    of a job another process runs follows the store. (Results and other files
-    are still read from the run directories, which the nodes share.)
+    of a job another process runs follows the store (PostgreSQL announces each
+    change with NOTIFY). A finished job's files (result, history, exports,
+    plots) are in the store too, so the nodes share no filesystem.
 
     **Durability.** A `202` from `POST /v1/jobs` means the job is committed to
     disk. If the server (or the worker running a job) is killed, every queued
     job is still queued when it starts again, and a job that was running is
     queued again at its original place once its lease expires (at once when
-    the process restarts on the same host) and **runs again from the start**
-    (the engine is deterministic for a given request and seed, so the result
-    is the same). SIGTERM re-queues the running job the same way and exits
+    the process restarts on the same host) and **resumes from its last
+    checkpoint**, taken after every generation (CMA-ES, DE and random search
+    on one cost; the other optimisers and trade-off jobs run again from the
+    start). Either way the result is byte for byte that of an uninterrupted
+    run: the engine is deterministic for a given request and seed. SIGTERM re-queues the running job the same way and exits
     within a few seconds.
 
     **Errors.** Every error is a JSON body `{"error": {"code", "message",
