@@ -46,16 +46,16 @@ impl EventId {
     /// they are well-formed, and match no attempt or evaluation).
     fn parse(s: &str) -> Option<Self> {
         let (a, e) = s.split_once('.')?;
-        let number = |t: &str, most: usize| -> Option<u64> {
-            let ok = (1..=most).contains(&t.len()) && t.bytes().all(|b| b.is_ascii_digit());
-            ok.then(|| {
-                t.parse::<u128>()
-                    .map_or(u64::MAX, |v| u64::try_from(v).unwrap_or(u64::MAX))
-            })
+        let digits = |t: &str, most: usize| {
+            (1..=most).contains(&t.len()) && t.bytes().all(|b| b.is_ascii_digit())
         };
+        if !digits(a, 10) || !digits(e, 20) {
+            return None;
+        }
+        // Digits only: parsing fails on overflow alone, which saturates.
         Some(Self {
-            attempt: u32::try_from(number(a, 10)?).unwrap_or(u32::MAX),
-            evaluations: number(e, 20)?,
+            attempt: a.parse().unwrap_or(u32::MAX),
+            evaluations: e.parse().unwrap_or(u64::MAX),
         })
     }
 }
