@@ -100,6 +100,7 @@ conformance!(
     workers_register_heartbeat_and_release,
     counts_name_every_status,
     reopening_keeps_every_job,
+    handles_opening_a_new_store_at_once_migrate_it_once,
     refuses_a_newer_schema,
     checkpoints_keep_the_last_state_and_every_history_row,
     a_stale_attempt_cannot_write_a_checkpoint_or_history,
@@ -954,6 +955,29 @@ fn counts_name_every_status(f: Fixture) {
             (JobStatus::Cancelled, 1),
         ]
     );
+}
+
+/// Handles that open one new store at the same moment (a `serve` and its
+/// `worker`s started together) migrate it once between them: every open
+/// succeeds, and each handle sees what another wrote.
+fn handles_opening_a_new_store_at_once_migrate_it_once(f: Fixture) {
+    let stores: Vec<Arc<dyn JobStore>> = std::thread::scope(|s| {
+        let opening: Vec<_> = (0..6).map(|_| s.spawn(|| f.try_open())).collect();
+        opening
+            .into_iter()
+            .enumerate()
+            .map(|(k, h)| {
+                h.join()
+                    .expect("opening does not panic")
+                    .unwrap_or_else(|e| panic!("handle {k} of 6 failed to open: {e}"))
+            })
+            .collect()
+    });
+    created(stores[0].create(new_job("at-once", None), None).unwrap());
+    for (k, store) in stores.iter().enumerate() {
+        let job = store.get("at-once").unwrap();
+        assert!(job.is_some(), "handle {k} does not see the job");
+    }
 }
 
 fn reopening_keeps_every_job(f: Fixture) {

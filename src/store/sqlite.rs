@@ -96,28 +96,39 @@ fn configure(conn: &Connection) -> Result<(), StoreError> {
     Ok(())
 }
 
+/// Applies the missing migrations, one transaction each. Each reads the
+/// schema's version under the write lock (`BEGIN IMMEDIATE`) before it
+/// applies anything, so processes that open one new database at the same
+/// moment (a `serve` and its `worker`s started together) apply each
+/// migration once between them; reading the version outside the lock let
+/// two of them apply the same one, and the second failed on "table jobs
+/// already exists".
 fn migrate(conn: &mut Connection) -> Result<(), StoreError> {
-    conn.execute_batch(
-        "CREATE TABLE IF NOT EXISTS schema_version (
-             version    INTEGER PRIMARY KEY,
-             name       TEXT    NOT NULL,
-             applied_at INTEGER NOT NULL
-         )",
-    )?;
-    let current: i64 = conn.query_row(
-        "SELECT COALESCE(MAX(version), 0) FROM schema_version",
-        [],
-        |r| r.get(0),
-    )?;
     let latest = SQLITE_MIGRATIONS.last().map_or(0, |m| m.version);
-    if current > latest {
-        return Err(StoreError::SchemaTooNew {
-            found: current,
-            supported: latest,
-        });
-    }
-    for m in SQLITE_MIGRATIONS.iter().filter(|m| m.version > current) {
+    loop {
         let tx = conn.transaction_with_behavior(TransactionBehavior::Immediate)?;
+        tx.execute_batch(
+            "CREATE TABLE IF NOT EXISTS schema_version (
+                 version    INTEGER PRIMARY KEY,
+                 name       TEXT    NOT NULL,
+                 applied_at INTEGER NOT NULL
+             )",
+        )?;
+        let current: i64 = tx.query_row(
+            "SELECT COALESCE(MAX(version), 0) FROM schema_version",
+            [],
+            |r| r.get(0),
+        )?;
+        if current > latest {
+            return Err(StoreError::SchemaTooNew {
+                found: current,
+                supported: latest,
+            });
+        }
+        let Some(m) = SQLITE_MIGRATIONS.iter().find(|m| m.version > current) else {
+            tx.commit()?;
+            return Ok(());
+        };
         tx.execute_batch(m.sql)?;
         tx.execute(
             "INSERT INTO schema_version (version, name, applied_at) VALUES (?1, ?2, ?3)",
@@ -125,7 +136,6 @@ fn migrate(conn: &mut Connection) -> Result<(), StoreError> {
         )?;
         tx.commit()?;
     }
-    Ok(())
 }
 
 fn row_to_job(row: &Row<'_>) -> rusqlite::Result<JobRecord> {
