@@ -237,9 +237,14 @@ fn serve(args: &[&str], data: &Path) -> (Proc, String) {
     (Proc(child), url)
 }
 
+/// A `quadtune worker` of one job slot; its log goes to `data/worker.log`,
+/// to read when [`wait_finished`] reports that a process died.
 fn worker(store: &str, data: &Path) -> Proc {
+    std::fs::create_dir_all(data).expect("worker data dir");
+    let log = std::fs::File::create(data.join("worker.log")).expect("worker log");
     let child = quadtune(&["worker", "--jobs", "1", "--store", store], data, Some(1))
         .stdout(Stdio::null())
+        .stderr(log)
         .spawn()
         .expect("spawn worker");
     Proc(child)
@@ -302,10 +307,20 @@ fn wait_first_evaluation(client: &Client, base: &str, id: &str) {
     panic!("{id}: the stream closed before an evaluation");
 }
 
-fn wait_finished(client: &Client, base: &str, ids: &[String]) {
+/// Waits until every job of `ids` succeeded; a job that failed, a process
+/// of `procs` that exited (the jobs would then wait forever) or half an hour
+/// is a panic.
+fn wait_finished(client: &Client, base: &str, ids: &[String], procs: &mut [Proc]) {
     let deadline = Instant::now() + Duration::from_secs(1800);
     for id in ids {
         loop {
+            for p in procs.iter_mut() {
+                if let Ok(Some(status)) = p.0.try_wait() {
+                    panic!(
+                        "a quadtune process exited ({status}) while {id} waited; see its worker.log"
+                    );
+                }
+            }
             let j: Value = client
                 .get(format!("{base}/v1/jobs/{id}"))
                 .send()
@@ -341,7 +356,7 @@ fn dispatch(bench: bool, dir: &Path) {
     let client = client();
     for (name, spec, _schema) in backends(dir, "dispatch") {
         let data = dir.join(format!("dispatch-{name}"));
-        let (_procs, base) = match &spec {
+        let (mut procs, base) = match &spec {
             StoreSpec::Postgres(url) => {
                 let (api, base) = serve(&["--jobs", "0", "--store", url], &data.join("api"));
                 let w = worker(url, &data.join("worker"));
@@ -354,7 +369,7 @@ fn dispatch(bench: bool, dir: &Path) {
         };
         // One job first, so the worker is registered and idle.
         let warm = submit(&client, &base, &small_job(1, 2, 0));
-        wait_finished(&client, &base, std::slice::from_ref(&warm));
+        wait_finished(&client, &base, std::slice::from_ref(&warm), &mut procs);
         let mut ms = Vec::new();
         for i in 0..jobs {
             std::thread::sleep(Duration::from_millis(200));
@@ -362,7 +377,7 @@ fn dispatch(bench: bool, dir: &Path) {
             let id = submit(&client, &base, &small_job(1, 2, i + 1));
             wait_first_evaluation(&client, &base, &id);
             ms.push(t.elapsed().as_secs_f64() * 1e3);
-            wait_finished(&client, &base, std::slice::from_ref(&id));
+            wait_finished(&client, &base, std::slice::from_ref(&id), &mut procs);
         }
         let label = match spec {
             StoreSpec::Postgres(_) => "postgres: API node + worker process",
@@ -392,15 +407,15 @@ fn workers(bench: bool, dir: &Path) {
         let mut rates = Vec::new();
         for n in [1, 2] {
             let data = dir.join(format!("workers-{name}-{n}"));
-            let (_api, base) = serve(&["--jobs", "0", "--store", &store], &data.join("api"));
-            let _workers: Vec<Proc> = (0..n)
-                .map(|k| worker(&store, &data.join(format!("w{k}"))))
+            let (api, base) = serve(&["--jobs", "0", "--store", &store], &data.join("api"));
+            let mut procs: Vec<Proc> = std::iter::once(api)
+                .chain((0..n).map(|k| worker(&store, &data.join(format!("w{k}")))))
                 .collect();
             let t = Instant::now();
             let ids: Vec<String> = (0..jobs)
                 .map(|k| submit(&client, &base, &small_job(20, budget, 100 + k)))
                 .collect();
-            wait_finished(&client, &base, &ids);
+            wait_finished(&client, &base, &ids, &mut procs);
             let secs = t.elapsed().as_secs_f64();
             let per_hour = jobs as f64 * 3600.0 / secs;
             println!("{name}: {n} worker(s): {jobs} jobs in {secs:.1} s, {per_hour:.0} jobs/hour");

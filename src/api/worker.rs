@@ -43,8 +43,22 @@ use crate::store::{
     Finish, JobProgress, JobRecord, JobStatus, JobStore, Lease, RunFile, WorkerInfo,
 };
 
-/// When nothing woke the dispatcher, it looks at the queue this often anyway.
-const IDLE_POLL: Duration = Duration::from_secs(5);
+/// When nothing woke the dispatcher, it looks at the queue this often anyway:
+/// rarely while a change feed announces every queued job (PostgreSQL's
+/// NOTIFY, [`super::changes`]), often without one, where a job submitted by
+/// another process (several `worker`s on one SQLite file, or a PostgreSQL
+/// feed that is down) is found only by looking. A look at an empty queue is
+/// one indexed query, well under a millisecond on SQLite.
+const IDLE_POLL_WITH_FEED: Duration = Duration::from_secs(5);
+const IDLE_POLL_WITHOUT_FEED: Duration = Duration::from_millis(250);
+
+fn idle_poll(state: &AppState) -> Duration {
+    if state.changes_live.load(Ordering::SeqCst) {
+        IDLE_POLL_WITH_FEED
+    } else {
+        IDLE_POLL_WITHOUT_FEED
+    }
+}
 /// Progress events to subscribers, at most one per this interval (and the last).
 const PUBLISH_INTERVAL: Duration = Duration::from_millis(100);
 
@@ -293,7 +307,7 @@ pub(crate) async fn dispatch(state: Arc<AppState>) {
                 tokio::select! {
                     _ = wait_shutdown(&mut shutdown) => return,
                     _ = state.workers.wake.notified() => {}
-                    _ = tokio::time::sleep(IDLE_POLL) => {}
+                    _ = tokio::time::sleep(idle_poll(&state)) => {}
                 }
             }
             Ok(Err(e)) => {
