@@ -953,6 +953,18 @@ fn run_dir_history(dir: &TestDir, id: &str) -> Vec<u8> {
 /// run of the same request, and it repeats at most one generation.
 #[test]
 fn a_killed_job_resumes_from_its_last_checkpoint_byte_identical() {
+    killed_job_resumes("cmaes");
+}
+
+/// The same for lq-CMA-ES, whose checkpoint carries its surrogate's archive:
+/// a resumed model that differed in one point would rank, and so fly,
+/// different candidates.
+#[test]
+fn a_killed_lq_cmaes_job_resumes_byte_identical() {
+    killed_job_resumes("lq-cmaes");
+}
+
+fn killed_job_resumes(optimizer: &str) {
     let dir = TestDir::new();
     let opts = Opts {
         args: vec!["--jobs".into(), "1".into()],
@@ -961,7 +973,12 @@ fn a_killed_job_resumes_from_its_last_checkpoint_byte_identical() {
     };
     let s = Server::start_with(&dir, &opts);
     let n = budget(80, 1500);
-    let body = json!({"objective": small_objective("resume", true), "budget": n, "seed": 3});
+    let body = json!({
+        "objective": small_objective("resume", true),
+        "budget": n,
+        "seed": 3,
+        "optimizer": optimizer,
+    });
     let twin = s.submit(&body);
     s.wait_status(&twin, "succeeded");
     let id = s.submit(&body);
@@ -990,17 +1007,21 @@ fn a_killed_job_resumes_from_its_last_checkpoint_byte_identical() {
         .find(|l| l.contains("resuming from the checkpoint"))
         .unwrap_or_else(|| panic!("the job did not resume:\n{log}"));
     let from = log_field(resumed, "evaluations").expect("evaluations in the log");
-    // λ = 4 + ⌊3 ln 3⌋ = 7 for the three gains.
+    // λ = 4 + ⌊3 ln 3⌋ = 7 for the three gains: a generation flies at most
+    // that many, and a checkpoint this small is written after every one.
     let lambda = 7;
     let repeated = reached - from;
     eprintln!(
-        "resume: killed after {reached} checkpointed evaluations of {n}; resumed from {from}; \
-         repeated {repeated} completed evaluations (one generation is {lambda})"
+        "resume ({optimizer}): killed after {reached} checkpointed evaluations of {n}; \
+         resumed from {from}; repeated {repeated} completed evaluations (a generation is at \
+         most {lambda})"
     );
     assert!(
         from > 0 && from <= reached && repeated <= lambda,
         "{reached} {from}"
     );
+    let j = s.get_json(&format!("/v1/jobs/{id}"));
+    assert_eq!(j["optimizer"], optimizer, "{j}");
     let run = |id: &str| dir.data().join("jobs").join(id);
     let best = std::fs::read(run(&id).join("best.json")).unwrap();
     assert!(
@@ -1028,7 +1049,7 @@ fn a_killed_job_resumes_from_its_last_checkpoint_byte_identical() {
     ms.sort_by(f64::total_cmp);
     if !ms.is_empty() {
         eprintln!(
-            "resume: {} checkpoint writes on SQLite, median {:.3} ms, max {:.3} ms",
+            "resume ({optimizer}): {} checkpoint writes on SQLite, median {:.3} ms, max {:.3} ms",
             ms.len(),
             ms[ms.len() / 2],
             ms[ms.len() - 1]

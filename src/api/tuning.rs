@@ -40,6 +40,16 @@ pub const DEFAULT_MAX_FLIGHTS: u64 = 200_000;
 /// decompressed): about 700 evaluations of a three-gain objective.
 pub const HISTORY_GZIP_OVER: u64 = 64 * 1024;
 
+/// A job writes its checkpoints at this many bytes a second at most, on
+/// average: after a checkpoint of `b` bytes the next waits `b / rate`, and
+/// the generations in between only add their history rows to it. CMA-ES's
+/// checkpoints (45 kB in 24 dimensions) are written every generation, as
+/// its generations take seconds; lq-CMA-ES's carry the surrogate's archive
+/// (about 300 kB) after generations of a single flight, and would otherwise
+/// rewrite it several times a second. A resume then repeats at most the
+/// generations of the last 0.3 s or so.
+const CHECKPOINT_BYTES_PER_SECOND: f64 = 1e6;
+
 static NAMES: std::sync::LazyLock<Vec<&'static str>> = std::sync::LazyLock::new(|| {
     ["convergence", "pareto", "hypervolume"]
         .into_iter()
@@ -232,27 +242,30 @@ impl Engine for TuningEngine {
         } else {
             if checkpoints.attempt() > 1 {
                 tracing::info!(
-                    "{} cannot resume from a checkpoint (only CMA-ES, DE and random search on one cost do): starting again from the first evaluation",
+                    "{} cannot resume from a checkpoint (only CMA-ES, lq-CMA-ES, DE and random search on one cost do): starting again from the first evaluation",
                     options.optimizer
                 );
             }
             None
         };
         // Rows are written with the checkpoint that follows them, so a
-        // checkpoint's history is always whole.
-        let mut save = |c: &TuneCheckpoint, rows: &[HistoryRow]| {
+        // checkpoint's history is always whole; rows of a generation whose
+        // checkpoint was skipped or not written wait for the next one.
+        let mut rows: Vec<(u64, String)> = Vec::new();
+        let mut next_due: Option<std::time::Instant> = None;
+        let mut save = |c: &TuneCheckpoint, new_rows: &[HistoryRow]| {
             if !checkpoints.enabled() {
                 return;
             }
-            let rows: Vec<(u64, String)> = rows
-                .iter()
-                .map(|r| {
-                    let text = serde_json::to_string(r).expect("a history row is plain data");
-                    (r.index as u64, text)
-                })
-                .collect();
-            let state = c.to_json();
+            rows.extend(new_rows.iter().map(|r| {
+                let text = serde_json::to_string(r).expect("a history row is plain data");
+                (r.index as u64, text)
+            }));
             let t = std::time::Instant::now();
+            if next_due.is_some_and(|due| t < due) {
+                return;
+            }
+            let state = c.to_json();
             let written = checkpoints.save(&NewCheckpoint {
                 format: CHECKPOINT_FORMAT,
                 evaluations: c.evaluations() as u64,
@@ -266,6 +279,14 @@ impl Engine for TuningEngine {
                 written,
                 ms = t.elapsed().as_secs_f64() * 1e3,
                 "checkpoint"
+            );
+            if written {
+                rows.clear();
+            }
+            next_due = Some(
+                t + std::time::Duration::from_secs_f64(
+                    state.len() as f64 / CHECKPOINT_BYTES_PER_SECOND,
+                ),
             );
         };
         let outcome = tune_from(

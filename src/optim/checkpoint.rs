@@ -8,8 +8,8 @@
 //!
 //! What is in it: the solver's own state ([`SolverState`]: CMA-ES's mean,
 //! σ, covariance with its eigendecomposition, paths, termination histories
-//! and restart-regime budgets; DE's population; and each one's ChaCha8
-//! position), the part of argmin's state the solvers read (random search
+//! and restart-regime budgets, and lq-CMA-ES's archive of true
+//! evaluations; DE's population; and each one's ChaCha8 position), the part of argmin's state the solvers read (random search
 //! races against its best cost), and the ledger (evaluations used, the
 //! incumbent, the current CMA-ES run). Every `f64` is written by
 //! `serde_json` with `float_roundtrip`, so it reads back to the same bits.

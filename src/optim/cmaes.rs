@@ -46,7 +46,7 @@
 //! basin again; the incumbent itself is never lost (the ledger keeps the
 //! best evaluation of the whole run).
 
-use super::surrogate::Surrogate;
+use super::surrogate::{Surrogate, SurrogateCheckpoint};
 use super::{OptimError, Race, RacingCost};
 use argmin::core::{
     Error, KV, PopulationState, Problem, Solver, State, SyncAlias, TerminationReason,
@@ -517,6 +517,10 @@ pub struct CmaesCheckpoint {
     large_lambda: usize,
     large_run_evaluations: usize,
     small: bool,
+    /// lq-CMA-ES's archive; absent for plain CMA-ES, whose checkpoints are
+    /// as they were before lq-CMA-ES resumed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    surrogate: Option<SurrogateCheckpoint>,
 }
 
 fn rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
@@ -783,12 +787,12 @@ impl Cmaes {
             large_lambda: self.large_lambda,
             large_run_evaluations: self.large_run_evaluations,
             small: self.small,
+            surrogate: self.surrogate.as_ref().map(Surrogate::checkpoint),
         }
     }
 
-    /// The solver exactly as it was when `c` was taken, without a
-    /// surrogate: a checkpoint does not hold lq-CMA-ES's archive, so
-    /// `lq-cmaes` does not resume (`OptimizerKind::resumes`).
+    /// The solver exactly as it was when `c` was taken, its surrogate
+    /// (lq-CMA-ES) included.
     ///
     /// # Errors
     ///
@@ -806,7 +810,11 @@ impl Cmaes {
             large_lambda: c.large_lambda,
             large_run_evaluations: c.large_run_evaluations,
             small: c.small,
-            surrogate: None,
+            surrogate: c
+                .surrogate
+                .as_ref()
+                .map(|s| Surrogate::from_checkpoint(s, n))
+                .transpose()?,
         })
     }
 

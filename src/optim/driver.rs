@@ -247,9 +247,8 @@ pub(crate) fn run<O: BoxCost + ?Sized>(
                 (None, None) => Cmaes::new(x0.clone(), sigma0, seed)?
                     .with_restarts(kind.restarts().unwrap_or(Restarts::None)),
             };
-            // The surrogate's archive is not in a checkpoint: lq-cmaes does
-            // not resume (`OptimizerKind::resumes`).
-            let solver = if kind.surrogate() {
+            // A checkpoint of lq-cmaes brings its surrogate with it.
+            let solver = if kind.surrogate() && solver.surrogate().is_none() {
                 solver.with_surrogate()
             } else {
                 solver

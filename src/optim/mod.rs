@@ -442,6 +442,7 @@ impl OptimizerKind {
                 | OptimizerKind::IpopCmaes
                 | OptimizerKind::BipopCmaes
                 | OptimizerKind::CmaesNoRestart
+                | OptimizerKind::LqCmaes
                 | OptimizerKind::De
                 | OptimizerKind::Random
         )

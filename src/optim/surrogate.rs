@@ -50,7 +50,10 @@
 //! [`Race::Exact`]: super::Race::Exact
 
 use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
+
+use super::OptimError;
 
 /// Kendall's τ above which the model's ranking is used (the paper's and
 /// pycma's `tau_truth_threshold`).
@@ -389,6 +392,19 @@ pub(crate) struct Screened {
     pub tau: f64,
 }
 
+/// The surrogate's whole state between two generations, for a checkpoint:
+/// the archive (newest first) and the least number of points it keeps.
+/// The fit is not in it: between generations the model is always fitted to
+/// the archive as it stands (every change is followed by a refit), and a
+/// fit is a function of the archive, so [`Surrogate::from_checkpoint`]
+/// refits and gets the same coefficients bit for bit.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SurrogateCheckpoint {
+    min_size: usize,
+    archive: Vec<(Vec<f64>, f64)>,
+}
+
 /// lq-CMA-ES's surrogate: the model and the rule that decides how many
 /// candidates of a generation are truly evaluated.
 #[derive(Clone, Debug)]
@@ -402,6 +418,41 @@ impl Surrogate {
         Self {
             model: LqModel::new(n),
         }
+    }
+
+    /// The state to checkpoint.
+    pub fn checkpoint(&self) -> SurrogateCheckpoint {
+        SurrogateCheckpoint {
+            min_size: self.model.min_size,
+            archive: self.model.archive.iter().cloned().collect(),
+        }
+    }
+
+    /// The surrogate exactly as it was when `c` was taken, in `n`
+    /// dimensions.
+    ///
+    /// # Errors
+    ///
+    /// An archive point of another dimension, or more points than the
+    /// archive keeps.
+    pub fn from_checkpoint(c: &SurrogateCheckpoint, n: usize) -> Result<Self, OptimError> {
+        let mut model = LqModel::new(n);
+        model.min_size = c.min_size;
+        if let Some(k) = c.archive.iter().position(|(x, _)| x.len() != n) {
+            return Err(super::checkpoint::bad(format!(
+                "surrogate.archive[{k}] must have {n} coordinates"
+            )));
+        }
+        if c.archive.len() > model.capacity() {
+            return Err(super::checkpoint::bad(format!(
+                "surrogate.archive has {} points, at most {} are kept",
+                c.archive.len(),
+                model.capacity()
+            )));
+        }
+        model.archive = c.archive.iter().cloned().collect();
+        model.fit();
+        Ok(Self { model })
     }
 
     /// The model.

@@ -1308,14 +1308,16 @@ fn run_from<O: BoxCost + ?Sized>(
 /// makes exactly the evaluations, checkpoints and outcome of the run that
 /// was never stopped: every optimiser that checkpoints, with racing (the
 /// staged cost) and through CMA-ES's restarts (the flat cost; IPOP, BIPOP's
-/// small and large runs).
+/// small and large runs), lq-CMA-ES with its surrogate's archive.
 #[test]
 fn a_resumed_run_continues_exactly() {
     let staged = Stages::new(4, 3, true);
     let flat = Flat { n: 3 };
     let ridge = SharpRidge { n: 3 };
-    let cases: [(&dyn BoxCost, OptimizerKind, usize); 9] = [
+    let cases: [(&dyn BoxCost, OptimizerKind, usize); 11] = [
         (&staged, OptimizerKind::Cmaes, 400),
+        (&staged, OptimizerKind::LqCmaes, 300),
+        (&ridge, OptimizerKind::LqCmaes, 600),
         (&staged, OptimizerKind::De, 400),
         (&staged, OptimizerKind::Random, 200),
         (&staged, OptimizerKind::CmaesNoRestart, 300),
