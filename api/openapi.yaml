@@ -22,7 +22,7 @@ info:
     job is still queued when it starts again, and a job that was running is
     queued again at its original place once its lease expires (at once when
     the process restarts on the same host) and **resumes from its last
-    checkpoint**, taken after every generation (CMA-ES, lq-CMA-ES, DE and
+    checkpoint**, taken between generations (CMA-ES, lq-CMA-ES, DE and
     random search on one cost; the other optimisers and trade-off jobs run again from the
     start). Either way the result is byte for byte that of an uninterrupted
     run: the engine is deterministic for a given request and seed. SIGTERM re-queues the running job the same way and exits
@@ -897,7 +897,7 @@ components:
           description: >-
             How many times the job was started. A job interrupted (its worker was
             killed, or its lease expired) runs again as the next attempt, resuming from
-            the checkpoint of its last generation when its optimiser writes them
+            its last checkpoint when its optimiser writes them
             (CMA-ES, lq-CMA-ES, DE, random search on one cost; the others start again
             from the first evaluation); the result is the same either way.
         cancel_requested: {type: boolean}

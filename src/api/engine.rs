@@ -46,7 +46,7 @@ pub trait Engine: Send + Sync + 'static {
     /// Run a job to the end on the calling (blocking, non-async) thread, writing its run directory `run_dir`.
     /// Calls `progress` after every generation/evaluation batch; polls `cancel` and returns early with Cancelled.
     /// Resumes from the job's last checkpoint in `checkpoints` where it can,
-    /// and writes one there after every generation.
+    /// and writes one there between generations (paced by size).
     fn run(
         &self,
         job: &PreparedJob,
@@ -227,7 +227,7 @@ impl<'a> JobCheckpoints<'a> {
         }
     }
 
-    /// Writes a checkpoint (and its generation's history rows) in one
+    /// Writes a checkpoint (and the history rows since the last) in one
     /// transaction. False when it was not written: the attempt lost the job
     /// (its heartbeat stops the run), or the store failed (logged; the
     /// previous checkpoint stays, so a later resume repeats more work).

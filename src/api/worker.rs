@@ -48,7 +48,8 @@ use crate::store::{
 /// NOTIFY, [`super::changes`]), often without one, where a job submitted by
 /// another process (several `worker`s on one SQLite file, or a PostgreSQL
 /// feed that is down) is found only by looking. A look at an empty queue is
-/// one indexed query, well under a millisecond on SQLite.
+/// one short write transaction that finds no row (claim p50 about 1 ms on
+/// SQLite, `cargo bench --bench scale`).
 const IDLE_POLL_WITH_FEED: Duration = Duration::from_secs(5);
 const IDLE_POLL_WITHOUT_FEED: Duration = Duration::from_millis(250);
 

@@ -94,10 +94,14 @@ where
     fn terminate(&mut self, state: &I) -> TerminationStatus {
         // Every generation (and `init`) is followed by this call with the
         // state argmin updated: the moment a checkpoint is whole. Not when
-        // the budget is spent: the run ends here.
+        // the budget is spent: the run ends here. Nor once cancel is set: the
+        // generation's candidates not yet flown then got `FAILED_COST`, the
+        // solver was updated with those, and a run resumed from that state
+        // would differ from one never interrupted.
         if let Some(snap) = &self.snap
             && self.saved != Some(self.iterations)
             && self.ledger.remaining() > 0
+            && !self.cancel.load(Ordering::SeqCst)
         {
             self.saved = Some(self.iterations);
             let checkpoint = snap(&self.inner, state, self.iterations);
@@ -247,11 +251,17 @@ pub(crate) fn run<O: BoxCost + ?Sized>(
                 (None, None) => Cmaes::new(x0.clone(), sigma0, seed)?
                     .with_restarts(kind.restarts().unwrap_or(Restarts::None)),
             };
-            // A checkpoint of lq-cmaes brings its surrogate with it.
-            let solver = if kind.surrogate() && solver.surrogate().is_none() {
-                solver.with_surrogate()
-            } else {
-                solver
+            // A checkpoint of lq-cmaes brings its surrogate with it; a fresh
+            // or warm start begins with an empty archive.
+            let solver = match (kind.surrogate(), solver_state) {
+                (true, None) => solver.with_surrogate(),
+                (true, Some(_)) if solver.surrogate().is_none() => {
+                    return Err(OptimError::InvalidParameter(
+                        "checkpoint: an lq-cmaes checkpoint must hold its surrogate's archive"
+                            .into(),
+                    ));
+                }
+                _ => solver,
             };
             execute(
                 kind,

@@ -1375,6 +1375,76 @@ fn a_resumed_run_continues_exactly() {
     }
 }
 
+/// A cost that sets `cancel` during its `at`-th evaluation, as a shutdown
+/// arriving in the middle of a generation.
+struct CancelAt<'a> {
+    inner: &'a dyn BoxCost,
+    at: usize,
+    calls: AtomicUsize,
+    cancel: &'a AtomicBool,
+}
+
+impl BoxCost for CancelAt<'_> {
+    fn dim(&self) -> usize {
+        self.inner.dim()
+    }
+    fn cost(&self, x: &[f64]) -> f64 {
+        if self.calls.fetch_add(1, Ordering::SeqCst) + 1 == self.at {
+            self.cancel.store(true, Ordering::SeqCst);
+        }
+        self.inner.cost(x)
+    }
+}
+
+/// A generation cut short by cancel (its remaining candidates were never
+/// flown) writes no checkpoint: every checkpoint a cancelled run gave is one
+/// the uninterrupted run gave too, so a run resumed from the last of them
+/// is exact.
+#[test]
+fn a_generation_cut_short_by_cancel_writes_no_checkpoint() {
+    let sphere = ShiftedSphere::new(4);
+    for kind in [
+        OptimizerKind::Cmaes,
+        OptimizerKind::LqCmaes,
+        OptimizerKind::De,
+    ] {
+        let s = settings(kind, 300, 5, vec![0.3; 4]);
+        let (_, all, _) = run_from(&sphere, &s, None, None);
+        // Serial evaluations, so that "the 40th" is one point of one batch.
+        let cancel = AtomicBool::new(false);
+        let cut = CancelAt {
+            inner: &sphere,
+            at: 40,
+            calls: Default::default(),
+            cancel: &cancel,
+        };
+        let mut c = Collect {
+            before: 0,
+            seen: Vec::new(),
+            checkpoints: Vec::new(),
+            stop_after: None,
+            cancel: &cancel,
+        };
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        let out = pool.install(|| minimize_from(&cut, &s, &mut c, &cancel, None).unwrap());
+        assert_eq!(out.stop, Stop::Cancelled, "{kind}");
+        assert!(
+            !c.checkpoints.is_empty(),
+            "{kind}: checkpoints before the cancel"
+        );
+        assert_eq!(c.checkpoints, all[..c.checkpoints.len()], "{kind}");
+        let last = c.checkpoints.last().unwrap();
+        assert!(
+            last.evaluations < 40,
+            "{kind}: {} evaluations",
+            last.evaluations
+        );
+    }
+}
+
 /// Nelder–Mead, PSO, SA and the front solvers cannot resume: they take no
 /// checkpoint, and a checkpoint of another optimiser or dimension is refused.
 #[test]

@@ -94,8 +94,10 @@ fn nan_for_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::E
 /// The version of [`TuneCheckpoint`]'s format. Raise it whenever what a
 /// checkpoint holds, or what the run does with it, changes: a checkpoint of
 /// another version is refused, and its job starts again from the first
-/// evaluation.
-pub const CHECKPOINT_FORMAT: u32 = 1;
+/// evaluation. Format 2: lq-CMA-ES's checkpoints hold its surrogate's
+/// archive (format 1's lq-CMA-ES checkpoints had none and were never
+/// resumed from), and a cancelled generation writes none.
+pub const CHECKPOINT_FORMAT: u32 = 2;
 
 /// A single-objective run between two generations: the optimiser's whole
 /// state ([`optim::Checkpoint`]) and the racing state of the objective that
