@@ -1057,6 +1057,58 @@ fn killed_job_resumes(optimizer: &str) {
     }
 }
 
+/// A stored checkpoint that reads but does not fit its job (here: of another
+/// dimension) is refused like one of another version: the job starts again
+/// from its first evaluation and finds what an uninterrupted run finds,
+/// rather than failing every attempt alike.
+#[test]
+fn a_checkpoint_that_does_not_fit_its_job_is_refused_and_the_job_starts_again() {
+    let dir = TestDir::new();
+    let opts = Opts {
+        args: vec!["--jobs".into(), "1".into()],
+        ..Opts::default()
+    };
+    let s = Server::start_with(&dir, &opts);
+    let n = budget(80, 600);
+    let body = json!({"objective": small_objective("misfit", true), "budget": n, "seed": 4});
+    let twin = s.submit(&body);
+    s.wait_status(&twin, "succeeded");
+    let id = s.submit(&body);
+    s.wait_job(&id, "a third through", |j| {
+        j["status"] == "running" && j["progress"]["evaluations"].as_u64() >= Some(n / 3)
+    });
+    let mut s = s;
+    assert_eq!(s.child.kill9().signal(), Some(9));
+    drop(s);
+    let db = rusqlite::Connection::open(dir.data().join("quadtune.db")).unwrap();
+    let changed = db
+        .execute(
+            "UPDATE job_checkpoints SET state = replace(state, '\"dim\":3', '\"dim\":4')
+             WHERE job_id = ?1",
+            [&id],
+        )
+        .unwrap();
+    assert_eq!(changed, 1, "the killed attempt left a checkpoint");
+    drop(db);
+
+    let s = Server::start_with(&dir, &opts);
+    let j = s.wait_status(&id, "succeeded");
+    assert_eq!(j["attempt"], 2, "{j}");
+    let log = s.stderr();
+    assert!(
+        log.contains("cannot resume from the checkpoint (it has 4 dimensions, the run 3)"),
+        "{log}"
+    );
+    let ri = s.get_json(&format!("/v1/jobs/{id}/result"));
+    let rt = s.get_json(&format!("/v1/jobs/{twin}/result"));
+    assert_eq!(ri["gains"], rt["gains"]);
+    assert_eq!(ri["best_cost"], rt["best_cost"]);
+    assert!(
+        s.get_bytes(&format!("/v1/jobs/{id}/history"))
+            == s.get_bytes(&format!("/v1/jobs/{twin}/history"))
+    );
+}
+
 // ------------------------------------------------------------------ SIGTERM
 
 #[test]

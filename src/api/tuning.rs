@@ -11,14 +11,14 @@ use super::engine::{
 };
 use crate::control::Gains;
 use crate::export::{self, Format};
-use crate::optim::Stop;
+use crate::optim::{OptimError, Stop};
 use crate::store::NewCheckpoint;
 use crate::tune::objective::{BUILTIN, builtin, is_identifier};
 use crate::tune::pareto::Pick;
 use crate::tune::rundir::{self, PLOT_NAMES};
 use crate::tune::{
-    CHECKPOINT_FORMAT, CheckpointError, HistoryRow, Objective, Resume, TuneCheckpoint, TuneOptions,
-    tune_from,
+    CHECKPOINT_FORMAT, CheckpointError, HistoryRow, Objective, Resume, TuneCheckpoint, TuneError,
+    TuneOptions, TuneProgress, tune_from,
 };
 
 /// Objectives come from the shipped set and, when given, a directory of
@@ -289,23 +289,30 @@ impl Engine for TuningEngine {
                 ),
             );
         };
-        let outcome = tune_from(
-            &objective,
-            &options,
-            &mut |p| {
-                progress(RunProgress {
-                    evaluations: p.evaluations as u64,
-                    budget: p.budget as u64,
-                    best_cost: p.best_cost.is_finite().then_some(p.best_cost),
-                    hypervolume: p.hypervolume.filter(|h| h.is_finite()),
-                    cost: p.cost.is_finite().then_some(p.cost),
-                    restart: (p.restart.index > 0).then_some(p.restart),
-                })
-            },
-            cancel,
-            resume,
-            &mut save,
-        )
+        let mut report = |p: &TuneProgress| {
+            progress(RunProgress {
+                evaluations: p.evaluations as u64,
+                budget: p.budget as u64,
+                best_cost: p.best_cost.is_finite().then_some(p.best_cost),
+                hypervolume: p.hypervolume.filter(|h| h.is_finite()),
+                cost: p.cost.is_finite().then_some(p.cost),
+                restart: (p.restart.index > 0).then_some(p.restart),
+            })
+        };
+        let resuming = resume.is_some();
+        let outcome = match tune_from(&objective, &options, &mut report, cancel, resume, &mut save)
+        {
+            // A checkpoint that decoded but does not fit the run (a state of
+            // the wrong shape) is refused like one of another format: the
+            // job starts again rather than failing every attempt alike.
+            Err(TuneError::Optim(OptimError::Checkpoint(why))) if resuming => {
+                tracing::warn!(
+                    "cannot resume from the checkpoint ({why}): starting again from the first evaluation"
+                );
+                tune_from(&objective, &options, &mut report, cancel, None, &mut save)
+            }
+            other => other,
+        }
         .map_err(EngineError::failed)?;
         if outcome.stop == Stop::Cancelled {
             return Ok(RunOutcome::Cancelled);

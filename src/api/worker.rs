@@ -152,7 +152,7 @@ pub(crate) fn recover(
 pub(crate) fn log_recovery(recovery: &crate::store::Recovery, max_attempts: u32) {
     if !recovery.requeued.is_empty() || !recovery.cancelled.is_empty() {
         tracing::info!(
-            "{} interrupted job(s) re-queued to run again from the start, {} cancelled",
+            "{} interrupted job(s) re-queued (each resumes from its last checkpoint, or starts again where it has none), {} cancelled",
             recovery.requeued.len(),
             recovery.cancelled.len()
         );

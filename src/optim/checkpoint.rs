@@ -58,7 +58,7 @@ impl RngState {
 }
 
 pub(crate) fn bad(what: String) -> OptimError {
-    OptimError::InvalidParameter(format!("checkpoint: {what}"))
+    OptimError::Checkpoint(what)
 }
 
 /// The solver's own state.

@@ -256,9 +256,8 @@ pub(crate) fn run<O: BoxCost + ?Sized>(
             let solver = match (kind.surrogate(), solver_state) {
                 (true, None) => solver.with_surrogate(),
                 (true, Some(_)) if solver.surrogate().is_none() => {
-                    return Err(OptimError::InvalidParameter(
-                        "checkpoint: an lq-cmaes checkpoint must hold its surrogate's archive"
-                            .into(),
+                    return Err(bad(
+                        "an lq-cmaes checkpoint must hold its surrogate's archive".into(),
                     ));
                 }
                 _ => solver,

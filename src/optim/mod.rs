@@ -367,6 +367,10 @@ pub enum OptimError {
     /// A solver parameter is out of its range.
     #[error("invalid solver parameter: {0}")]
     InvalidParameter(String),
+    /// A checkpoint to resume from does not fit the run (another optimiser
+    /// or dimension, a state of the wrong shape): the run can start afresh.
+    #[error("checkpoint: {0}")]
+    Checkpoint(String),
     /// argmin or a solver reported an error.
     #[error("{solver} failed: {source}")]
     Solver {
