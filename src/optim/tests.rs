@@ -1285,6 +1285,18 @@ impl Observer for Collect<'_> {
     }
 }
 
+impl<'a> Collect<'a> {
+    fn new(resume: Option<&Checkpoint>, stop_after: Option<usize>, cancel: &'a AtomicBool) -> Self {
+        Self {
+            before: resume.map_or(0, |c| c.evaluations),
+            seen: Vec::new(),
+            checkpoints: Vec::new(),
+            stop_after,
+            cancel,
+        }
+    }
+}
+
 fn run_from<O: BoxCost + ?Sized>(
     obj: &O,
     s: &Settings,
@@ -1292,13 +1304,7 @@ fn run_from<O: BoxCost + ?Sized>(
     stop_after: Option<usize>,
 ) -> (Vec<Trial>, Vec<Checkpoint>, Outcome) {
     let cancel = AtomicBool::new(false);
-    let mut c = Collect {
-        before: resume.map_or(0, |c| c.evaluations),
-        seen: Vec::new(),
-        checkpoints: Vec::new(),
-        stop_after,
-        cancel: &cancel,
-    };
+    let mut c = Collect::new(resume, stop_after, &cancel);
     let out = minimize_from(obj, s, &mut c, &cancel, resume)
         .unwrap_or_else(|e| panic!("{} failed: {e}", s.kind));
     (c.seen, c.checkpoints, out)
@@ -1418,13 +1424,7 @@ fn a_generation_cut_short_by_cancel_writes_no_checkpoint() {
             calls: Default::default(),
             cancel: &cancel,
         };
-        let mut c = Collect {
-            before: 0,
-            seen: Vec::new(),
-            checkpoints: Vec::new(),
-            stop_after: None,
-            cancel: &cancel,
-        };
+        let mut c = Collect::new(None, None, &cancel);
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(1)
             .build()
