@@ -325,21 +325,25 @@ def main():
         if not results:
             w.writeheader()
         with concurrent.futures.ProcessPoolExecutor(max_workers=a.jobs) as pool:
-            futures = [pool.submit(task, t) for t in tasks]
+            futures = {pool.submit(task, t): t for t in tasks}
+            failed = 0
             for n, fut in enumerate(concurrent.futures.as_completed(futures), 1):
-                for r in fut.result():
+                _, o, m, s, _, _ = futures[fut]
+                elapsed = f"[{n}/{len(tasks)}, {time.monotonic() - t0:.0f} s]"
+                try:
+                    rows = fut.result()
+                except Exception as e:  # one failed run must not discard the others
+                    failed += 1
+                    print(f"{elapsed} {o} {m} seed {s}: FAILED: {e!r}", file=sys.stderr, flush=True)
+                    continue
+                for r in rows:
                     if (r.objective, r.method, r.seed, r.budget) in done:
                         continue
                     results.append(r)
                     w.writerow(asdict(r))
                 f.flush()
-                last = results[-1]
-                print(
-                    f"[{n}/{len(tasks)}, {time.monotonic() - t0:.0f} s] {last.objective} "
-                    f"{last.method} seed {last.seed}: {last.best:.4e} @{last.budget}",
-                    file=sys.stderr,
-                    flush=True,
-                )
+                best = ", ".join(f"{r.best:.4e} @{r.budget}" for r in rows)
+                print(f"{elapsed} {o} {m} seed {s}: {best}", file=sys.stderr, flush=True)
     cpu = next(
         (l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")),
         "unknown CPU",
@@ -347,6 +351,8 @@ def main():
     print(f"# quadtune against its peers ({cpu}, {os.cpu_count()} cores)")
     print(f"runs: {out}")
     print(table(results, objectives, budgets, methods, a.seeds))
+    if failed:
+        sys.exit(f"{failed} run(s) failed: see above; --resume runs them again")
 
 
 if __name__ == "__main__":
