@@ -964,6 +964,27 @@ fn a_killed_lq_cmaes_job_resumes_byte_identical() {
     killed_job_resumes("lq-cmaes");
 }
 
+/// Runs `body` once to the end (the twin), then again on a fresh server of
+/// `opts` until a third of its `n` evaluations, and SIGKILLs that server:
+/// the twin's id, the killed job's id and the killed server's log.
+fn twin_and_killed_a_third_through(
+    dir: &TestDir,
+    opts: &Opts,
+    body: &Value,
+    n: u64,
+) -> (String, String, String) {
+    let mut s = Server::start_with(dir, opts);
+    let twin = s.submit(body);
+    s.wait_status(&twin, "succeeded");
+    let id = s.submit(body);
+    s.wait_job(&id, "a third through", |j| {
+        j["status"] == "running" && j["progress"]["evaluations"].as_u64() >= Some(n / 3)
+    });
+    assert_eq!(s.child.kill9().signal(), Some(9));
+    let log = s.stderr();
+    (twin, id, log)
+}
+
 fn killed_job_resumes(optimizer: &str) {
     let dir = TestDir::new();
     let opts = Opts {
@@ -971,7 +992,6 @@ fn killed_job_resumes(optimizer: &str) {
         env: vec![("RUST_LOG", "quadtune=debug".into())],
         ..Opts::default()
     };
-    let s = Server::start_with(&dir, &opts);
     let n = budget(80, 1500);
     let body = json!({
         "objective": small_objective("resume", true),
@@ -979,16 +999,7 @@ fn killed_job_resumes(optimizer: &str) {
         "seed": 3,
         "optimizer": optimizer,
     });
-    let twin = s.submit(&body);
-    s.wait_status(&twin, "succeeded");
-    let id = s.submit(&body);
-    s.wait_job(&id, "a third through", |j| {
-        j["status"] == "running" && j["progress"]["evaluations"].as_u64() >= Some(n / 3)
-    });
-    let mut s = s;
-    assert_eq!(s.child.kill9().signal(), Some(9));
-    let first_log = s.stderr();
-    drop(s);
+    let (twin, id, first_log) = twin_and_killed_a_third_through(&dir, &opts, &body, n);
     // What the killed attempt had checkpointed last.
     let reached = first_log
         .lines()
@@ -1068,18 +1079,9 @@ fn a_checkpoint_that_does_not_fit_its_job_is_refused_and_the_job_starts_again() 
         args: vec!["--jobs".into(), "1".into()],
         ..Opts::default()
     };
-    let s = Server::start_with(&dir, &opts);
     let n = budget(80, 600);
     let body = json!({"objective": small_objective("misfit", true), "budget": n, "seed": 4});
-    let twin = s.submit(&body);
-    s.wait_status(&twin, "succeeded");
-    let id = s.submit(&body);
-    s.wait_job(&id, "a third through", |j| {
-        j["status"] == "running" && j["progress"]["evaluations"].as_u64() >= Some(n / 3)
-    });
-    let mut s = s;
-    assert_eq!(s.child.kill9().signal(), Some(9));
-    drop(s);
+    let (twin, id, _) = twin_and_killed_a_third_through(&dir, &opts, &body, n);
     let db = rusqlite::Connection::open(dir.data().join("quadtune.db")).unwrap();
     let changed = db
         .execute(
