@@ -45,7 +45,7 @@ pub const HISTORY_GZIP_OVER: u64 = 64 * 1024;
 /// the generations in between only add their history rows to it. CMA-ES's
 /// checkpoints (45 kB in 24 dimensions) are written every generation, as
 /// its generations take seconds; lq-CMA-ES's carry the surrogate's archive
-/// (about 300 kB) after generations of a single flight, and would otherwise
+/// (341 kB on `paper` once full) after generations of a single flight, and would otherwise
 /// rewrite it several times a second. A resume then repeats at most the
 /// generations of the last 0.3 s or so.
 const CHECKPOINT_BYTES_PER_SECOND: f64 = 1e6;
