@@ -23,6 +23,7 @@ pub mod api;
 pub mod cli;
 pub mod control;
 pub mod export;
+pub mod lanes;
 pub mod metrics;
 pub mod model;
 pub mod names;
