@@ -2,29 +2,31 @@
 //! which gives the inner loop smooth φ_d, θ_d and their first two
 //! derivatives.
 
+use crate::lanes::Real;
+
 /// `c̈ = ω_f²(r − c) − 2ω_f ċ`, integrated by semi-implicit Euler.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct CommandFilter {
-    omega_f: f64,
-    c: f64,
-    c_dot: f64,
+pub struct CommandFilter<R = f64> {
+    omega_f: R,
+    c: R,
+    c_dot: R,
     started: bool,
 }
 
 /// The filter's output at a step: the command and its derivatives.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Filtered {
-    pub value: f64,
-    pub rate: f64,
-    pub accel: f64,
+pub struct Filtered<R = f64> {
+    pub value: R,
+    pub rate: R,
+    pub accel: R,
 }
 
-impl CommandFilter {
-    pub fn new(omega_f: f64) -> Self {
+impl<R: Real> CommandFilter<R> {
+    pub fn new(omega_f: R) -> Self {
         Self {
             omega_f,
-            c: 0.0,
-            c_dot: 0.0,
+            c: R::splat(0.0),
+            c_dot: R::splat(0.0),
             started: false,
         }
     }
@@ -32,23 +34,23 @@ impl CommandFilter {
     /// Output for input `r` at this step, before the update. The first call
     /// starts the filter at rest on its input: `c(0) = r(0)`, `ċ(0) = 0`.
     #[inline]
-    pub fn output(&mut self, r: f64) -> Filtered {
+    pub fn output(&mut self, r: R) -> Filtered<R> {
         if !self.started {
             self.c = r;
-            self.c_dot = 0.0;
+            self.c_dot = R::splat(0.0);
             self.started = true;
         }
         let w = self.omega_f;
         Filtered {
             value: self.c,
             rate: self.c_dot,
-            accel: w * w * (r - self.c) - 2.0 * w * self.c_dot,
+            accel: w * w * (r - self.c) - R::splat(2.0) * w * self.c_dot,
         }
     }
 
     /// Semi-implicit Euler: the position update uses the new rate.
     #[inline]
-    pub fn advance(&mut self, out: &Filtered, dt: f64) {
+    pub fn advance(&mut self, out: &Filtered<R>, dt: R) {
         self.c_dot += dt * out.accel;
         self.c += dt * self.c_dot;
     }

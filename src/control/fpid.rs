@@ -3,50 +3,52 @@
 //! (docs/model.md §4).
 
 use super::fuzzy::It2Fuzzy;
+use crate::lanes::Real;
 
 /// Bound of the integral of the fuzzy output.
 pub const INTEGRAL_LIMIT: f64 = 2.0;
 
 /// Gains of one axis.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FpidAxisGains {
-    pub kp: f64,
-    pub ki: f64,
-    pub kd: f64,
-    pub ku: f64,
+pub struct FpidAxisGains<R = f64> {
+    pub kp: R,
+    pub ki: R,
+    pub kd: R,
+    pub ku: R,
 }
 
 /// One axis: scaled, clamped inputs into F, then `u = ku·U + kI·I`.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FuzzyPid {
-    pub gains: FpidAxisGains,
-    integral: f64,
+pub struct FuzzyPid<R = f64> {
+    pub gains: FpidAxisGains<R>,
+    integral: R,
 }
 
 /// What one axis computed at a step, kept for the state update.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FpidOutput {
+pub struct FpidOutput<R = f64> {
     /// Virtual acceleration command, m/s².
-    pub u: f64,
+    pub u: R,
     /// The fuzzy output U ∈ [−1, 1], which the integral accumulates.
-    pub fuzzy: f64,
+    pub fuzzy: R,
 }
 
-impl FuzzyPid {
-    pub fn new(gains: FpidAxisGains) -> Self {
+impl<R: Real> FuzzyPid<R> {
+    pub fn new(gains: FpidAxisGains<R>) -> Self {
         Self {
             gains,
-            integral: 0.0,
+            integral: R::splat(0.0),
         }
     }
 
     /// Control for error `e = ref − meas` and its rate (from the measured
     /// velocity, not differentiated). Does not change the state.
     #[inline]
-    pub fn control(&self, fls: &It2Fuzzy, e: f64, de: f64) -> FpidOutput {
+    pub fn control(&self, fls: &It2Fuzzy, e: R, de: R) -> FpidOutput<R> {
         let g = &self.gains;
-        let big_e = (g.kp * e).clamp(-1.0, 1.0);
-        let big_de = (g.kd * de).clamp(-1.0, 1.0);
+        let (lo, hi) = (R::splat(-1.0), R::splat(1.0));
+        let big_e = (g.kp * e).clamp(lo, hi);
+        let big_de = (g.kd * de).clamp(lo, hi);
         let fuzzy = fls.eval(big_e, big_de);
         FpidOutput {
             u: g.ku * fuzzy + g.ki * self.integral,
@@ -56,11 +58,12 @@ impl FuzzyPid {
 
     /// Forward Euler on the clamped integral, from this step's values.
     #[inline]
-    pub fn advance(&mut self, out: &FpidOutput, dt: f64) {
-        self.integral = (self.integral + dt * out.fuzzy).clamp(-INTEGRAL_LIMIT, INTEGRAL_LIMIT);
+    pub fn advance(&mut self, out: &FpidOutput<R>, dt: R) {
+        self.integral = (self.integral + dt * out.fuzzy)
+            .clamp(R::splat(-INTEGRAL_LIMIT), R::splat(INTEGRAL_LIMIT));
     }
 
-    pub fn integral(&self) -> f64 {
+    pub fn integral(&self) -> R {
         self.integral
     }
 }
@@ -70,28 +73,31 @@ pub const TILT_LIMIT: f64 = 0.6;
 
 /// Thrust and attitude commands from the virtual accelerations.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Conversion {
+pub struct Conversion<R = f64> {
     /// Total thrust, N.
-    pub u1: f64,
+    pub u1: R,
     /// Roll and pitch commands φr, θr, rad (clamped to ±0.6).
-    pub phi_r: f64,
-    pub theta_r: f64,
+    pub phi_r: R,
+    pub theta_r: R,
 }
 
 /// Eqs. 15–17 as corrected in docs/model.md §4.3: they invert eq. 13 exactly. `m` is
 /// the controller's nominal mass, `psi_d` the reference yaw.
 #[inline]
-pub fn convert(u: [f64; 3], psi_d: f64, m: f64, g: f64) -> Conversion {
+pub fn convert<R: Real>(u: [R; 3], psi_d: R, m: R, g: R) -> Conversion<R> {
     let [ux, uy, uz] = u;
-    let uz = uz.max(-0.8 * g);
+    let uz = uz.max(R::splat(-0.8) * g);
     let t = (ux * ux + uy * uy + (uz + g) * (uz + g)).sqrt();
-    let (spsi, cpsi) = libm::sincos(psi_d);
-    let phi_r = ((ux * spsi - uy * cpsi) / t).clamp(-1.0, 1.0).asin();
+    let (spsi, cpsi) = psi_d.sin_cos();
+    let phi_r = ((ux * spsi - uy * cpsi) / t)
+        .clamp(R::splat(-1.0), R::splat(1.0))
+        .asin();
     let theta_r = (ux * cpsi + uy * spsi).atan2(uz + g);
+    let (lo, hi) = (R::splat(-TILT_LIMIT), R::splat(TILT_LIMIT));
     Conversion {
         u1: m * t,
-        phi_r: phi_r.clamp(-TILT_LIMIT, TILT_LIMIT),
-        theta_r: theta_r.clamp(-TILT_LIMIT, TILT_LIMIT),
+        phi_r: phi_r.clamp(lo, hi),
+        theta_r: theta_r.clamp(lo, hi),
     }
 }
 

@@ -9,6 +9,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::lanes::Real;
+
 /// Rule consequents sorted ascending, as KM requires. Rule `(a, b)` (E in set
 /// a, Ė in set b, sets N=0, Z=1, P=2) sits at `RULE_SLOT[a][b]`.
 const Y: [f64; 9] = [-1.0, -0.5, -0.5, 0.0, 0.0, 0.0, 0.5, 0.5, 1.0];
@@ -82,9 +84,13 @@ impl It2Fuzzy {
     /// block, whose consequents are already sorted ((a, b), (a+1, b) and
     /// (a, b+1) tie, (a+1, b+1) is largest). Tests hold this equal to the
     /// reduction over all nine rules.
+    ///
+    /// Generic over the lane type: the set a value falls in is a mask, and
+    /// the block's grades and consequents are selected by it. The iterative
+    /// KM reducer runs lane by lane.
     // On the per-step path: see "Inlining" in `sim::run`.
     #[inline(always)]
-    pub fn eval(&self, e: f64, de: f64) -> f64 {
+    pub fn eval<R: Real>(&self, e: R, de: R) -> R {
         let (a, ma, ra) = self.active_pair(e);
         let (b, mb, rb) = self.active_pair(de);
         let upper = [ma[0] * mb[0], ma[1] * mb[0], ma[0] * mb[1], ma[1] * mb[1]];
@@ -96,28 +102,33 @@ impl It2Fuzzy {
         ];
         // The block's consequents are y0, y0 + ½, y0 + ½, y0 + 1 with
         // y0 = Y(a, b) = (a + b)/2 − 1.
-        let y0 = 0.5 * (a + b) as f64 - 1.0;
+        let y0 = R::splat(0.5) * (a + b) - R::splat(1.0);
         match self.reducer {
             TypeReducer::Exhaustive => y0 + reduce_block(&lower, &upper),
-            TypeReducer::KarnikMendel => {
+            TypeReducer::KarnikMendel => R::from_lanes(|i| {
+                let y0 = y0.lane(i);
                 let y = [y0, y0 + 0.5, y0 + 0.5, y0 + 1.0];
-                let (yl, yr) = reduce_km(&y, &lower, &upper);
+                let (yl, yr) = reduce_km(&y, &lower.map(|v| v.lane(i)), &upper.map(|v| v.lane(i)));
                 0.5 * (yl + yr)
-            }
+            }),
         }
     }
 
     /// The lower of the two adjacent sets a value in [−1, 1] falls between
-    /// (N = 0 for v < 0, Z = 1 otherwise), the upper grades of that set and
-    /// the next (the third set's grade is zero), and their FOU factors.
-    #[inline]
-    fn active_pair(&self, v: f64) -> (usize, [f64; 2], [f64; 2]) {
-        let r = &self.rho;
-        if v < 0.0 {
-            (0, [-v, 1.0 + v], [r[0], r[1]])
-        } else {
-            (1, [1.0 - v, v], [r[1], r[2]])
-        }
+    /// (N = 0 for v < 0, Z = 1 otherwise; as a number, for the consequent),
+    /// the upper grades of that set and the next (the third set's grade is
+    /// zero), and their FOU factors.
+    #[inline(always)]
+    fn active_pair<R: Real>(&self, v: R) -> (R, [R; 2], [R; 2]) {
+        let r = self.rho.map(R::splat);
+        let one = R::splat(1.0);
+        let neg = v.lt(R::splat(0.0));
+        let pick = |n: R, z: R| R::select(neg, n, z);
+        (
+            pick(R::splat(0.0), one),
+            [pick(-v, one - v), pick(one + v, v)],
+            [pick(r[0], r[1]), pick(r[1], r[2])],
+        )
     }
 
     /// F over all nine rules, exactly as docs/model.md §4.2 writes it (for tests and
@@ -148,20 +159,21 @@ impl It2Fuzzy {
 /// way, so the extremes lie at group boundaries), which leaves three groups
 /// at offsets 0, ½, 1 and four switch points per end. Written out, each end
 /// is the extreme of four ratios: divisions and `min`/`max`, no branches.
-#[inline]
-fn reduce_block(lower: &[f64; 4], upper: &[f64; 4]) -> f64 {
+#[inline(always)]
+fn reduce_block<R: Real>(lower: &[R; 4], upper: &[R; 4]) -> R {
     let (l0, lb, l2) = (lower[0], lower[1] + lower[2], lower[3]);
     let (u0, ub, u2) = (upper[0], upper[1] + upper[2], upper[3]);
+    let two = R::splat(2.0);
     // Mean offset in units of ½: (0·w0 + 1·wB + 2·w2) / (w0 + wB + w2).
-    let left = (lb + 2.0 * l2) / (l0 + lb + l2);
-    let left = left.min((lb + 2.0 * l2) / (u0 + lb + l2));
-    let left = left.min((ub + 2.0 * l2) / (u0 + ub + l2));
-    let left = left.min((ub + 2.0 * u2) / (u0 + ub + u2));
-    let right = (lb + 2.0 * l2) / (l0 + lb + l2);
-    let right = right.max((lb + 2.0 * u2) / (l0 + lb + u2));
-    let right = right.max((ub + 2.0 * u2) / (l0 + ub + u2));
-    let right = right.max((ub + 2.0 * u2) / (u0 + ub + u2));
-    0.25 * (left + right)
+    let left = (lb + two * l2) / (l0 + lb + l2);
+    let left = left.min((lb + two * l2) / (u0 + lb + l2));
+    let left = left.min((ub + two * l2) / (u0 + ub + l2));
+    let left = left.min((ub + two * u2) / (u0 + ub + u2));
+    let right = (lb + two * l2) / (l0 + lb + l2);
+    let right = right.max((lb + two * u2) / (l0 + lb + u2));
+    let right = right.max((ub + two * u2) / (l0 + ub + u2));
+    let right = right.max((ub + two * u2) / (u0 + ub + u2));
+    R::splat(0.25) * (left + right)
 }
 
 /// Weighted mean when the first `split` rules take weights `first` and the

@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 use std::str::FromStr;
 
 use super::gains::AttitudeGains;
+use crate::lanes::Real;
 use crate::model::Vehicle;
 use crate::model::plant::RigidState;
 use crate::names::{Named, named_enum};
@@ -22,46 +23,79 @@ pub enum Switching {
 
 impl Switching {
     #[inline]
-    pub fn eval(self, s: f64) -> f64 {
+    pub fn eval<R: Real>(self, s: R) -> R {
         match self {
             // f64::signum(0.0) is 1.0; docs/model.md §6 has sgn(0) = 0.
             Switching::Sign => {
-                if s > 0.0 {
-                    1.0
-                } else if s < 0.0 {
-                    -1.0
-                } else {
-                    0.0
-                }
+                let zero = R::splat(0.0);
+                R::select(
+                    s.gt(zero),
+                    R::splat(1.0),
+                    R::select(s.lt(zero), R::splat(-1.0), zero),
+                )
             }
-            Switching::Erf => libm::erf(s),
+            Switching::Erf => s.erf(),
         }
     }
 }
 
 /// How the switching gain k1 of one axis evolves.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub enum GainLaw {
+pub enum GainLaw<R = f64> {
     /// k1 stays at its initial value (`smc`).
     Constant,
     /// `k̇1 = β|s|` (eq. 35, `asmc`): it can only grow.
-    Adaptive { beta: f64 },
+    Adaptive { beta: R },
     /// The improved law of eqs. 37–39 (`iasmc`): grows while
     /// `erf(|s|) > ε`, decays otherwise, never below zero.
     Improved {
-        eps: f64,
-        phi_up: f64,
-        phi_down: f64,
-        alpha: f64,
+        eps: R,
+        phi_up: R,
+        phi_down: R,
+        alpha: R,
     },
 }
 
-impl GainLaw {
+impl<R: Real> GainLaw<R> {
+    /// The laws of several flights, one a lane; all of one kind (the
+    /// batched loop groups flights by controller).
+    pub fn from_lanes(each: &[GainLaw]) -> Self {
+        let lane = |f: fn(&GainLaw) -> f64| R::from_lanes(|i| f(&each[i]));
+        match each[0] {
+            GainLaw::Constant => GainLaw::Constant,
+            GainLaw::Adaptive { .. } => GainLaw::Adaptive {
+                beta: lane(|l| match l {
+                    GainLaw::Adaptive { beta } => *beta,
+                    _ => unreachable!("lanes of one controller"),
+                }),
+            },
+            GainLaw::Improved { .. } => {
+                let field = |k: usize| {
+                    R::from_lanes(|i| match each[i] {
+                        GainLaw::Improved {
+                            eps,
+                            phi_up,
+                            phi_down,
+                            alpha,
+                        } => [eps, phi_up, phi_down, alpha][k],
+                        _ => unreachable!("lanes of one controller"),
+                    })
+                };
+                GainLaw::Improved {
+                    eps: field(0),
+                    phi_up: field(1),
+                    phi_down: field(2),
+                    alpha: field(3),
+                }
+            }
+        }
+    }
+
     /// The next k1 after one forward-Euler step from `k1` at sliding value `s`.
     /// `erf_abs_s` is `erf(|s|)`, passed in because the switching function
     /// often has it already.
     #[inline]
-    pub fn advance(self, k1: f64, s: f64, erf_abs_s: f64, dt: f64) -> f64 {
+    pub fn advance(self, k1: R, s: R, erf_abs_s: R, dt: R) -> R {
         match self {
             GainLaw::Constant => k1,
             GainLaw::Adaptive { beta } => k1 + dt * beta * s.abs(),
@@ -71,19 +105,25 @@ impl GainLaw {
                 phi_down,
                 alpha,
             } => {
+                let zero = R::splat(0.0);
                 let delta = erf_abs_s - eps;
-                let phi = if delta > 0.0 { phi_up } else { phi_down };
+                let phi = R::select(delta.gt(zero), phi_up, phi_down);
                 let ratio = s.abs() / alpha;
-                let rate = if k1 > 0.0 {
+                let growing = k1.gt(zero);
+                let rate = if R::any(growing) {
                     // (|s|/α)^(−δ) as exp(−δ·ln(|s|/α)), which is cheaper
                     // than pow here; |δ| < 1 keeps the relative error near
                     // 1e-14. At s = 0 (ε > 0 makes it the only case),
                     // ln 0 = −∞ and −δ = ε give exp(−∞) = 0: the 0^x = 0 of docs/model.md §6.
-                    phi * (-delta * ratio.ln()).exp() * delta
+                    R::select(
+                        growing,
+                        phi * (-delta * ratio.ln()).exp() * delta,
+                        phi * ratio,
+                    )
                 } else {
                     phi * ratio
                 };
-                (k1 + dt * rate).max(0.0)
+                (k1 + dt * rate).max(zero)
             }
         }
     }
@@ -136,32 +176,32 @@ impl FromStr for ControllerKind {
 
 /// The sliding-mode law of one axis with its two adaptive states.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SlidingAxis {
-    pub lambda: f64,
-    pub k2: f64,
-    pub gamma: f64,
+pub struct SlidingAxis<R = f64> {
+    pub lambda: R,
+    pub k2: R,
+    pub gamma: R,
     pub switching: Switching,
-    pub law: GainLaw,
+    pub law: GainLaw<R>,
     /// Switching gain.
-    pub k1: f64,
+    pub k1: R,
     /// Disturbance estimate ζ̂ (eq. 33).
-    pub zeta: f64,
+    pub zeta: R,
 }
 
 /// What one axis computed at a step.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct SlidingOutput {
+pub struct SlidingOutput<R = f64> {
     /// Sliding variable `s = ė + λe`.
-    pub s: f64,
+    pub s: R,
     /// σ(s).
-    pub sigma: f64,
+    pub sigma: R,
     /// `U = −ζ̂ − k1·σ(s) − k2·s` (eq. 34).
-    pub reaching: f64,
+    pub reaching: R,
 }
 
-impl SlidingAxis {
+impl<R: Real> SlidingAxis<R> {
     #[inline]
-    pub fn control(&self, e: f64, e_dot: f64) -> SlidingOutput {
+    pub fn control(&self, e: R, e_dot: R) -> SlidingOutput<R> {
         let s = e_dot + self.lambda * e;
         let sigma = self.switching.eval(s);
         SlidingOutput {
@@ -173,11 +213,11 @@ impl SlidingAxis {
 
     /// Forward Euler on ζ̂ and k1, both from this step's values.
     #[inline]
-    pub fn advance(&mut self, out: &SlidingOutput, dt: f64) {
+    pub fn advance(&mut self, out: &SlidingOutput<R>, dt: R) {
         let erf_abs = match (self.law, self.switching) {
             (GainLaw::Improved { .. }, Switching::Erf) => out.sigma.abs(),
-            (GainLaw::Improved { .. }, Switching::Sign) => libm::erf(out.s.abs()),
-            _ => 0.0,
+            (GainLaw::Improved { .. }, Switching::Sign) => out.s.abs().erf(),
+            _ => R::splat(0.0),
         };
         self.k1 = self.law.advance(self.k1, out.s, erf_abs, dt);
         self.zeta += dt * out.s / self.gamma;
@@ -187,26 +227,26 @@ impl SlidingAxis {
 /// The attitude command of one step for the three axes: angle, rate and
 /// acceleration (φ and θ from the command filter, ψ from the reference).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct AttitudeCommand {
-    pub angle: [f64; 3],
-    pub rate: [f64; 3],
-    pub accel: [f64; 3],
+pub struct AttitudeCommand<R = f64> {
+    pub angle: [R; 3],
+    pub rate: [R; 3],
+    pub accel: [R; 3],
 }
 
 /// Torques of eq. 28 from the three sliding axes, with the nominal model.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct AttitudeController {
-    pub axes: [SlidingAxis; 3],
-    inertia: [f64; 3],
-    a: [f64; 5],
+pub struct AttitudeController<R = f64> {
+    pub axes: [SlidingAxis<R>; 3],
+    inertia: [R; 3],
+    a: [R; 5],
 }
 
 /// What the attitude controller computed at a step.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct AttitudeOutput {
+pub struct AttitudeOutput<R = f64> {
     /// `(u2, u3, u4)`, N·m.
-    pub torque: [f64; 3],
-    pub axes: [SlidingOutput; 3],
+    pub torque: [R; 3],
+    pub axes: [SlidingOutput<R>; 3],
 }
 
 impl AttitudeController {
@@ -229,6 +269,29 @@ impl AttitudeController {
             a: nominal.a(),
         }
     }
+}
+
+impl<R: Real> AttitudeController<R> {
+    /// The controllers of several flights, one a lane, all of one kind.
+    pub fn from_lanes(each: &[AttitudeController]) -> Self {
+        let lane = |f: &dyn Fn(&AttitudeController) -> f64| R::from_lanes(|i| f(&each[i]));
+        Self {
+            axes: std::array::from_fn(|j| {
+                let laws: Vec<GainLaw> = each.iter().map(|c| c.axes[j].law).collect();
+                SlidingAxis {
+                    lambda: lane(&|c| c.axes[j].lambda),
+                    k2: lane(&|c| c.axes[j].k2),
+                    gamma: lane(&|c| c.axes[j].gamma),
+                    switching: each[0].axes[j].switching,
+                    law: GainLaw::from_lanes(&laws),
+                    k1: lane(&|c| c.axes[j].k1),
+                    zeta: lane(&|c| c.axes[j].zeta),
+                }
+            }),
+            inertia: std::array::from_fn(|j| lane(&|c| c.inertia[j])),
+            a: std::array::from_fn(|j| lane(&|c| c.a[j])),
+        }
+    }
 
     /// Eq. 28 on the measured state `meas`, with the residual rotor speed
     /// `omega_d` known to the controller at this step.
@@ -236,10 +299,10 @@ impl AttitudeController {
     #[inline(always)]
     pub fn control(
         &self,
-        meas: &RigidState,
-        cmd: &AttitudeCommand,
-        omega_d: f64,
-    ) -> AttitudeOutput {
+        meas: &RigidState<R>,
+        cmd: &AttitudeCommand<R>,
+        omega_d: R,
+    ) -> AttitudeOutput<R> {
         let (p, q, r) = (meas[9], meas[10], meas[11]);
         let a = &self.a;
         // The model terms that the law cancels, per axis.
@@ -263,17 +326,17 @@ impl AttitudeController {
 
     // On the per-step path: see "Inlining" in `sim::run`.
     #[inline(always)]
-    pub fn advance(&mut self, out: &AttitudeOutput, dt: f64) {
+    pub fn advance(&mut self, out: &AttitudeOutput<R>, dt: R) {
         for (axis, o) in self.axes.iter_mut().zip(&out.axes) {
             axis.advance(o, dt);
         }
     }
 
-    pub fn k1(&self) -> [f64; 3] {
+    pub fn k1(&self) -> [R; 3] {
         self.axes.map(|a| a.k1)
     }
 
-    pub fn zeta(&self) -> [f64; 3] {
+    pub fn zeta(&self) -> [R; 3] {
         self.axes.map(|a| a.zeta)
     }
 }

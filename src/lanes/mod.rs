@@ -31,6 +31,7 @@ pub use x4::F64x4;
 pub trait Real:
     Copy
     + Debug
+    + Default
     + PartialEq
     + Add<Output = Self>
     + Sub<Output = Self>

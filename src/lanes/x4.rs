@@ -24,8 +24,8 @@ use wide::{CmpEq, CmpGe, CmpGt, CmpLe, CmpLt, f64x4, u64x4};
 
 use super::Real;
 
-/// Four `f64` lanes.
-#[derive(Clone, Copy, PartialEq)]
+/// Four `f64` lanes (zero by default).
+#[derive(Clone, Copy, PartialEq, Default)]
 #[repr(transparent)]
 pub struct F64x4(pub f64x4);
 

@@ -1,13 +1,14 @@
 //! The rotor mixer (eq. 9 with the arm length, eq. 10) and its inverse.
 
 use super::Vehicle;
+use crate::lanes::Real;
 
 /// Maps squared rotor speeds `w_i = Ω_i²` to thrust and torques, and back.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Mixer {
-    b: f64,
-    d: f64,
-    lb: f64,
+pub struct Mixer<R = f64> {
+    b: R,
+    d: R,
+    lb: R,
 }
 
 impl Mixer {
@@ -18,10 +19,21 @@ impl Mixer {
             lb: v.l * v.b,
         }
     }
+}
+
+impl<R: Real> Mixer<R> {
+    /// The mixers of `L` vehicles, one a lane.
+    pub fn from_lanes(each: &[Mixer]) -> Self {
+        Self {
+            b: R::from_lanes(|i| each[i].b),
+            d: R::from_lanes(|i| each[i].d),
+            lb: R::from_lanes(|i| each[i].lb),
+        }
+    }
 
     /// `(U1, u2, u3, u4)` produced by squared rotor speeds `w`.
     #[inline]
-    pub fn mix(&self, w: [f64; 4]) -> [f64; 4] {
+    pub fn mix(&self, w: [R; 4]) -> [R; 4] {
         [
             self.b * (w[0] + w[1] + w[2] + w[3]),
             self.lb * (w[3] - w[1]),
@@ -33,30 +45,31 @@ impl Mixer {
     /// The squared rotor speeds that produce `u = (U1, u2, u3, u4)` exactly.
     /// They can be negative when `u` is outside what rotors can produce.
     #[inline]
-    pub fn unmix(&self, u: [f64; 4]) -> [f64; 4] {
+    pub fn unmix(&self, u: [R; 4]) -> [R; 4] {
+        let two = R::splat(2.0);
         let s = u[0] / self.b;
         let y = u[3] / self.d;
         let roll = u[1] / self.lb;
         let pitch = u[2] / self.lb;
-        let (sy_p, sy_m) = ((s + y) / 2.0, (s - y) / 2.0);
+        let (sy_p, sy_m) = ((s + y) / two, (s - y) / two);
         [
-            (sy_m - pitch) / 2.0,
-            (sy_p - roll) / 2.0,
-            (sy_m + pitch) / 2.0,
-            (sy_p + roll) / 2.0,
+            (sy_m - pitch) / two,
+            (sy_p - roll) / two,
+            (sy_m + pitch) / two,
+            (sy_p + roll) / two,
         ]
     }
 
     /// Rotor speeds for commanded inputs, `Ω_i = sqrt(max(w_i, 0))`.
     #[inline]
-    pub fn rotor_speeds(&self, u: [f64; 4]) -> [f64; 4] {
-        self.unmix(u).map(|w| w.max(0.0).sqrt())
+    pub fn rotor_speeds(&self, u: [R; 4]) -> [R; 4] {
+        self.unmix(u).map(|w| w.max(R::splat(0.0)).sqrt())
     }
 }
 
 /// The residual rotor speed of eq. 10, `Ωd = −Ω1 + Ω2 − Ω3 + Ω4`.
 #[inline]
-pub fn omega_d(omega: &[f64; 4]) -> f64 {
+pub fn omega_d<R: Real>(omega: &[R; 4]) -> R {
     -omega[0] + omega[1] - omega[2] + omega[3]
 }
 

@@ -1,11 +1,14 @@
 //! Rigid-body dynamics of eq. 8, with the corrections of docs/model.md §1 and §11.
 //!
 //! The state is a flat array so that the integrator can treat it as a
-//! vector; [`RigidState`] names its slots.
+//! vector; [`RigidState`] names its slots. Everything here is generic over
+//! the lane type ([`Real`]): `f64` for one flight, a vector for several.
+
+use crate::lanes::Real;
 
 /// Rigid-body state `(x, y, z, φ, θ, ψ, ẋ, ẏ, ż, φ̇, θ̇, ψ̇)`: position in the
 /// earth frame (z up), Z-Y-X Euler angles, and their rates.
-pub type RigidState = [f64; 12];
+pub type RigidState<R = f64> = [R; 12];
 
 /// Slot indices of [`RigidState`].
 pub mod idx {
@@ -25,33 +28,34 @@ pub mod idx {
 
 /// What acts on the body during one RK4 stage.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct PlantInputs {
+pub struct PlantInputs<R = f64> {
     /// `(U1, u2, u3, u4)`: thrust and body torques, N and N·m.
-    pub u: [f64; 4],
+    pub u: [R; 4],
     /// Residual rotor speed Ωd of eq. 10, rad/s.
-    pub omega_d: f64,
+    pub omega_d: R,
     /// External force `(Fx, Fy, Fz)`, N.
-    pub force: [f64; 3],
+    pub force: [R; 3],
     /// External torque `(τφ, τθ, τψ)`, N·m.
-    pub torque: [f64; 3],
+    pub torque: [R; 3],
 }
 
 /// The plant's own mass and inertias (they may differ from the nominal ones
 /// that the controllers use), with a1…a5 precomputed from them.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Body {
-    pub ix: f64,
-    pub iy: f64,
-    pub iz: f64,
-    pub g: f64,
+pub struct Body<R = f64> {
+    pub ix: R,
+    pub iy: R,
+    pub iz: R,
+    pub g: R,
     /// a1…a5 of eq. 8 from these inertias.
-    pub a: [f64; 5],
+    pub a: [R; 5],
     /// 1/Ix, 1/Iy, 1/Iz: the derivative multiplies instead of dividing.
-    inv_inertia: [f64; 3],
+    inv_inertia: [R; 3],
 }
 
-impl Body {
-    pub fn new(ix: f64, iy: f64, iz: f64, jr: f64, g: f64) -> Self {
+impl<R: Real> Body<R> {
+    pub fn new(ix: R, iy: R, iz: R, jr: R, g: R) -> Self {
+        let one = R::splat(1.0);
         Self {
             ix,
             iy,
@@ -64,7 +68,7 @@ impl Body {
                 jr / iy,
                 (ix - iy) / iz,
             ],
-            inv_inertia: [1.0 / ix, 1.0 / iy, 1.0 / iz],
+            inv_inertia: [one / ix, one / iy, one / iz],
         }
     }
 
@@ -72,8 +76,8 @@ impl Body {
     /// the ÿ row as in docs/model.md §1, and the gyroscopic term of the θ̈ row with
     /// the sign opposite to the φ̈ row's, so that it does no work).
     #[inline]
-    pub fn derivative(&self, m: f64, s: &RigidState, inp: &PlantInputs) -> RigidState {
-        let trig = [s[3], s[4], s[5]].map(libm::sincos);
+    pub fn derivative(&self, m: R, s: &RigidState<R>, inp: &PlantInputs<R>) -> RigidState<R> {
+        let trig = [s[3], s[4], s[5]].map(R::sin_cos);
         self.derivative_with_trig(m, s, inp, &trig)
     }
 
@@ -82,15 +86,15 @@ impl Body {
     #[inline]
     pub fn derivative_with_trig(
         &self,
-        m: f64,
-        s: &RigidState,
-        inp: &PlantInputs,
-        trig: &[(f64, f64); 3],
-    ) -> RigidState {
+        m: R,
+        s: &RigidState<R>,
+        inp: &PlantInputs<R>,
+        trig: &[(R, R); 3],
+    ) -> RigidState<R> {
         let [(sphi, cphi), (sth, cth), (spsi, cpsi)] = *trig;
         let [u1, u2, u3, u4] = inp.u;
         let (p, q, r) = (s[9], s[10], s[11]);
-        let inv_m = 1.0 / m;
+        let inv_m = R::splat(1.0) / m;
         let thrust = u1 * inv_m;
         let a = &self.a;
         let ii = &self.inv_inertia;
@@ -120,25 +124,34 @@ impl Body {
 /// The series are in Horner form with their coefficients as constants:
 /// nine rotations a step make divisions here cost more than the rest.
 #[inline]
-pub fn rotate_small(sc: (f64, f64), a: f64, d: f64) -> (f64, f64) {
-    const S3: f64 = -1.0 / 6.0;
-    const S5: f64 = 1.0 / 120.0;
-    const C2: f64 = -1.0 / 2.0;
-    const C4: f64 = 1.0 / 24.0;
-    const C6: f64 = -1.0 / 720.0;
-    if d.abs() > 0.02 {
-        return libm::sincos(a + d);
+pub fn rotate_small<R: Real>(sc: (R, R), a: R, d: R) -> (R, R) {
+    let c = R::splat;
+    let (s3, s5) = (c(-1.0 / 6.0), c(1.0 / 120.0));
+    let (c2, c4, c6) = (c(-1.0 / 2.0), c(1.0 / 24.0), c(-1.0 / 720.0));
+    let large = d.abs().gt(c(0.02));
+    // With lanes, the series is computed for every lane and the lanes past
+    // 0.02 (if any) take the direct value.
+    if R::all(large) {
+        return (a + d).sin_cos();
     }
     let d2 = d * d;
-    let sd = d * (1.0 + d2 * (S3 + d2 * S5));
-    let cd = 1.0 + d2 * (C2 + d2 * (C4 + d2 * C6));
-    rotate(sc, (sd, cd))
+    let sd = d * (c(1.0) + d2 * (s3 + d2 * s5));
+    let cd = c(1.0) + d2 * (c2 + d2 * (c4 + d2 * c6));
+    let small = rotate(sc, (sd, cd));
+    if R::any(large) {
+        let direct = (a + d).sin_cos();
+        return (
+            R::select(large, direct.0, small.0),
+            R::select(large, direct.1, small.1),
+        );
+    }
+    small
 }
 
 /// `(sin(a + d), cos(a + d))` from `(sin a, cos a)` and `(sin d, cos d)`:
 /// the angle-sum identity, which every stepped sine in the loop uses.
 #[inline]
-pub fn rotate((sa, ca): (f64, f64), (sd, cd): (f64, f64)) -> (f64, f64) {
+pub fn rotate<R: Real>((sa, ca): (R, R), (sd, cd): (R, R)) -> (R, R) {
     (sa * cd + ca * sd, ca * cd - sa * sd)
 }
 
