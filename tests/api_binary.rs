@@ -1020,16 +1020,17 @@ fn killed_job_resumes(optimizer: &str) {
     let from = log_field(resumed, "evaluations").expect("evaluations in the log");
     // λ = 4 + ⌊3 ln 3⌋ = 7 for the three gains: a generation flies at most
     // that many, and a checkpoint this small is written after every one.
+    // The node logs a checkpoint after its commit, so the SIGKILL can fall
+    // between the two: the resume starts from the last checkpoint logged
+    // or from the one after it, never from an earlier one.
     let lambda = 7;
-    let repeated = reached - from;
     eprintln!(
-        "resume ({optimizer}): killed after {reached} checkpointed evaluations of {n}; \
-         resumed from {from}; repeated {repeated} completed evaluations (a generation is at \
-         most {lambda})"
+        "resume ({optimizer}): killed after {reached} evaluations checkpointed (as logged) \
+         of {n}; resumed from {from} (a generation is at most {lambda})"
     );
     assert!(
-        from > 0 && from <= reached && repeated <= lambda,
-        "{reached} {from}"
+        reached <= from && from <= reached + lambda,
+        "the last checkpoint logged is at {reached} evaluations; resumed from {from}"
     );
     let j = s.get_json(&format!("/v1/jobs/{id}"));
     assert_eq!(j["optimizer"], optimizer, "{j}");
