@@ -10,7 +10,7 @@ use std::hint::black_box;
 
 use quadtune::control::ControllerKind;
 use quadtune::control::fuzzy::{It2Fuzzy, TypeReducer};
-use quadtune::sim::{NoTrace, ScenarioName, SimConfig, Trace, simulate};
+use quadtune::sim::{NoTrace, ScenarioName, SimConfig, Trace, simulate, simulate_x4};
 
 fn flights(c: &mut Criterion) {
     let mut group = c.benchmark_group("flight_40s");
@@ -55,6 +55,34 @@ fn flights(c: &mut Criterion) {
     group.finish();
 }
 
+/// Four flights of 8 s on one thread: one after another on the scalar loop
+/// (`scalar`), and in lockstep in the lanes of an AVX2 register
+/// (`x4`). Throughput is flight-steps per second; the ratio of the two is
+/// the lanes' speed-up. The four flights differ in their noise seed.
+fn lanes(c: &mut Criterion) {
+    let mut group = c.benchmark_group("lanes");
+    group.sample_size(20);
+    for (scenario, controller) in [
+        (ScenarioName::Gusty, ControllerKind::Iasmc),
+        (ScenarioName::Realistic, ControllerKind::Iasmc),
+    ] {
+        let cfgs: [SimConfig; 4] = std::array::from_fn(|i| {
+            let mut c = SimConfig::new(scenario, controller);
+            c.duration = 8.0;
+            c.seed = i as u64;
+            c
+        });
+        group.throughput(Throughput::Elements(4 * cfgs[0].steps() as u64));
+        group.bench_function(format!("{scenario}/{controller}/scalar"), |b| {
+            b.iter(|| cfgs.each_ref().map(|c| simulate(black_box(c), NoTrace)))
+        });
+        group.bench_function(format!("{scenario}/{controller}/x4"), |b| {
+            b.iter(|| simulate_x4(black_box(cfgs.each_ref())))
+        });
+    }
+    group.finish();
+}
+
 /// The target figure directly: criterion's "time" of this benchmark
 /// is nanoseconds per control step (iasmc with the IT2 fuzzy PID on `gusty`,
 /// one thread, metrics only), each sample a whole 40 s flight divided by its
@@ -87,5 +115,5 @@ fn type_reduction(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, ns_per_step, flights, type_reduction);
+criterion_group!(benches, ns_per_step, flights, lanes, type_reduction);
 criterion_main!(benches);

@@ -5,6 +5,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::lanes::Real;
+
 /// One value per tracked axis.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct PerAxis {
@@ -91,42 +93,46 @@ pub struct RunMetrics {
     pub saturation: f64,
 }
 
-/// Running sums of one run.
+/// Running sums of one run, or of several in lockstep (one a lane: a
+/// flight that stops early takes its metrics with [`Self::finish_lane`]
+/// at that step, and what its lane sums afterwards is never read).
 #[derive(Debug, Clone)]
-pub struct Accumulator {
-    dt: f64,
+pub struct Accumulator<R = f64> {
+    dt: R,
     steps: usize,
-    ise_pos: f64,
-    ise_att: f64,
-    abs: [f64; 6],
-    sq: [f64; 6],
-    max: [f64; 6],
-    tv_att: f64,
-    tv_thr: f64,
-    prev: Option<[f64; 4]>,
-    max_tilt: f64,
-    saturated: usize,
+    ise_pos: R,
+    ise_att: R,
+    abs: [R; 6],
+    sq: [R; 6],
+    max: [R; 6],
+    tv_att: R,
+    tv_thr: R,
+    prev: Option<[R; 4]>,
+    max_tilt: R,
+    /// Steps with a rotor at its limit, counted in a float (exact to 2^53).
+    saturated: R,
     /// 1/m, 1/Ix, 1/Iy, 1/Iz of the nominal model, to normalise inputs.
-    input_scale: [f64; 4],
+    input_scale: [R; 4],
 }
 
-impl Accumulator {
+impl<R: Real> Accumulator<R> {
     /// `nominal` = (m, Ix, Iy, Iz) used to normalise the inputs.
-    pub fn new(dt: f64, nominal: [f64; 4]) -> Self {
+    pub fn new(dt: R, nominal: [R; 4]) -> Self {
+        let zero = R::splat(0.0);
         Self {
             dt,
             steps: 0,
-            ise_pos: 0.0,
-            ise_att: 0.0,
-            abs: [0.0; 6],
-            sq: [0.0; 6],
-            max: [0.0; 6],
-            tv_att: 0.0,
-            tv_thr: 0.0,
+            ise_pos: zero,
+            ise_att: zero,
+            abs: [zero; 6],
+            sq: [zero; 6],
+            max: [zero; 6],
+            tv_att: zero,
+            tv_thr: zero,
             prev: None,
-            max_tilt: 0.0,
-            saturated: 0,
-            input_scale: nominal.map(|v| 1.0 / v),
+            max_tilt: zero,
+            saturated: zero,
+            input_scale: nominal.map(|v| R::splat(1.0) / v),
         }
     }
 
@@ -134,16 +140,14 @@ impl Accumulator {
     /// the inputs `(U1, u2, u3, u4)` as commanded.
     // On the per-step path: see "Inlining" in `sim::run`.
     #[inline(always)]
-    pub fn record(&mut self, e: &[f64; 6], inputs: &[f64; 4]) {
+    pub fn record(&mut self, e: &[R; 6], inputs: &[R; 4]) {
         let dt = self.dt;
         for (i, &ei) in e.iter().enumerate() {
             let a = ei.abs();
             self.abs[i] += a;
             self.sq[i] += ei * ei;
             // NaN-propagating max: a non-finite error must not vanish.
-            if a > self.max[i] || a.is_nan() {
-                self.max[i] = a;
-            }
+            self.max[i] = R::select(a.gt(self.max[i]) | a.is_nan(), a, self.max[i]);
         }
         self.ise_pos += (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]) * dt;
         self.ise_att += (e[3] * e[3] + e[4] * e[4] + e[5] * e[5]) * dt;
@@ -163,19 +167,55 @@ impl Accumulator {
 
     /// The true roll and pitch at one step.
     #[inline(always)]
-    pub fn record_tilt(&mut self, phi: f64, theta: f64) {
+    pub fn record_tilt(&mut self, phi: R, theta: R) {
         let a = phi.abs().max(theta.abs());
-        if a > self.max_tilt || a.is_nan() {
-            self.max_tilt = a;
-        }
+        self.max_tilt = R::select(a.gt(self.max_tilt) | a.is_nan(), a, self.max_tilt);
     }
 
-    /// One step with a rotor command at its limit.
+    /// One step, in the lanes where `saturated` holds, with a rotor command
+    /// at its limit.
     #[inline(always)]
-    pub fn record_saturated(&mut self) {
-        self.saturated += 1;
+    pub fn record_saturated(&mut self, saturated: R::Mask) {
+        self.saturated += R::select(saturated, R::splat(1.0), R::splat(0.0));
     }
 
+    /// Steps recorded so far.
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
+
+    /// The metrics of lane `i` as [`Self::finish`] gives them, from the
+    /// steps recorded so far.
+    pub fn finish_lane(
+        &self,
+        i: usize,
+        duration: f64,
+        t_f: f64,
+        diverged: bool,
+        k1_final: [f64; 3],
+        weights: &CostWeights,
+    ) -> RunMetrics {
+        let lane = |v: R| v.lane(i);
+        Accumulator::<f64> {
+            dt: lane(self.dt),
+            steps: self.steps,
+            ise_pos: lane(self.ise_pos),
+            ise_att: lane(self.ise_att),
+            abs: self.abs.map(lane),
+            sq: self.sq.map(lane),
+            max: self.max.map(lane),
+            tv_att: lane(self.tv_att),
+            tv_thr: lane(self.tv_thr),
+            prev: self.prev.map(|p| p.map(lane)),
+            max_tilt: lane(self.max_tilt),
+            saturated: lane(self.saturated),
+            input_scale: self.input_scale.map(lane),
+        }
+        .finish(duration, t_f, diverged, k1_final, weights)
+    }
+}
+
+impl Accumulator {
     /// The metrics of a run of nominal length `duration` that stopped at
     /// `t_f` (diverged or not), with the cost under `weights`.
     pub fn finish(
@@ -210,7 +250,7 @@ impl Accumulator {
             max: PerAxis::from_array(self.max),
             k1_final,
             max_tilt: self.max_tilt,
-            saturation: self.saturated as f64 / n,
+            saturation: self.saturated / n,
         }
     }
 }

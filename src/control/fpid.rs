@@ -44,7 +44,7 @@ impl<R: Real> FuzzyPid<R> {
     /// Control for error `e = ref − meas` and its rate (from the measured
     /// velocity, not differentiated). Does not change the state.
     #[inline]
-    pub fn control(&self, fls: &It2Fuzzy, e: R, de: R) -> FpidOutput<R> {
+    pub fn control(&self, fls: &It2Fuzzy<R>, e: R, de: R) -> FpidOutput<R> {
         let g = &self.gains;
         let (lo, hi) = (R::splat(-1.0), R::splat(1.0));
         let big_e = (g.kp * e).clamp(lo, hi);

@@ -47,33 +47,15 @@ pub struct Firing {
 
 /// The IT2 fuzzy logic system, parameterised by its footprint of uncertainty.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct It2Fuzzy {
+pub struct It2Fuzzy<R = f64> {
     /// (ρN, ρZ, ρP) ∈ (0, 1]: lower membership = ρ × upper.
-    pub rho: [f64; 3],
+    pub rho: [R; 3],
     pub reducer: TypeReducer,
 }
 
-impl It2Fuzzy {
-    pub fn new(rho: [f64; 3], reducer: TypeReducer) -> Self {
+impl<R: Real> It2Fuzzy<R> {
+    pub fn new(rho: [R; 3], reducer: TypeReducer) -> Self {
         Self { rho, reducer }
-    }
-
-    /// Firing intervals of the rules for inputs already clamped to [−1, 1].
-    #[inline]
-    pub fn firing(&self, e: f64, de: f64) -> Firing {
-        let me = upper_memberships(e);
-        let mde = upper_memberships(de);
-        let mut lower = [0.0; 9];
-        let mut upper = [0.0; 9];
-        for a in 0..3 {
-            for b in 0..3 {
-                let slot = RULE_SLOT[a][b];
-                let up = me[a] * mde[b];
-                upper[slot] = up;
-                lower[slot] = (self.rho[a] * me[a]) * (self.rho[b] * mde[b]);
-            }
-        }
-        Firing { lower, upper }
     }
 
     /// The crisp output F(E, Ė) = (y_l + y_r)/2, in [−1, 1].
@@ -90,7 +72,7 @@ impl It2Fuzzy {
     /// KM reducer runs lane by lane.
     // On the per-step path: see "Inlining" in `sim::run`.
     #[inline(always)]
-    pub fn eval<R: Real>(&self, e: R, de: R) -> R {
+    pub fn eval(&self, e: R, de: R) -> R {
         let (a, ma, ra) = self.active_pair(e);
         let (b, mb, rb) = self.active_pair(de);
         let upper = [ma[0] * mb[0], ma[1] * mb[0], ma[0] * mb[1], ma[1] * mb[1]];
@@ -119,8 +101,8 @@ impl It2Fuzzy {
     /// the upper grades of that set and the next (the third set's grade is
     /// zero), and their FOU factors.
     #[inline(always)]
-    fn active_pair<R: Real>(&self, v: R) -> (R, [R; 2], [R; 2]) {
-        let r = self.rho.map(R::splat);
+    fn active_pair(&self, v: R) -> (R, [R; 2], [R; 2]) {
+        let r = self.rho;
         let one = R::splat(1.0);
         let neg = v.lt(R::splat(0.0));
         let pick = |n: R, z: R| R::select(neg, n, z);
@@ -129,6 +111,26 @@ impl It2Fuzzy {
             [pick(-v, one - v), pick(one + v, v)],
             [pick(r[0], r[1]), pick(r[1], r[2])],
         )
+    }
+}
+
+impl It2Fuzzy {
+    /// Firing intervals of the rules for inputs already clamped to [−1, 1].
+    #[inline]
+    pub fn firing(&self, e: f64, de: f64) -> Firing {
+        let me = upper_memberships(e);
+        let mde = upper_memberships(de);
+        let mut lower = [0.0; 9];
+        let mut upper = [0.0; 9];
+        for a in 0..3 {
+            for b in 0..3 {
+                let slot = RULE_SLOT[a][b];
+                let up = me[a] * mde[b];
+                upper[slot] = up;
+                lower[slot] = (self.rho[a] * me[a]) * (self.rho[b] * mde[b]);
+            }
+        }
+        Firing { lower, upper }
     }
 
     /// F over all nine rules, exactly as docs/model.md §4.2 writes it (for tests and

@@ -9,20 +9,24 @@
 //!
 //! Two types implement it:
 //!
-//! - `f64`, one flight: every function is the one the scalar loop has
-//!   always called (`libm`'s, or the standard library's `sqrt`, `asin`,
-//!   `atan2`), so code written over [`Real`] and instantiated at `f64`
-//!   computes bit for bit what it did before it was generic;
-//! - [`F64x4`], four flights in the four lanes of an AVX2 register: the
-//!   arithmetic is IEEE like `f64`'s (and gives the same bits lane by lane),
-//!   and the functions are vector polynomials ([`x4`]), within a few ulp
-//!   of libm over the ranges the loop uses (tested below).
+//! - `f64`, one flight;
+//! - [`F64x4`], four flights in the four lanes of an AVX2 register.
+//!
+//! Both give the same bits lane by lane: the arithmetic is IEEE in both,
+//! the primitives below it (fused multiply-add, rounding, exponent and
+//! mantissa surgery) are exact, and the functions are written once over
+//! those primitives ([`maths`]), within an ulp or two of libm (tested in
+//! `tests`). A flight's numbers therefore do not depend on the lane width
+//! it flew in.
 //!
 //! Nothing here allocates, reads a clock or does I/O.
 
 use std::fmt::Debug;
-use std::ops::{Add, AddAssign, BitAnd, BitOr, Div, Mul, MulAssign, Neg, Not, Sub, SubAssign};
+use std::ops::{
+    Add, AddAssign, BitAnd, BitOr, BitXor, Div, Mul, MulAssign, Neg, Not, Sub, SubAssign,
+};
 
+pub mod maths;
 mod x4;
 
 pub use x4::F64x4;
@@ -50,6 +54,7 @@ pub trait Real:
         + Debug
         + BitAnd<Output = Self::Mask>
         + BitOr<Output = Self::Mask>
+        + BitXor<Output = Self::Mask>
         + Not<Output = Self::Mask>;
 
     /// How many flights one value carries.
@@ -74,23 +79,66 @@ pub trait Real:
         Self::select(self.lt(lo), lo, Self::select(self.gt(hi), hi, self))
     }
 
-    fn sin_cos(self) -> (Self, Self);
-    fn exp(self) -> Self;
-    fn ln(self) -> Self;
-    fn erf(self) -> Self;
-    fn asin(self) -> Self;
+    /// `self·a + b` with one rounding.
+    fn mul_add(self, a: Self, b: Self) -> Self;
+    /// To the nearest integer, ties to even.
+    fn round(self) -> Self;
+    fn floor(self) -> Self;
+    /// `2^n` for an integral `n` in [−1022, 1023].
+    fn pow2n(n: Self) -> Self;
+    /// The unbiased binary exponent of a positive normal number.
+    fn exponent(self) -> Self;
+    /// The mantissa of a positive normal number, in [1, 2).
+    fn mantissa(self) -> Self;
+    /// The number with the low 32 bits of its representation cleared.
+    fn clear_low_word(self) -> Self;
+
+    // The functions of the loop: the same code for every lane type
+    // (see `maths`), so a flight's bits do not depend on its lane.
+    #[inline(always)]
+    fn sin_cos(self) -> (Self, Self) {
+        maths::sin_cos(self)
+    }
+    #[inline(always)]
+    fn exp(self) -> Self {
+        maths::exp(self)
+    }
+    #[inline(always)]
+    fn ln(self) -> Self {
+        maths::ln(self)
+    }
+    #[inline(always)]
+    fn erf(self) -> Self {
+        maths::erf(self)
+    }
+    #[inline(always)]
+    fn asin(self) -> Self {
+        maths::asin(self)
+    }
     /// The angle of the point `(x, self)`, as `f64::atan2`.
-    fn atan2(self, x: Self) -> Self;
+    #[inline(always)]
+    fn atan2(self, x: Self) -> Self {
+        maths::atan2(self, x)
+    }
 
     fn lt(self, other: Self) -> Self::Mask;
     fn le(self, other: Self) -> Self::Mask;
     fn gt(self, other: Self) -> Self::Mask;
     fn ge(self, other: Self) -> Self::Mask;
+    /// Lane by lane `==` (so NaN is unequal to everything, and the zeros equal).
+    fn equal(self, other: Self) -> Self::Mask;
+    /// The sign bit is set (−0 and negative NaNs included).
+    fn is_sign_negative(self) -> Self::Mask;
     /// Neither infinite nor NaN.
     fn is_finite(self) -> Self::Mask;
+    fn is_nan(self) -> Self::Mask;
 
     /// `if_true` where `mask` holds, `if_false` elsewhere.
     fn select(mask: Self::Mask, if_true: Self, if_false: Self) -> Self;
+    /// Lane `i` holds where `f(i)` is true.
+    fn mask_from_lanes(f: impl FnMut(usize) -> bool) -> Self::Mask;
+    /// Does `mask` hold in lane `i`?
+    fn mask_lane(mask: Self::Mask, i: usize) -> bool;
     /// Does `mask` hold in some lane?
     fn any(mask: Self::Mask) -> bool;
     /// Does `mask` hold in every lane?
@@ -135,28 +183,32 @@ impl Real for f64 {
         f64::clamp(self, lo, hi)
     }
     #[inline(always)]
-    fn sin_cos(self) -> (Self, Self) {
-        libm::sincos(self)
+    fn mul_add(self, a: Self, b: Self) -> Self {
+        f64::mul_add(self, a, b)
     }
     #[inline(always)]
-    fn exp(self) -> Self {
-        f64::exp(self)
+    fn round(self) -> Self {
+        f64::round_ties_even(self)
     }
     #[inline(always)]
-    fn ln(self) -> Self {
-        f64::ln(self)
+    fn floor(self) -> Self {
+        f64::floor(self)
     }
     #[inline(always)]
-    fn erf(self) -> Self {
-        libm::erf(self)
+    fn pow2n(n: Self) -> Self {
+        f64::from_bits(((n as i64 + 1023) as u64) << 52)
     }
     #[inline(always)]
-    fn asin(self) -> Self {
-        f64::asin(self)
+    fn exponent(self) -> Self {
+        (((self.to_bits() >> 52) & 0x7ff) as i64 - 1023) as f64
     }
     #[inline(always)]
-    fn atan2(self, x: Self) -> Self {
-        f64::atan2(self, x)
+    fn mantissa(self) -> Self {
+        f64::from_bits((self.to_bits() & 0x000f_ffff_ffff_ffff) | 0x3ff0_0000_0000_0000)
+    }
+    #[inline(always)]
+    fn clear_low_word(self) -> Self {
+        f64::from_bits(self.to_bits() & 0xffff_ffff_0000_0000)
     }
     #[inline(always)]
     fn lt(self, other: Self) -> bool {
@@ -175,12 +227,33 @@ impl Real for f64 {
         self >= other
     }
     #[inline(always)]
+    fn equal(self, other: Self) -> bool {
+        self == other
+    }
+    #[inline(always)]
+    fn is_sign_negative(self) -> bool {
+        f64::is_sign_negative(self)
+    }
+    #[inline(always)]
     fn is_finite(self) -> bool {
         f64::is_finite(self)
     }
     #[inline(always)]
+    fn is_nan(self) -> bool {
+        f64::is_nan(self)
+    }
+    #[inline(always)]
     fn select(mask: bool, if_true: Self, if_false: Self) -> Self {
         if mask { if_true } else { if_false }
+    }
+    #[inline(always)]
+    fn mask_from_lanes(mut f: impl FnMut(usize) -> bool) -> bool {
+        f(0)
+    }
+    #[inline(always)]
+    fn mask_lane(mask: bool, i: usize) -> bool {
+        debug_assert_eq!(i, 0);
+        mask
     }
     #[inline(always)]
     fn any(mask: bool) -> bool {

@@ -36,14 +36,28 @@ fn points(lo: f64, hi: f64, seed: u64) -> Vec<f64> {
 }
 
 /// The largest ulp distance between `vector` (four points at a time) and
-/// `scalar` over `xs`, and the point where it is.
-fn worst(xs: &[f64], vector: impl Fn(F64x4) -> F64x4, scalar: impl Fn(f64) -> f64) -> (u64, f64) {
+/// `reference` over `xs`, and the point where it is. `vector` must also
+/// give, lane by lane, the very bits of `one` (the same function at
+/// `f64`): a flight's numbers may not depend on its lane.
+fn worst(
+    xs: &[f64],
+    vector: impl Fn(F64x4) -> F64x4,
+    one: impl Fn(f64) -> f64,
+    reference: impl Fn(f64) -> f64,
+) -> (u64, f64) {
     let mut worst = (0, f64::NAN);
     for chunk in xs.chunks(4) {
         let lanes = F64x4::from_lanes(|i| chunk[i % chunk.len()]);
         let got = vector(lanes);
         for (i, &x) in chunk.iter().enumerate() {
-            let d = ulps(got.lane(i), scalar(x));
+            let alone = one(x);
+            assert!(
+                got.lane(i).to_bits() == alone.to_bits()
+                    || (alone.is_nan() && got.lane(i).is_nan()),
+                "at {x:e}: {} in a lane, {alone} alone",
+                got.lane(i)
+            );
+            let d = ulps(got.lane(i), reference(x));
             if d > worst.0 || worst.1.is_nan() {
                 worst = (d, x);
             }
@@ -75,11 +89,38 @@ fn sin_and_cos_are_within_one_ulp_of_libm() {
     // stage angles; then far past any angle a flight reaches.
     for (lo, hi, bound) in [(-7.0, 7.0, 1), (-1e4, 1e4, 2)] {
         let xs = points(lo, hi, 1);
-        assert_within("sin", bound, worst(&xs, |v| v.sin_cos().0, libm::sin));
-        assert_within("cos", bound, worst(&xs, |v| v.sin_cos().1, libm::cos));
+        assert_within(
+            "sin",
+            bound,
+            worst(
+                &xs,
+                |v| v.sin_cos().0,
+                |v: f64| Real::sin_cos(v).0,
+                libm::sin,
+            ),
+        );
+        assert_within(
+            "cos",
+            bound,
+            worst(
+                &xs,
+                |v| v.sin_cos().1,
+                |v: f64| Real::sin_cos(v).1,
+                libm::cos,
+            ),
+        );
     }
     let tiny = points(-1e-8, 1e-8, 2);
-    assert_within("sin near 0", 1, worst(&tiny, |v| v.sin_cos().0, libm::sin));
+    assert_within(
+        "sin near 0",
+        1,
+        worst(
+            &tiny,
+            |v| v.sin_cos().0,
+            |v: f64| Real::sin_cos(v).0,
+            libm::sin,
+        ),
+    );
 }
 
 #[test]
@@ -87,22 +128,38 @@ fn exp_and_ln_are_within_one_ulp_of_libm() {
     // The IASMC gain law takes exp(−δ·ln r) with |δ| ≤ 1 and r a ratio of
     // gains; the whole finite range is tested.
     for (lo, hi) in [(-5.0, 5.0), (-700.0, 700.0)] {
-        assert_within("exp", 1, worst(&points(lo, hi, 3), Real::exp, f64::exp));
+        assert_within(
+            "exp",
+            1,
+            worst(&points(lo, hi, 3), Real::exp, Real::exp, f64::exp),
+        );
     }
     for (lo, hi) in [(1e-6, 10.0), (0.5, 2.0), (1.0, 1e300)] {
-        assert_within("ln", 1, worst(&points(lo, hi, 4), Real::ln, f64::ln));
+        assert_within(
+            "ln",
+            1,
+            worst(&points(lo, hi, 4), Real::ln, Real::ln, f64::ln),
+        );
     }
     let logs: Vec<f64> = points(-700.0, 700.0, 5).into_iter().map(f64::exp).collect();
-    assert_within("ln over magnitudes", 1, worst(&logs, Real::ln, f64::ln));
+    assert_within(
+        "ln over magnitudes",
+        1,
+        worst(&logs, Real::ln, Real::ln, f64::ln),
+    );
     let subnormals: Vec<f64> = points(1.0, 4.5e15, 6)
         .into_iter()
         .map(|m| f64::from_bits(m as u64))
         .collect();
-    assert_within("ln of subnormals", 1, worst(&subnormals, Real::ln, f64::ln));
+    assert_within(
+        "ln of subnormals",
+        1,
+        worst(&subnormals, Real::ln, Real::ln, f64::ln),
+    );
     assert_within(
         "exp far out",
         3,
-        worst(&points(-760.0, 720.0, 7), Real::exp, f64::exp),
+        worst(&points(-760.0, 720.0, 7), Real::exp, Real::exp, f64::exp),
     );
 
     let x = F64x4::new([0.0, -1.0, f64::INFINITY, f64::NAN])
@@ -123,7 +180,11 @@ fn erf_is_within_one_ulp_of_libm_on_every_branch() {
     // The sliding variable is unbounded; the branches change at 0.84375,
     // 1.25, 1/0.35 and 6.
     for (lo, hi) in [(-1e-7, 1e-7), (-1.0, 1.0), (-7.0, 7.0), (-40.0, 40.0)] {
-        assert_within("erf", 1, worst(&points(lo, hi, 6), Real::erf, libm::erf));
+        assert_within(
+            "erf",
+            1,
+            worst(&points(lo, hi, 6), Real::erf, Real::erf, libm::erf),
+        );
     }
     let edges = [0.0, -0.0, 0.84375, 1.25, 1.0 / 0.35, 6.0, 2.0f64.powi(-28)];
     let around: Vec<f64> = edges
@@ -137,7 +198,7 @@ fn erf_is_within_one_ulp_of_libm_on_every_branch() {
     assert_within(
         "erf at branch edges",
         1,
-        worst(&around, Real::erf, libm::erf),
+        worst(&around, Real::erf, Real::erf, libm::erf),
     );
     let special = F64x4::new([f64::NAN, f64::INFINITY, f64::NEG_INFINITY, -0.0]);
     let e = special.erf().to_array();
@@ -151,7 +212,7 @@ fn asin_and_atan2_are_within_two_ulp_of_libm() {
     assert_within(
         "asin",
         2,
-        worst(&points(-1.0, 1.0, 7), Real::asin, f64::asin),
+        worst(&points(-1.0, 1.0, 7), Real::asin, Real::asin, f64::asin),
     );
     // atan2(y, x) over every quadrant and the axes: the converter's θ_r.
     let mut rng = ChaCha8Rng::seed_from_u64(8);
@@ -164,11 +225,39 @@ fn asin_and_atan2_are_within_two_ulp_of_libm() {
         });
         let got = F64x4::new(ys).atan2(F64x4::new(xs)).to_array();
         for i in 0..4 {
+            let alone = Real::atan2(ys[i], xs[i]);
+            assert_eq!(
+                got[i].to_bits(),
+                alone.to_bits(),
+                "atan2({}, {})",
+                ys[i],
+                xs[i]
+            );
             let d = ulps(got[i], ys[i].atan2(xs[i]));
             if d > worst_d.0 {
                 worst_d = (d, ys[i], xs[i]);
             }
         }
+    }
+    // The axes and signed zeros, as f64::atan2 has them.
+    let ys = [
+        0.0,
+        -0.0,
+        0.0,
+        -0.0,
+        1.0,
+        -1.0,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    ];
+    let xs = [0.0, 0.0, -0.0, -0.0, 0.0, -0.0, f64::INFINITY, -1.0];
+    for (y, x) in ys.into_iter().zip(xs) {
+        let got = Real::atan2(y, x);
+        assert_eq!(
+            got.to_bits(),
+            y.atan2(x).to_bits(),
+            "atan2({y}, {x}) = {got}"
+        );
     }
     assert!(
         worst_d.0 <= 2,

@@ -8,6 +8,6 @@ pub mod scenario;
 pub mod sink;
 
 pub use reference::Reference;
-pub use run::{RunResult, SimConfig, simulate};
+pub use run::{RunResult, SimConfig, lockstep_key, simulate, simulate_x4};
 pub use scenario::{Scenario, ScenarioName};
 pub use sink::{NoTrace, Sink, StepRecord, Trace};

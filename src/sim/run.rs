@@ -46,12 +46,13 @@ use serde::{Deserialize, Serialize};
 use super::noise::GaussMarkov;
 use super::reference::{RefSample, ReferenceSteps};
 use super::scenario::{Actuation, DisturbanceStages, MassProfile, Scenario, ScenarioName};
-use super::sink::{Sink, StepRecord};
+use super::sink::{NoTrace, Sink, StepRecord};
 use crate::control::filter::CommandFilter;
 use crate::control::fpid::{FpidAxisGains, FuzzyPid, convert};
 use crate::control::fuzzy::{It2Fuzzy, TypeReducer};
 use crate::control::smc::{AttitudeCommand, AttitudeController};
 use crate::control::{ControllerKind, Gains};
+use crate::lanes::{F64x4, Real};
 use crate::metrics::{Accumulator, CostWeights, RunMetrics};
 use crate::model::Vehicle;
 use crate::model::mixer::{Mixer, omega_d};
@@ -156,53 +157,57 @@ pub struct RunResult {
     pub metrics: RunMetrics,
 }
 
-/// The plant as the scenario makes it: everything the RK4 stages need.
-struct Plant<'a> {
+/// The plant as the scenario makes it: everything the RK4 stages need, for
+/// `L` flights in lockstep (one a lane of `R`; `L` = 1 with `f64`).
+struct Plant<'a, R, const L: usize> {
     /// The integration step, s: the control period.
     dt: f64,
-    body: Body,
-    mass0: f64,
-    mass: Option<&'a MassProfile>,
-    disturbances: DisturbanceStages<'a>,
-    mixer: Mixer,
+    body: Body<R>,
+    mass0: R,
+    mass: [Option<&'a MassProfile>; L],
+    disturbances: [DisturbanceStages<'a>; L],
+    mixer: Mixer<R>,
     /// `Some((1/τ_m))` when the rotors are states.
-    lag: Option<f64>,
+    lag: Option<R>,
 }
 
 /// Full plant state: the rigid body, then the four rotor speeds.
-type PlantState = [f64; 16];
+type PlantState<R = f64> = [R; 16];
 
 /// What is held over one step.
 #[derive(Clone, Copy)]
-struct Held {
+struct Held<R> {
     /// Commanded inputs (U1, u2, u3, u4).
-    u: [f64; 4],
+    u: [R; 4],
     /// Rotor speed commands: what the rotors follow with lag, and what
     /// they are under ideal actuation.
-    omega_cmd: [f64; 4],
+    omega_cmd: [R; 4],
 }
 
-impl Plant<'_> {
+impl<R: Real, const L: usize> Plant<'_, R, L> {
     #[inline]
-    fn mass(&self, t: f64) -> f64 {
-        match &self.mass {
-            Some(p) => self.mass0 * (1.0 + p.delta(t)),
-            None => self.mass0,
-        }
+    fn mass(&self, t: f64) -> R {
+        R::from_lanes(|i| {
+            let m0 = self.mass0.lane(i);
+            match &self.mass[i] {
+                Some(p) => m0 * (1.0 + p.delta(t)),
+                None => m0,
+            }
+        })
     }
 
     // On the per-step path: see "Inlining" in `sim::run`.
     #[inline(always)]
     fn derivative(
         &self,
-        env: &Environment,
-        y: &PlantState,
-        trig: &[(f64, f64); 3],
-        held: &Held,
-    ) -> PlantState {
+        env: &Environment<R>,
+        y: &PlantState<R>,
+        trig: &[(R, R); 3],
+        held: &Held<R>,
+    ) -> PlantState<R> {
         let rotors = [y[12], y[13], y[14], y[15]];
         let (u, rotor_rate) = match self.lag {
-            None => (held.u, [0.0; 4]),
+            None => (held.u, [R::splat(0.0); 4]),
             Some(inv_tau) => (
                 self.mixer.mix(rotors.map(|o| o * o)),
                 std::array::from_fn(|i| (held.omega_cmd[i] - rotors[i]) * inv_tau),
@@ -214,11 +219,11 @@ impl Plant<'_> {
             force: env.force,
             torque: env.torque,
         };
-        let rigid: &RigidState = y[..12].try_into().expect("12 rigid-body states");
+        let rigid: &RigidState<R> = y[..12].try_into().expect("12 rigid-body states");
         let d = self
             .body
             .derivative_with_trig(env.mass, rigid, &inputs, trig);
-        let mut out = [0.0; 16];
+        let mut out = [R::splat(0.0); 16];
         out[..12].copy_from_slice(&d);
         out[12..].copy_from_slice(&rotor_rate);
         out
@@ -230,18 +235,18 @@ impl Plant<'_> {
     /// (exact to rounding; see [`rotate_small`]).
     // On the per-step path: see "Inlining" in `sim::run`.
     #[inline(always)]
-    fn rk4(&mut self, k: usize, y: &PlantState, held: &Held) -> PlantState {
+    fn rk4(&mut self, k: usize, y: &PlantState<R>, held: &Held<R>) -> PlantState<R> {
         let h = self.dt;
         let t = k as f64 * h;
-        let loads = self.disturbances.stages(k);
-        let [e0, e_mid, e1] = [0, 1, 2].map(|i| Environment {
-            mass: self.mass(t + 0.5 * h * i as f64),
-            force: loads[i].0,
-            torque: loads[i].1,
+        let loads: [_; L] = std::array::from_fn(|i| self.disturbances[i].stages(k));
+        let [e0, e_mid, e1] = [0, 1, 2].map(|s| Environment {
+            mass: self.mass(t + 0.5 * h * s as f64),
+            force: std::array::from_fn(|j| R::from_lanes(|i| loads[i][s].0[j])),
+            torque: std::array::from_fn(|j| R::from_lanes(|i| loads[i][s].1[j])),
         });
-        let base = [y[3], y[4], y[5]].map(libm::sincos);
-        let stage_trig = |c: f64, k: &PlantState| -> [(f64, f64); 3] {
-            std::array::from_fn(|j| rotate_small(base[j], y[3 + j], c * k[3 + j]))
+        let base = [y[3], y[4], y[5]].map(R::sin_cos);
+        let stage_trig = |c: f64, k: &PlantState<R>| -> [(R, R); 3] {
+            std::array::from_fn(|j| rotate_small(base[j], y[3 + j], R::splat(c) * k[3 + j]))
         };
         let k1 = self.derivative(&e0, y, &base, held);
         let k2 = self.derivative(
@@ -257,111 +262,240 @@ impl Plant<'_> {
             held,
         );
         let k4 = self.derivative(&e1, &axpy(y, h, &k3), &stage_trig(h, &k3), held);
-        std::array::from_fn(|i| y[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]))
+        let (sixth, two) = (R::splat(h / 6.0), R::splat(2.0));
+        std::array::from_fn(|i| y[i] + sixth * (k1[i] + two * k2[i] + two * k3[i] + k4[i]))
     }
 }
 
 /// Mass and external loads at one stage time.
-struct Environment {
-    mass: f64,
-    force: [f64; 3],
-    torque: [f64; 3],
+struct Environment<R> {
+    mass: R,
+    force: [R; 3],
+    torque: [R; 3],
 }
 
 #[inline]
-fn axpy(y: &PlantState, a: f64, k: &PlantState) -> PlantState {
+fn axpy<R: Real>(y: &PlantState<R>, a: f64, k: &PlantState<R>) -> PlantState<R> {
+    let a = R::splat(a);
     std::array::from_fn(|i| y[i] + a * k[i])
 }
 
-/// Does the true state at this time count as diverged?
+/// The divergence limits of each lane.
+#[derive(Clone, Copy)]
+struct Limits<R> {
+    position: R,
+    tilt: R,
+}
+
+/// Does the true state at this time count as diverged, lane by lane?
 #[inline]
-fn diverged(y: &PlantState, r: &RefSample, limits: &DivergenceLimits) -> bool {
-    if !y.iter().all(|v| v.is_finite()) {
-        return true;
+fn diverged<R: Real>(y: &PlantState<R>, pos: &[R; 3], limits: &Limits<R>) -> R::Mask {
+    let not_finite = y
+        .iter()
+        .fold(!y[0].is_finite(), |bad, v| bad | !v.is_finite());
+    let d: [R; 3] = std::array::from_fn(|i| pos[i] - y[i]);
+    let e2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+    not_finite
+        | e2.sqrt().gt(limits.position)
+        | y[3].abs().gt(limits.tilt)
+        | y[4].abs().gt(limits.tilt)
+}
+
+/// A reference sample of each lane.
+struct Sample<R> {
+    pos: [R; 3],
+    vel: [R; 3],
+    psi: R,
+    psi_dot: R,
+    psi_ddot: R,
+}
+
+impl<R: Real> Sample<R> {
+    #[inline(always)]
+    fn gather(each: &[RefSample]) -> Self {
+        let lane = |f: &dyn Fn(&RefSample) -> f64| R::from_lanes(|i| f(&each[i]));
+        Self {
+            pos: std::array::from_fn(|j| lane(&|r| r.pos[j])),
+            vel: std::array::from_fn(|j| lane(&|r| r.vel[j])),
+            psi: lane(&|r| r.psi),
+            psi_dot: lane(&|r| r.psi_dot),
+            psi_ddot: lane(&|r| r.psi_ddot),
+        }
     }
-    let e2: f64 = (0..3).map(|i| (r.pos[i] - y[i]).powi(2)).sum();
-    e2.sqrt() > limits.max_position_error
-        || y[3].abs() > limits.max_tilt
-        || y[4].abs() > limits.max_tilt
 }
 
 /// Runs the closed loop of `cfg`, streaming every step into `sink`.
 /// `cfg` must pass [`SimConfig::validate`]. A run that diverges is an
 /// outcome ([`RunMetrics::diverged`]), not an error.
-pub fn simulate<S: Sink>(cfg: &SimConfig, mut sink: S) -> RunResult {
-    let v = &cfg.vehicle;
-    let g = &cfg.gains;
-    let sc = &cfg.scenario;
+pub fn simulate<S: Sink>(cfg: &SimConfig, sink: S) -> RunResult {
+    let [result] = run_lockstep::<f64, S, 1>([cfg], sink);
+    result
+}
+
+/// Why several flights cannot fly in lockstep, if they cannot.
+pub fn lockstep_key(cfg: &SimConfig) -> impl PartialEq + use<> {
+    (
+        cfg.steps(),
+        cfg.dt.to_bits(),
+        cfg.controller,
+        cfg.reducer,
+        matches!(cfg.scenario.actuation, Actuation::Ideal),
+    )
+}
+
+/// Four flights at once, in the lanes of an [`F64x4`]: each result agrees
+/// with [`simulate`] of the same config to rounding (the vector functions
+/// differ from libm's by an ulp or so). The four must share a
+/// [`lockstep_key`] and pass [`SimConfig::validate`].
+pub fn simulate_x4(cfgs: [&SimConfig; 4]) -> [RunResult; 4] {
+    run_lockstep::<F64x4, NoTrace, 4>(cfgs, NoTrace)
+}
+
+/// The loop, for `L` flights in the lanes of `R` (`L` = `R::LANES`). Lanes
+/// run in lockstep: one step index, one control period; a lane that
+/// diverges takes its metrics at that step and its numbers are no longer
+/// read. With `f64` this is the scalar loop, and the sink sees its steps.
+fn run_lockstep<R: Real, S: Sink, const L: usize>(
+    cfgs: [&SimConfig; L],
+    mut sink: S,
+) -> [RunResult; L] {
+    assert_eq!(L, R::LANES, "one config a lane");
+    let cfg = cfgs[0];
+    debug_assert!(
+        cfgs.iter().all(|c| lockstep_key(c) == lockstep_key(cfg)),
+        "lanes in lockstep share steps, dt, controller, reducer and actuation"
+    );
+    let lane = |f: &dyn Fn(&SimConfig) -> f64| R::from_lanes(|i| f(cfgs[i]));
     let dt = cfg.dt;
     let n = cfg.steps();
 
-    let hover = v.hover_speed();
-    let mixer = Mixer::new(v);
-    let s = sc.inertia_scale;
+    let hover = lane(&|c| c.vehicle.hover_speed());
+    let mixer = Mixer::from_lanes(&cfgs.map(|c| Mixer::new(&c.vehicle)));
+    let scaled = |j: usize| {
+        lane(&|c| {
+            let v = &c.vehicle;
+            [v.ix, v.iy, v.iz][j] * c.scenario.inertia_scale[j]
+        })
+    };
     let mut plant = Plant {
         dt,
-        body: Body::new(v.ix * s[0], v.iy * s[1], v.iz * s[2], v.jr, v.g),
-        mass0: v.m,
-        mass: sc.mass.as_ref(),
-        disturbances: DisturbanceStages::new(&sc.disturbance, dt),
+        body: Body::new(
+            scaled(0),
+            scaled(1),
+            scaled(2),
+            lane(&|c| c.vehicle.jr),
+            lane(&|c| c.vehicle.g),
+        ),
+        mass0: lane(&|c| c.vehicle.m),
+        mass: cfgs.map(|c| c.scenario.mass.as_ref()),
+        disturbances: cfgs.map(|c| DisturbanceStages::new(&c.scenario.disturbance, dt)),
         mixer,
-        lag: match sc.actuation {
+        lag: match cfg.scenario.actuation {
             Actuation::Ideal => None,
-            Actuation::Rotors { tau_m, .. } => Some(1.0 / tau_m),
+            Actuation::Rotors { .. } => Some(lane(&|c| match c.scenario.actuation {
+                Actuation::Rotors { tau_m, .. } => 1.0 / tau_m,
+                Actuation::Ideal => unreachable!("lanes share the actuation"),
+            })),
         },
     };
-    let omega_max_sq = match sc.actuation {
+    let omega_max_sq = lane(&|c| match c.scenario.actuation {
         Actuation::Ideal => f64::INFINITY,
         Actuation::Rotors {
             omega_max_ratio, ..
-        } => (omega_max_ratio * hover).powi(2),
-    };
+        } => (omega_max_ratio * c.vehicle.hover_speed()).powi(2),
+    });
 
     // Controllers.
-    let fls = It2Fuzzy::new(g.fpid.fou, cfg.reducer);
-    let mut fpid: [FuzzyPid; 3] = std::array::from_fn(|i| {
+    let fls = It2Fuzzy::new(
+        std::array::from_fn(|j| lane(&|c| c.gains.fpid.fou[j])),
+        cfg.reducer,
+    );
+    let mut fpid: [FuzzyPid<R>; 3] = std::array::from_fn(|i| {
         FuzzyPid::new(FpidAxisGains {
-            kp: g.fpid.kp[i],
-            ki: g.fpid.ki[i],
-            kd: g.fpid.kd[i],
-            ku: g.fpid.ku[i],
+            kp: lane(&|c| c.gains.fpid.kp[i]),
+            ki: lane(&|c| c.gains.fpid.ki[i]),
+            kd: lane(&|c| c.gains.fpid.kd[i]),
+            ku: lane(&|c| c.gains.fpid.ku[i]),
         })
     });
-    let mut filters = [CommandFilter::new(g.filter.omega_f); 2];
-    let mut attitude = AttitudeController::new(cfg.controller, &g.attitude, v);
-    let mut noise = sc
-        .noise
-        .as_ref()
-        .map(|spec| GaussMarkov::new(spec, dt, cfg.seed));
+    let mut filters = [CommandFilter::new(lane(&|c| c.gains.filter.omega_f)); 2];
+    let mut attitude = AttitudeController::<R>::from_lanes(
+        &cfgs.map(|c| AttitudeController::new(c.controller, &c.gains.attitude, &c.vehicle)),
+    );
+    let mut noise: [Option<GaussMarkov>; L] = cfgs.map(|c| {
+        c.scenario
+            .noise
+            .as_ref()
+            .map(|spec| GaussMarkov::new(spec, dt, c.seed))
+    });
+    let noisy = noise.iter().any(Option::is_some);
+    let limits = Limits {
+        position: lane(&|c| c.limits.max_position_error),
+        tilt: lane(&|c| c.limits.max_tilt),
+    };
+    let nominal_m = lane(&|c| c.vehicle.m);
+    let nominal_g = lane(&|c| c.vehicle.g);
 
     // Initial state: on the reference, already flying it, rotors at hover.
-    let r0 = sc.reference.eval(0.0);
-    let mut y: PlantState = [0.0; 16];
+    let r0 = Sample::<R>::gather(&cfgs.map(|c| c.scenario.reference.eval(0.0)));
+    let mut y: PlantState<R> = [R::splat(0.0); 16];
     y[0..3].copy_from_slice(&r0.pos);
     y[5] = r0.psi;
     y[6..9].copy_from_slice(&r0.vel);
     y[11] = r0.psi_dot;
     y[12..16].fill(hover);
 
-    let mut reference = ReferenceSteps::new(&sc.reference, dt);
-    let mut metrics = Accumulator::new(dt, [v.m, v.ix, v.iy, v.iz]);
+    let mut reference = cfgs.map(|c| ReferenceSteps::new(&c.scenario.reference, dt));
+    let mut metrics = Accumulator::new(
+        R::splat(dt),
+        [
+            nominal_m,
+            lane(&|c| c.vehicle.ix),
+            lane(&|c| c.vehicle.iy),
+            lane(&|c| c.vehicle.iz),
+        ],
+    );
     let mut omega_d_ctrl = omega_d(&[hover; 4]);
-    let mut t_f = n as f64 * dt;
-    let mut is_diverged = false;
+    let mut results: [Option<RunResult>; L] = [const { None }; L];
+    let mut live = L;
+    let result = |i: usize, metrics: RunMetrics| RunResult {
+        scenario: cfgs[i].scenario.name,
+        controller: cfgs[i].controller,
+        seed: cfgs[i].seed,
+        duration: cfgs[i].duration,
+        metrics,
+    };
 
     for k in 0..n {
         let t = k as f64 * dt;
-        let r = reference.at(k);
-        if diverged(&y, &r, &cfg.limits) {
-            t_f = t;
-            is_diverged = true;
-            break;
+        let r = Sample::<R>::gather(&std::array::from_fn::<_, L, _>(|i| reference[i].at(k)));
+        let bad = diverged(&y, &r.pos, &limits);
+        if R::any(bad) {
+            let k1 = attitude.k1();
+            for (i, slot) in results.iter_mut().enumerate() {
+                if slot.is_none() && R::mask_lane(bad, i) {
+                    let c = cfgs[i];
+                    let m = metrics.finish_lane(
+                        i,
+                        c.duration,
+                        t,
+                        true,
+                        k1.map(|v| v.lane(i)),
+                        &c.weights,
+                    );
+                    *slot = Some(result(i, m));
+                    live -= 1;
+                }
+            }
+            if live == 0 {
+                break;
+            }
         }
 
-        let mut meas: RigidState = y[..12].try_into().expect("12 rigid-body states");
-        if let Some(nz) = &noise {
-            for (m, e) in meas.iter_mut().zip(&nz.value) {
-                *m += e;
+        let mut meas: RigidState<R> = y[..12].try_into().expect("12 rigid-body states");
+        if noisy {
+            for (j, m) in meas.iter_mut().enumerate() {
+                *m += R::from_lanes(|i| noise[i].as_ref().map_or(0.0, |nz| nz.value[j]));
             }
         }
 
@@ -370,7 +504,7 @@ pub fn simulate<S: Sink>(cfg: &SimConfig, mut sink: S) -> RunResult {
             fpid[i].control(&fls, r.pos[i] - meas[i], r.vel[i] - meas[6 + i])
         });
         let virtual_accel = pid_out.map(|o| o.u);
-        let conv = convert(virtual_accel, r.psi, v.m, v.g);
+        let conv = convert(virtual_accel, r.psi, nominal_m, nominal_g);
 
         // Command filter, then the attitude loop.
         let f_phi = filters[0].output(conv.phi_r);
@@ -394,33 +528,37 @@ pub fn simulate<S: Sink>(cfg: &SimConfig, mut sink: S) -> RunResult {
         ];
         metrics.record(&errors, &inputs);
         metrics.record_tilt(y[3], y[4]);
-        sink.record(&StepRecord {
-            t,
-            state: y[..12].try_into().expect("12 rigid-body states"),
-            rotors: [y[12], y[13], y[14], y[15]],
-            reference: r.pos,
-            attitude_cmd: cmd.angle,
-            attitude_raw: [conv.phi_r, conv.theta_r],
-            virtual_accel,
-            inputs,
-            s: att.axes.map(|a| a.s),
-            k1: attitude.k1(),
-            zeta: attitude.zeta(),
-            mass: plant.mass(t),
-        });
+        if L == 1 {
+            let v = |x: R| x.lane(0);
+            sink.record(&StepRecord {
+                t,
+                state: std::array::from_fn(|j| v(y[j])),
+                rotors: [y[12], y[13], y[14], y[15]].map(v),
+                reference: r.pos.map(v),
+                attitude_cmd: cmd.angle.map(v),
+                attitude_raw: [conv.phi_r, conv.theta_r].map(v),
+                virtual_accel: virtual_accel.map(v),
+                inputs: inputs.map(v),
+                s: att.axes.map(|a| v(a.s)),
+                k1: attitude.k1().map(v),
+                zeta: attitude.zeta().map(v),
+                mass: v(plant.mass(t)),
+            });
+        }
 
         // Controller states, from this step's values.
+        let step = R::splat(dt);
         for (pid, out) in fpid.iter_mut().zip(&pid_out) {
-            pid.advance(out, dt);
+            pid.advance(out, step);
         }
-        filters[0].advance(&f_phi, dt);
-        filters[1].advance(&f_theta, dt);
-        attitude.advance(&att, dt);
+        filters[0].advance(&f_phi, step);
+        filters[1].advance(&f_theta, step);
+        attitude.advance(&att, step);
 
         // Actuation and the plant.
         let held = match plant.lag {
             None => {
-                let omega = mixer.rotor_speeds(inputs);
+                let omega = plant.mixer.rotor_speeds(inputs);
                 y[12..16].copy_from_slice(&omega);
                 Held {
                     u: inputs,
@@ -428,13 +566,13 @@ pub fn simulate<S: Sink>(cfg: &SimConfig, mut sink: S) -> RunResult {
                 }
             }
             Some(_) => {
-                let squares = mixer.unmix(inputs);
-                if squares.iter().any(|w| *w > omega_max_sq) {
-                    metrics.record_saturated();
-                }
+                let squares = plant.mixer.unmix(inputs);
+                let over = squares.map(|w| w.gt(omega_max_sq));
+                metrics.record_saturated(over[0] | over[1] | over[2] | over[3]);
+                let zero = R::splat(0.0);
                 Held {
                     u: inputs,
-                    omega_cmd: squares.map(|w| w.clamp(0.0, omega_max_sq).sqrt()),
+                    omega_cmd: squares.map(|w| w.clamp(zero, omega_max_sq).sqrt()),
                 }
             }
         };
@@ -442,22 +580,30 @@ pub fn simulate<S: Sink>(cfg: &SimConfig, mut sink: S) -> RunResult {
         // Ideal: the speeds applied during step k. Lag: the states at t_k+1.
         omega_d_ctrl = omega_d(&[y[12], y[13], y[14], y[15]]);
 
-        if let Some(nz) = &mut noise {
+        for nz in noise.iter_mut().flatten() {
             nz.advance();
         }
     }
 
-    if !is_diverged && diverged(&y, &sc.reference.eval(t_f), &cfg.limits) {
-        is_diverged = true;
-    }
-
-    RunResult {
-        scenario: sc.name,
-        controller: cfg.controller,
-        seed: cfg.seed,
-        duration: cfg.duration,
-        metrics: metrics.finish(cfg.duration, t_f, is_diverged, attitude.k1(), &cfg.weights),
-    }
+    // The survivors: the true state at t_N is checked once more.
+    let t_f = n as f64 * dt;
+    let end = Sample::<R>::gather(&cfgs.map(|c| c.scenario.reference.eval(t_f)));
+    let bad = diverged(&y, &end.pos, &limits);
+    let k1 = attitude.k1();
+    std::array::from_fn(|i| {
+        results[i].take().unwrap_or_else(|| {
+            let c = cfgs[i];
+            let m = metrics.finish_lane(
+                i,
+                c.duration,
+                t_f,
+                R::mask_lane(bad, i),
+                k1.map(|v| v.lane(i)),
+                &c.weights,
+            );
+            result(i, m)
+        })
+    })
 }
 
 #[cfg(test)]
@@ -470,14 +616,14 @@ mod tests {
         lag: Option<f64>,
         mass: &'a MassProfile,
         disturbance: &'a Disturbance,
-    ) -> Plant<'a> {
+    ) -> Plant<'a, f64, 1> {
         let v = Vehicle::PAPER;
         Plant {
             dt: h,
             body: Body::new(v.ix, v.iy, v.iz, v.jr, v.g),
             mass0: v.m,
-            mass: Some(mass),
-            disturbances: DisturbanceStages::new(disturbance, h),
+            mass: [Some(mass)],
+            disturbances: [DisturbanceStages::new(disturbance, h)],
             mixer: Mixer::new(&v),
             lag,
         }
@@ -525,10 +671,104 @@ mod tests {
         }
     }
 
+    /// Every number a run reports, in one list, for comparisons.
+    fn numbers(m: &RunMetrics) -> Vec<f64> {
+        let mut v = vec![
+            m.steps as f64,
+            m.t_f,
+            m.diverged as u8 as f64,
+            m.ise_pos,
+            m.ise_att,
+            m.tv_att,
+            m.tv_thr,
+            m.cost,
+            m.max_tilt,
+            m.saturation,
+        ];
+        v.extend(m.iae.to_array());
+        v.extend(m.rms.to_array());
+        v.extend(m.max.to_array());
+        v.extend(m.k1_final);
+        v
+    }
+
+    /// The paper's gains, each scaled by a seeded factor in [0.5, 2]
+    /// (the FOU factors kept in (0, 1]).
+    fn random_gains(rng: &mut impl rand::Rng) -> Gains {
+        use crate::control::gains::PATHS;
+        loop {
+            let mut g = Gains::paper();
+            for p in PATHS {
+                for v in g.get_mut(p.section, p.name).expect("a path of the schema") {
+                    *v *= 2f64.powf(rng.random_range(-1.0..1.0));
+                    if p.name == "fou" {
+                        *v = v.min(1.0);
+                    }
+                }
+            }
+            if g.validate().is_ok() {
+                return g;
+            }
+        }
+    }
+
+    /// Four flights in the lanes of an `F64x4` give the scalar loop's
+    /// metrics bit for bit (the issue asks 1e-12 relative): every
+    /// controller and built-in scenario, random gains and seeds, and
+    /// flights that diverge (then at the same t_f).
+    #[test]
+    fn lanes_agree_with_the_scalar_loop() {
+        use rand::SeedableRng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
+        let mut diverged = 0;
+        for scenario in &ScenarioName::ALL {
+            for controller in &ControllerKind::ALL {
+                for round in 0..3 {
+                    let cfgs: [SimConfig; 4] = std::array::from_fn(|i| {
+                        let mut c = SimConfig::new(*scenario, *controller);
+                        c.duration = 8.0;
+                        c.seed = 4 * round + i as u64;
+                        // Lane 0 keeps the paper's gains; round 2 pushes one
+                        // lane far out, where flights diverge.
+                        if i > 0 {
+                            c.gains = random_gains(&mut rng);
+                        }
+                        if round == 2 && i == 3 {
+                            c.gains.attitude.lambda = [0.05; 3];
+                            c.gains.fpid.kp = [40.0; 3];
+                        }
+                        c
+                    });
+                    let lanes = simulate_x4(std::array::from_fn(|i| &cfgs[i]));
+                    for (cfg, got) in cfgs.iter().zip(&lanes) {
+                        let want = simulate(cfg, NoTrace);
+                        assert_eq!(got.seed, want.seed);
+                        assert_eq!(got.metrics.diverged, want.metrics.diverged, "{cfg:?}");
+                        assert_eq!(got.metrics.t_f, want.metrics.t_f, "{cfg:?}");
+                        diverged += want.metrics.diverged as usize;
+                        for (a, b) in numbers(&got.metrics).iter().zip(numbers(&want.metrics)) {
+                            assert_eq!(
+                                a.to_bits(),
+                                b.to_bits(),
+                                "{scenario}/{controller}, seed {}: {a} in a lane, {b} alone",
+                                cfg.seed
+                            );
+                        }
+                    }
+                }
+            }
+        }
+        assert!(diverged > 0, "some flights must diverge");
+    }
+
     #[test]
     fn stopping_rules_follow_the_spec() {
-        let limits = DivergenceLimits::default();
-        let r = RefSample::default();
+        let d = DivergenceLimits::default();
+        let limits = Limits {
+            position: d.max_position_error,
+            tilt: d.max_tilt,
+        };
+        let r = RefSample::default().pos;
         let mut y: PlantState = [0.0; 16];
         assert!(!diverged(&y, &r, &limits));
         y[4] = 1.2;
