@@ -2,7 +2,7 @@
 //! each measurement is a whole optimisation run).
 //!
 //! ```text
-//! cargo bench --bench tuning -- throughput   # evaluations/s with 1 and 2 threads
+//! cargo bench --bench tuning -- throughput   # evaluations/s, 1 and 2 threads, scalar and 4 lanes
 //! cargo bench --bench tuning -- quality      # CMA-ES vs random, budget 2000, 5 seeds
 //! cargo bench --bench tuning -- robust       # robust vs paper wall time; racing on vs off
 //! cargo bench --bench tuning -- pareto       # NSGA-II vs random on pareto.json, 5 seeds; bookkeeping share
@@ -36,6 +36,7 @@ use std::time::Instant;
 use quadtune::optim::pareto::front::Archive;
 use quadtune::optim::pareto::{BoxCosts, Costs, minimize_multi};
 use quadtune::optim::{BoxCost, OptimizerKind, Settings, Trial, minimize};
+use quadtune::sim::Lanes;
 use quadtune::tune::objective::builtin;
 use quadtune::tune::{Objective, TuneOptions, tune};
 use rand::{Rng, SeedableRng};
@@ -59,13 +60,21 @@ fn median(v: &mut [f64]) -> f64 {
     }
 }
 
-/// Evaluations per second of a batch of candidates near the paper's gains
-/// (the kind an optimiser evaluates once it has found the basin), in a pool
-/// of `threads` threads. Median of `reps` repetitions.
-fn throughput(objective: &Objective, threads: usize, reps: usize) -> f64 {
+/// Evaluations per second of a batch of `size` candidates near the start
+/// gains (the kind an optimiser evaluates once it has found the basin), in
+/// a pool of `threads` threads, for each lane width in `widths`: the
+/// widths take turns within each repetition, so that they are measured
+/// side by side. Medians of `reps` repetitions, in the order of `widths`.
+fn throughput(
+    objective: &Objective,
+    size: usize,
+    threads: usize,
+    widths: &[Lanes],
+    reps: usize,
+) -> Vec<f64> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
     let x0 = objective.space.unit_of(&objective.start);
-    let batch: Vec<_> = (0..16)
+    let batch: Vec<_> = (0..size)
         .map(|_| {
             let x: Vec<f64> = x0
                 .iter()
@@ -78,8 +87,12 @@ fn throughput(objective: &Objective, threads: usize, reps: usize) -> f64 {
         .num_threads(threads)
         .build()
         .expect("pool");
-    let mut rates: Vec<f64> = (0..reps)
-        .map(|_| {
+    let mut rates = vec![Vec::new(); widths.len()];
+    let mut costs_of = vec![Vec::new(); widths.len()];
+    for _ in 0..reps {
+        for (k, &lanes) in widths.iter().enumerate() {
+            let mut objective = objective.clone();
+            objective.lanes = lanes;
             let t = Instant::now();
             let costs: Vec<f64> = pool.install(|| {
                 batch
@@ -88,20 +101,41 @@ fn throughput(objective: &Objective, threads: usize, reps: usize) -> f64 {
                     .collect()
             });
             assert!(costs.iter().all(|c| c.is_finite()));
-            batch.len() as f64 / t.elapsed().as_secs_f64()
-        })
-        .collect();
-    median(&mut rates)
+            rates[k].push(batch.len() as f64 / t.elapsed().as_secs_f64());
+            costs_of[k] = costs;
+        }
+    }
+    assert!(
+        costs_of.windows(2).all(|w| w[0] == w[1]),
+        "the lane widths gave different costs"
+    );
+    rates.iter_mut().map(|r| median(r)).collect()
 }
 
 fn run_throughput() {
-    let objective = paper();
-    let one = throughput(&objective, 1, 5);
-    let two = throughput(&objective, 2, 5);
-    println!("## Throughput on objectives/paper.json (median of 5 batches of 16)\n");
-    println!("| threads | evaluations/s |\n|---|---|");
-    println!("| 1 | {one:.1} |\n| 2 | {two:.1} |");
-    println!("\nspeed-up 2 vs 1 thread: {:.2}×", two / one);
+    let widths = [Lanes::One, Lanes::Four];
+    for (name, size, reps) in [("paper", 16, 5), ("robust", 4, 3)] {
+        let objective = shipped(name);
+        println!(
+            "## Throughput on objectives/{name}.json (evaluations/s, median of {reps} batches of {size}, widths side by side)\n"
+        );
+        println!("| threads | scalar | 4 lanes | lanes / scalar |\n|---|---|---|---|");
+        let mut scalar = Vec::new();
+        for threads in [1, 2] {
+            let r = throughput(&objective, size, threads, &widths, reps);
+            println!(
+                "| {threads} | {:.1} | {:.1} | {:.2}× |",
+                r[0],
+                r[1],
+                r[1] / r[0]
+            );
+            scalar.push(r[0]);
+        }
+        println!(
+            "\nspeed-up 2 vs 1 thread (scalar): {:.2}×\n",
+            scalar[1] / scalar[0]
+        );
+    }
 }
 
 fn run_quality() {

@@ -5,7 +5,7 @@ use std::process::{Command, Output};
 #[path = "common/cli.rs"]
 mod cli_support;
 
-use cli_support::{assert_usage_error, quadtune, stderr};
+use cli_support::{assert_usage_error, quadtune, quadtune_env, stderr};
 
 #[test]
 fn simulate_prints_one_json_object_with_the_promised_keys() {
@@ -87,6 +87,22 @@ fn bad_input_is_one_line_and_exit_2() {
     assert_usage_error(&["simulate", "--gains", &p], &["fpid.fou[1]", "(0, 1]"]);
     let p = bad("syntax.json", "{not json");
     assert_usage_error(&["simulate", "--gains", &p], &["not valid JSON"]);
+}
+
+#[test]
+fn an_unusable_lane_count_is_one_line_and_exit_2() {
+    for bad in ["3", "eight", "8"] {
+        let o = quadtune_env(&["simulate", "--duration", "1"], &[("QUADTUNE_LANES", bad)]);
+        assert_eq!(o.status.code(), Some(2), "{bad}");
+        let err = stderr(&o);
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+        assert!(
+            err.contains("QUADTUNE_LANES") && err.contains("1 or 4"),
+            "{err}"
+        );
+    }
+    let o = quadtune_env(&["simulate", "--duration", "1"], &[("QUADTUNE_LANES", "1")]);
+    assert!(o.status.success(), "{}", stderr(&o));
 }
 
 #[test]

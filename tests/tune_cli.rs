@@ -534,6 +534,29 @@ fn thread_count_does_not_change_best_json_or_history() {
     }
 }
 
+/// Flights four to a register (`QUADTUNE_LANES=4`) give the scalar loop's
+/// run byte for byte: `paper`'s three flights fly as one lockstep group,
+/// and its validation's 32 stress flights in eight.
+#[test]
+fn lane_width_does_not_change_best_json_history_or_validation() {
+    let tmp = tempfile::tempdir().unwrap();
+    let files = |dir: &Path| {
+        ["best.json", "history.csv", "validation.json"]
+            .map(|f| std::fs::read(dir.join(f)).unwrap_or_else(|e| panic!("{f}: {e}")))
+    };
+    let args = ["--budget", "20", "--seed", "5"];
+    let one = tmp.path().join("lanes-1");
+    let four = tmp.path().join("lanes-4");
+    tune_env(Path::new("paper"), &one, &args, &[("QUADTUNE_LANES", "1")]);
+    tune_env(Path::new("paper"), &four, &args, &[("QUADTUNE_LANES", "4")]);
+    for (name, (a, b)) in ["best.json", "history.csv", "validation.json"]
+        .iter()
+        .zip(files(&one).iter().zip(files(&four).iter()))
+    {
+        assert!(a == b, "{name} differs between 1 and 4 lanes");
+    }
+}
+
 #[test]
 fn same_seed_same_history_other_seed_other_history() {
     let tmp = tempfile::tempdir().unwrap();

@@ -147,6 +147,12 @@ pub fn main() -> ExitCode {
             return ExitCode::from(code);
         }
     };
+    // Checked before any flight reads it (`Lanes::current`), so that a bad
+    // value is an error, not a silent fallback.
+    if let Err(e) = crate::sim::Lanes::from_env() {
+        let _ = writeln!(std::io::stderr(), "error: {e}");
+        return ExitCode::from(2);
+    }
     let result = match cli.command {
         Command::Simulate(args) => simulate::run_simulate(args),
         Command::Compare(args) => simulate::run_compare(args),

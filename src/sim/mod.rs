@@ -1,5 +1,6 @@
 //! Scenarios, references and the simulation loop that streams into a sink.
 
+pub mod batch;
 pub mod noise;
 pub mod phasor;
 pub mod reference;
@@ -7,6 +8,7 @@ pub mod run;
 pub mod scenario;
 pub mod sink;
 
+pub use batch::{Lanes, simulate_all};
 pub use reference::Reference;
 pub use run::{RunResult, SimConfig, lockstep_key, simulate, simulate_x4};
 pub use scenario::{Scenario, ScenarioName};

@@ -7,7 +7,7 @@ use super::space::{ParameterSpec, SearchSpace};
 use crate::control::{ControllerKind, Gains};
 use crate::metrics::CostWeights;
 use crate::optim::{OptimizerKind, Until};
-use crate::sim::{NoTrace, RunResult, SimConfig, simulate};
+use crate::sim::{Lanes, RunResult, SimConfig, simulate_all};
 
 /// How the costs of an objective's scenarios combine.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -330,6 +330,9 @@ pub struct Objective {
     /// The start gains' cost on each flight, for `"normalise": "start"`:
     /// computed at the first evaluation, not while validating a request.
     start_costs: std::sync::OnceLock<Vec<f64>>,
+    /// How many flights fly in lockstep ([`Lanes::current`] unless set):
+    /// a matter of speed only, results are the same bits at any width.
+    pub lanes: Lanes,
 }
 
 /// One scenario's part of an evaluation.
@@ -571,6 +574,7 @@ impl Objective {
             runs,
             validation,
             start_costs: std::sync::OnceLock::new(),
+            lanes: Lanes::current(),
         })
     }
 
@@ -798,10 +802,10 @@ impl Objective {
     /// The start gains' cost on each flight (for normalisation).
     fn start_costs(&self) -> &[f64] {
         self.start_costs.get_or_init(|| {
-            use rayon::prelude::*;
-            self.runs
-                .par_iter()
-                .map(|r| simulate(&r.cfg, NoTrace).metrics.cost)
+            let cfgs: Vec<SimConfig> = self.runs.iter().map(|r| r.cfg.clone()).collect();
+            simulate_all(&cfgs, self.lanes)
+                .into_iter()
+                .map(|r| r.metrics.cost)
                 .collect()
         })
     }
@@ -850,14 +854,12 @@ impl Objective {
                 }
             }
             None => {
-                // The flights are independent: fly them in parallel (combined
-                // in objective order, so the cost does not depend on the
-                // thread count).
-                use rayon::prelude::*;
-                let scenarios: Vec<ScenarioOutcome> = (0..self.runs.len())
-                    .into_par_iter()
-                    .map(|i| self.fly(i, gains))
-                    .collect();
+                // The flights are independent: fly them in parallel, four
+                // in lockstep where they can (combined in objective order,
+                // so the cost depends on neither the thread count nor the
+                // lanes).
+                let all: Vec<usize> = (0..self.runs.len()).collect();
+                let scenarios = self.fly(&all, gains);
                 let (cost, feasible) = self.score(scenarios.iter().enumerate());
                 Evaluation {
                     cost,
@@ -899,16 +901,14 @@ impl Objective {
             .filter(|&i| slots[i].is_none())
             .collect();
         let mut left = todo.len();
-        // Flights fly a few at a time in parallel, so that a candidate left
-        // alone in a racing round still uses every core; the bound is
-        // checked after each flight in order, and flights past the one that
-        // stops the candidate are dropped, so what is returned does not
-        // depend on the thread count.
-        let chunk = rayon::current_num_threads().max(1);
+        // Flights fly a few at a time in parallel (a lane group a thread),
+        // so that a candidate left alone in a racing round still uses every
+        // core; the bound is checked after each flight in order, and flights
+        // past the one that stops the candidate are dropped, so what is
+        // returned depends on neither the thread count nor the lanes.
+        let chunk = rayon::current_num_threads().max(1) * self.lanes.width();
         for next in todo.chunks(chunk) {
-            use rayon::prelude::*;
-            let batch: Vec<(usize, ScenarioOutcome)> =
-                next.par_iter().map(|&i| (i, self.fly(i, gains))).collect();
+            let batch = next.iter().copied().zip(self.fly(next, gains));
             for (i, outcome) in batch {
                 slots[i] = Some(outcome);
                 left -= 1;
@@ -984,16 +984,26 @@ impl Objective {
         order
     }
 
-    /// Flight `i` of the objective with `gains`.
-    fn fly(&self, i: usize, gains: &Gains) -> ScenarioOutcome {
-        let r = &self.runs[i];
-        let mut cfg = r.cfg.clone();
-        cfg.gains = *gains;
-        ScenarioOutcome {
-            label: r.label.clone(),
-            weight: r.weight,
-            result: simulate(&cfg, NoTrace),
-        }
+    /// Flights `which` of the objective with `gains`, in that order (in
+    /// parallel, four in lockstep where they can: [`simulate_all`]).
+    fn fly(&self, which: &[usize], gains: &Gains) -> Vec<ScenarioOutcome> {
+        let cfgs: Vec<SimConfig> = which
+            .iter()
+            .map(|&i| {
+                let mut cfg = self.runs[i].cfg.clone();
+                cfg.gains = *gains;
+                cfg
+            })
+            .collect();
+        which
+            .iter()
+            .zip(simulate_all(&cfgs, self.lanes))
+            .map(|(&i, result)| ScenarioOutcome {
+                label: self.runs[i].label.clone(),
+                weight: self.runs[i].weight,
+                result,
+            })
+            .collect()
     }
 
     /// The cost of the flights so far, `(index, outcome)` in objective order
@@ -1302,13 +1312,14 @@ mod tests {
     /// diverges on none of its flights nor on the stress set's.
     #[test]
     fn the_paper_gains_fly_every_robust_and_stress_flight() {
-        use rayon::prelude::*;
         let robust = Objective::from_json(builtin("robust").unwrap()).unwrap();
         let flights: Vec<&FlightRun> = robust.runs.iter().chain(&robust.validation).collect();
-        let diverged: Vec<String> = flights
-            .par_iter()
-            .filter(|r| simulate(&r.cfg, NoTrace).metrics.diverged)
-            .map(|r| r.label.clone())
+        let cfgs: Vec<SimConfig> = flights.iter().map(|r| r.cfg.clone()).collect();
+        let diverged: Vec<String> = simulate_all(&cfgs, Lanes::current())
+            .iter()
+            .zip(&flights)
+            .filter(|(m, _)| m.metrics.diverged)
+            .map(|(_, r)| r.label.clone())
             .collect();
         assert!(
             diverged.is_empty(),

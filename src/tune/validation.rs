@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use super::objective::Objective;
 use crate::control::Gains;
-use crate::sim::{NoTrace, simulate};
+use crate::sim::{SimConfig, simulate_all};
 
 /// One gain set's costs over the validation flights (each flight's cost
 /// `J` under the objective's weights; a diverged flight costs
@@ -101,20 +101,23 @@ impl Validation {
     }
 }
 
-/// Flies the validation set with both gain sets (in parallel; the result
-/// does not depend on the thread count).
+/// Flies the validation set with both gain sets (in parallel, four in
+/// lockstep where they can; the result depends on neither the thread count
+/// nor the lanes).
 pub fn validate(objective: &Objective, start: &Gains, tuned: &Gains) -> Validation {
-    use rayon::prelude::*;
     let fly = |g: &Gains| -> ValidationStats {
-        let results: Vec<(f64, bool)> = objective
+        let cfgs: Vec<SimConfig> = objective
             .validation
-            .par_iter()
+            .iter()
             .map(|r| {
                 let mut cfg = r.cfg.clone();
                 cfg.gains = *g;
-                let m = simulate(&cfg, NoTrace).metrics;
-                (m.cost, m.diverged)
+                cfg
             })
+            .collect();
+        let results: Vec<(f64, bool)> = simulate_all(&cfgs, objective.lanes)
+            .into_iter()
+            .map(|r| (r.metrics.cost, r.metrics.diverged))
             .collect();
         let costs: Vec<f64> = results.iter().map(|r| r.0).collect();
         ValidationStats::of(&costs, results.iter().filter(|r| r.1).count())
