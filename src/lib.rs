@@ -2,6 +2,9 @@
 //!
 //! Layers, each depending only on those above it in this list:
 //!
+//! - [`lanes`]: the number type of the simulation core, one flight (`f64`)
+//!   or four in lockstep (`F64x4`), and the functions the loop calls,
+//!   written once for both.
 //! - [`model`]: the vehicle (parameters, rigid-body dynamics, rotor mixer).
 //! - [`control`]: the IT2 fuzzy PID, converter, command filter and the
 //!   sliding-mode attitude law; the gains-file schema.
@@ -16,7 +19,7 @@
 //! - [`api`]: the HTTP service (axum) over the tuning engine.
 //! - [`cli`]: the command line.
 //!
-//! The simulation core (`model`, `control`, `sim`, `metrics`) does no I/O,
+//! The simulation core (`lanes`, `model`, `control`, `sim`, `metrics`) does no I/O,
 //! reads no clock and uses no global random generator.
 
 pub mod api;
