@@ -313,13 +313,16 @@ struct Sample<R> {
 impl<R: Real> Sample<R> {
     #[inline(always)]
     fn gather(each: &[RefSample]) -> Self {
-        let lane = |f: &dyn Fn(&RefSample) -> f64| R::from_lanes(|i| f(&each[i]));
+        // Generic, not `dyn`: on the per-step path each field is a load.
+        fn lane<R: Real>(each: &[RefSample], f: impl Fn(&RefSample) -> f64) -> R {
+            R::from_lanes(|i| f(&each[i]))
+        }
         Self {
-            pos: std::array::from_fn(|j| lane(&|r| r.pos[j])),
-            vel: std::array::from_fn(|j| lane(&|r| r.vel[j])),
-            psi: lane(&|r| r.psi),
-            psi_dot: lane(&|r| r.psi_dot),
-            psi_ddot: lane(&|r| r.psi_ddot),
+            pos: std::array::from_fn(|j| lane(each, |r| r.pos[j])),
+            vel: std::array::from_fn(|j| lane(each, |r| r.vel[j])),
+            psi: lane(each, |r| r.psi),
+            psi_dot: lane(each, |r| r.psi_dot),
+            psi_ddot: lane(each, |r| r.psi_ddot),
         }
     }
 }
