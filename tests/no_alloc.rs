@@ -6,7 +6,7 @@ use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use quadtune::control::ControllerKind;
-use quadtune::sim::{NoTrace, ScenarioName, SimConfig, simulate};
+use quadtune::sim::{NoTrace, ScenarioName, SimConfig, simulate, simulate_x4};
 
 struct Counting;
 
@@ -59,5 +59,29 @@ fn metrics_only_runs_allocate_nothing_per_step() {
         );
         // The mass profile's knots are the only allocation a run makes.
         assert!(long <= 1, "{scenario}: {long} allocations");
+        // Four flights in lockstep: nothing per step either.
+        let short = allocations_of_x4(scenario, 1.0);
+        let long = allocations_of_x4(scenario, 10.0);
+        assert_eq!(
+            short, long,
+            "{scenario}, 4 lanes: {short} for 1 s, {long} for 10 s"
+        );
+        assert!(long <= 4, "{scenario}, 4 lanes: {long} allocations");
     }
+}
+
+fn allocations_of_x4(scenario: ScenarioName, duration: f64) -> usize {
+    let cfgs: [SimConfig; 4] = std::array::from_fn(|i| {
+        let mut cfg = SimConfig::new(scenario, ControllerKind::Iasmc);
+        cfg.duration = duration;
+        cfg.seed = i as u64;
+        cfg
+    });
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    COUNTING.with(|c| c.set(true));
+    let r = simulate_x4(cfgs.each_ref());
+    COUNTING.with(|c| c.set(false));
+    let after = ALLOCATIONS.load(Ordering::Relaxed);
+    assert!(r.iter().all(|r| !r.metrics.diverged));
+    after - before
 }

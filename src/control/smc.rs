@@ -57,21 +57,20 @@ pub enum GainLaw<R = f64> {
 }
 
 impl<R: Real> GainLaw<R> {
-    /// The laws of several flights, one a lane; all of one kind (the
-    /// batched loop groups flights by controller).
-    pub fn from_lanes(each: &[GainLaw]) -> Self {
-        let lane = |f: fn(&GainLaw) -> f64| R::from_lanes(|i| f(&each[i]));
-        match each[0] {
+    /// The laws of several flights, lane `i` being `law(i)`; all of one
+    /// kind (the batched loop groups flights by controller).
+    pub fn from_lanes(law: impl Fn(usize) -> GainLaw) -> Self {
+        match law(0) {
             GainLaw::Constant => GainLaw::Constant,
             GainLaw::Adaptive { .. } => GainLaw::Adaptive {
-                beta: lane(|l| match l {
-                    GainLaw::Adaptive { beta } => *beta,
+                beta: R::from_lanes(|i| match law(i) {
+                    GainLaw::Adaptive { beta } => beta,
                     _ => unreachable!("lanes of one controller"),
                 }),
             },
             GainLaw::Improved { .. } => {
                 let field = |k: usize| {
-                    R::from_lanes(|i| match each[i] {
+                    R::from_lanes(|i| match law(i) {
                         GainLaw::Improved {
                             eps,
                             phi_up,
@@ -276,17 +275,14 @@ impl<R: Real> AttitudeController<R> {
     pub fn from_lanes(each: &[AttitudeController]) -> Self {
         let lane = |f: &dyn Fn(&AttitudeController) -> f64| R::from_lanes(|i| f(&each[i]));
         Self {
-            axes: std::array::from_fn(|j| {
-                let laws: Vec<GainLaw> = each.iter().map(|c| c.axes[j].law).collect();
-                SlidingAxis {
-                    lambda: lane(&|c| c.axes[j].lambda),
-                    k2: lane(&|c| c.axes[j].k2),
-                    gamma: lane(&|c| c.axes[j].gamma),
-                    switching: each[0].axes[j].switching,
-                    law: GainLaw::from_lanes(&laws),
-                    k1: lane(&|c| c.axes[j].k1),
-                    zeta: lane(&|c| c.axes[j].zeta),
-                }
+            axes: std::array::from_fn(|j| SlidingAxis {
+                lambda: lane(&|c| c.axes[j].lambda),
+                k2: lane(&|c| c.axes[j].k2),
+                gamma: lane(&|c| c.axes[j].gamma),
+                switching: each[0].axes[j].switching,
+                law: GainLaw::from_lanes(|i| each[i].axes[j].law),
+                k1: lane(&|c| c.axes[j].k1),
+                zeta: lane(&|c| c.axes[j].zeta),
             }),
             inertia: std::array::from_fn(|j| lane(&|c| c.inertia[j])),
             a: std::array::from_fn(|j| lane(&|c| c.a[j])),
