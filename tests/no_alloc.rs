@@ -35,16 +35,28 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
-fn allocations_of(scenario: ScenarioName, duration: f64) -> usize {
-    let mut cfg = SimConfig::new(scenario, ControllerKind::Iasmc);
-    cfg.duration = duration;
+/// The allocations `fly` makes on this thread; `fly` says whether every
+/// flight it flew kept from diverging.
+fn allocations(fly: impl FnOnce() -> bool) -> usize {
     let before = ALLOCATIONS.load(Ordering::Relaxed);
     COUNTING.with(|c| c.set(true));
-    let r = simulate(&cfg, NoTrace);
+    let flown = fly();
     COUNTING.with(|c| c.set(false));
     let after = ALLOCATIONS.load(Ordering::Relaxed);
-    assert!(!r.metrics.diverged);
+    assert!(flown, "a flight diverged");
     after - before
+}
+
+fn config(scenario: ScenarioName, duration: f64, seed: u64) -> SimConfig {
+    let mut cfg = SimConfig::new(scenario, ControllerKind::Iasmc);
+    cfg.duration = duration;
+    cfg.seed = seed;
+    cfg
+}
+
+fn allocations_of(scenario: ScenarioName, duration: f64) -> usize {
+    let cfg = config(scenario, duration, 0);
+    allocations(|| !simulate(&cfg, NoTrace).metrics.diverged)
 }
 
 // One test function, so that no other test's flights run beside it.
@@ -71,17 +83,10 @@ fn metrics_only_runs_allocate_nothing_per_step() {
 }
 
 fn allocations_of_x4(scenario: ScenarioName, duration: f64) -> usize {
-    let cfgs: [SimConfig; 4] = std::array::from_fn(|i| {
-        let mut cfg = SimConfig::new(scenario, ControllerKind::Iasmc);
-        cfg.duration = duration;
-        cfg.seed = i as u64;
-        cfg
-    });
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
-    COUNTING.with(|c| c.set(true));
-    let r = simulate_x4(cfgs.each_ref());
-    COUNTING.with(|c| c.set(false));
-    let after = ALLOCATIONS.load(Ordering::Relaxed);
-    assert!(r.iter().all(|r| !r.metrics.diverged));
-    after - before
+    let cfgs: [SimConfig; 4] = std::array::from_fn(|i| config(scenario, duration, i as u64));
+    allocations(|| {
+        simulate_x4(cfgs.each_ref())
+            .iter()
+            .all(|r| !r.metrics.diverged)
+    })
 }
