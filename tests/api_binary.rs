@@ -1000,13 +1000,19 @@ fn killed_job_resumes(optimizer: &str) {
         "optimizer": optimizer,
     });
     let (twin, id, first_log) = twin_and_killed_a_third_through(&dir, &opts, &body, n);
-    // What the killed attempt had checkpointed last.
-    let reached = first_log
-        .lines()
-        .filter(|l| l.contains("checkpoint") && l.contains(&id))
-        .filter_map(|l| log_field(l, "evaluations"))
-        .max()
-        .expect("the killed attempt wrote checkpoints");
+    // What the killed attempt had checkpointed last, read from the store:
+    // its log cannot say, since the lines it had not yet written out died
+    // with it.
+    let db = rusqlite::Connection::open(dir.data().join("quadtune.db")).unwrap();
+    let reached: i64 = db
+        .query_row(
+            "SELECT evaluations FROM job_checkpoints WHERE job_id = ?1",
+            [&id],
+            |r| r.get(0),
+        )
+        .expect("the killed attempt left a checkpoint");
+    let reached = reached as u64;
+    drop(db);
 
     let s = Server::start_with(&dir, &opts);
     let j = s.wait_status(&id, "succeeded");
@@ -1018,20 +1024,11 @@ fn killed_job_resumes(optimizer: &str) {
         .find(|l| l.contains("resuming from the checkpoint"))
         .unwrap_or_else(|| panic!("the job did not resume:\n{log}"));
     let from = log_field(resumed, "evaluations").expect("evaluations in the log");
-    // λ = 4 + ⌊3 ln 3⌋ = 7 for the three gains: a generation flies at most
-    // that many, and a checkpoint this small is written after every one.
-    // The node logs a checkpoint after its commit, so the SIGKILL can fall
-    // between the two: the resume starts from the last checkpoint logged
-    // or from the one after it, never from an earlier one.
-    let lambda = 7;
     eprintln!(
-        "resume ({optimizer}): killed after {reached} evaluations checkpointed (as logged) \
-         of {n}; resumed from {from} (a generation is at most {lambda})"
+        "resume ({optimizer}): killed with {reached} evaluations checkpointed of {n}; \
+         resumed from {from}"
     );
-    assert!(
-        reached <= from && from <= reached + lambda,
-        "the last checkpoint logged is at {reached} evaluations; resumed from {from}"
-    );
+    assert_eq!(from, reached, "the job resumes from its last checkpoint");
     let j = s.get_json(&format!("/v1/jobs/{id}"));
     assert_eq!(j["optimizer"], optimizer, "{j}");
     let run = |id: &str| dir.data().join("jobs").join(id);
