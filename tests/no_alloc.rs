@@ -69,7 +69,8 @@ fn metrics_only_runs_allocate_nothing_per_step() {
             short, long,
             "{scenario}: {short} allocations for 1 s, {long} for 10 s"
         );
-        // The mass profile's knots are the only allocation a run makes.
+        // A mass profile's knots or the gusts' slots: one allocation a run
+        // at most for the built-ins (none has both).
         assert!(long <= 1, "{scenario}: {long} allocations");
         // Four flights in lockstep: nothing per step either.
         let short = allocations_of_x4(scenario, 1.0);

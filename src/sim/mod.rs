@@ -1,6 +1,7 @@
 //! Scenarios, references and the simulation loop that streams into a sink.
 
 pub mod batch;
+pub mod loads;
 pub mod noise;
 pub mod phasor;
 pub mod reference;

@@ -5,7 +5,11 @@
 //! such an argument needs an argument reduction, and those three calls per
 //! step were more than half of a control step's trigonometry; rotating the
 //! previous step's value by the fixed angle ω·dt costs four multiplications.
+//!
+//! A phasor holds one sinusoid a lane of `R`: the lockstep loop steps the
+//! four flights' sinusoids as one.
 
+use crate::lanes::Real;
 use crate::model::plant::rotate;
 
 /// Steps between direct evaluations: the rounding of the rotations grows
@@ -19,34 +23,36 @@ const REANCHOR: usize = 1024;
 /// step after the last one asked for is a rotation of it, any other step
 /// (and every [`REANCHOR`]th) is `sin_cos(ω·t_k + φ)` with `t_k` computed
 /// as `k·dt`, never accumulated.
+///
+/// The sines are [`Real::sin_cos`], the same bits in every lane width.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Phasor {
-    omega: f64,
-    phase: f64,
+pub struct Phasor<R = f64> {
+    omega: R,
+    phase: R,
     dt: f64,
     /// `(sin, cos)` of ω·dt.
-    rotation: (f64, f64),
-    last: Option<(usize, (f64, f64))>,
+    rotation: (R, R),
+    last: Option<(usize, (R, R))>,
 }
 
-impl Phasor {
-    pub fn new(omega: f64, phase: f64, dt: f64) -> Self {
+impl<R: Real> Phasor<R> {
+    pub fn new(omega: R, phase: R, dt: f64) -> Self {
         Self {
             omega,
             phase,
             dt,
-            rotation: libm::sincos(omega * dt),
+            rotation: (omega * R::splat(dt)).sin_cos(),
             last: None,
         }
     }
 
     /// `(sin, cos)` of the phase at step `k`.
     #[inline]
-    pub fn at(&mut self, k: usize) -> (f64, f64) {
+    pub fn at(&mut self, k: usize) -> (R, R) {
         let value = match self.last {
             Some((j, v)) if j == k => v,
             Some((j, v)) if j + 1 == k && !k.is_multiple_of(REANCHOR) => rotate(v, self.rotation),
-            _ => libm::sincos(self.omega * (k as f64 * self.dt) + self.phase),
+            _ => (self.omega * R::splat(k as f64 * self.dt) + self.phase).sin_cos(),
         };
         self.last = Some((k, value));
         value

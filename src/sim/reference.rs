@@ -4,6 +4,7 @@ use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
 use super::phasor::Phasor;
+use crate::lanes::Real;
 
 /// The reference at one instant.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -181,34 +182,179 @@ impl Reference {
     }
 }
 
-/// A reference sampled at the control steps `t_k = k·dt` of one run, its
-/// phase stepped by a [`Phasor`] rather than evaluated afresh each step.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ReferenceSteps<'a> {
-    reference: &'a Reference,
-    phase: Phasor,
-    dt: f64,
+/// What the loop reads of the reference at one step, for the flights in
+/// the lanes of `R`.
+#[derive(Debug, Clone, Copy)]
+pub struct Sample<R> {
+    pub pos: [R; 3],
+    pub vel: [R; 3],
+    pub psi: R,
+    pub psi_dot: R,
+    pub psi_ddot: R,
 }
 
-impl<'a> ReferenceSteps<'a> {
-    pub fn new(reference: &'a Reference, dt: f64) -> Self {
-        let omega = match reference {
+impl<R: Real> Sample<R> {
+    /// Lane `i` is `each[i]`.
+    pub fn gather(each: &[RefSample]) -> Self {
+        let lane = |f: &dyn Fn(&RefSample) -> f64| R::from_lanes(|i| f(&each[i]));
+        Self {
+            pos: std::array::from_fn(|j| lane(&|r| r.pos[j])),
+            vel: std::array::from_fn(|j| lane(&|r| r.vel[j])),
+            psi: lane(&|r| r.psi),
+            psi_dot: lane(&|r| r.psi_dot),
+            psi_ddot: lane(&|r| r.psi_ddot),
+        }
+    }
+}
+
+/// Every reference as one form, lane by lane: position `offset +
+/// (a·s₁, a/2·s₂, h·s₁)` and heading `ψ₀ + ψ_a·s₁`, with `(s₁, c₁)` the
+/// figure-eight's phase and `(s₂, c₂)` its double. A hover or the current
+/// set point of a step sequence is the offset alone (amplitudes zero); a
+/// figure-eight has no x, y or ψ offset. Adding the zero terms is exact, so
+/// each lane computes the bits [`Reference::eval`]'s formulas give.
+#[derive(Debug, Clone, Copy)]
+struct Form<R> {
+    offset: [R; 3],
+    psi0: R,
+    /// a, a/2, h.
+    amplitude: [R; 3],
+    psi_amplitude: R,
+    /// a·ω, a·ω, h·ω.
+    rate: [R; 3],
+    /// ψ_a·ω and −ψ_a·ω².
+    psi_rate: R,
+    psi_accel: R,
+}
+
+/// The form's coefficients of one reference at time `t`.
+fn form(r: &Reference, t: f64) -> [f64; 12] {
+    match *r {
+        Reference::FigureEight {
+            amplitude: a,
+            omega: w,
+            z0,
+            height: h,
+            psi_amplitude: pa,
+        } => [
+            0.0,
+            0.0,
+            z0,
+            0.0,
+            a,
+            0.5 * a,
+            h,
+            pa,
+            a * w,
+            h * w,
+            pa * w,
+            -pa * (w * w),
+        ],
+        Reference::Hover { .. } | Reference::Steps { .. } => {
+            let p = r.eval(t);
+            let [x, y, z] = p.pos;
+            [x, y, z, p.psi, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        }
+    }
+}
+
+/// The first set point after `t`, if the reference has one.
+fn next_switch(r: &Reference, t: f64) -> f64 {
+    match r {
+        Reference::Steps { steps } => steps
+            .iter()
+            .map(|p| p.time)
+            .find(|&time| time > t)
+            .unwrap_or(f64::INFINITY),
+        Reference::FigureEight { .. } | Reference::Hover { .. } => f64::INFINITY,
+    }
+}
+
+/// The references of the flights in the lanes of `R` (one with `f64`),
+/// sampled at the control steps `t_k = k·dt` of one run: the figure-eight's
+/// phase stepped by a [`Phasor`] rather than evaluated afresh each step, a
+/// step sequence's set point changed when its time comes.
+#[derive(Debug, Clone)]
+pub struct ReferenceSteps<'a, R: Real = f64> {
+    /// Every lane's reference if one is a step sequence (whose set points
+    /// change), else empty: nothing else is read again.
+    steps: Vec<&'a Reference>,
+    phase: Phasor<R>,
+    dt: f64,
+    form: Form<R>,
+    /// When the next lane's set point changes.
+    switch: f64,
+}
+
+impl<'a, R: Real> ReferenceSteps<'a, R> {
+    /// Lane `i` flies `references[i]` (`references.len()` = `R::LANES`).
+    pub fn new(references: &[&'a Reference], dt: f64) -> Self {
+        assert_eq!(references.len(), R::LANES, "one reference a lane");
+        let omega = R::from_lanes(|i| match references[i] {
             Reference::FigureEight { omega, .. } => *omega,
             Reference::Hover { .. } | Reference::Steps { .. } => 0.0,
-        };
+        });
+        let any_steps = references
+            .iter()
+            .any(|r| matches!(r, Reference::Steps { .. }));
+        let (form, switch) = Self::form_at(references, 0.0);
         Self {
-            reference,
-            phase: Phasor::new(omega, 0.0, dt),
+            steps: if any_steps {
+                references.to_vec()
+            } else {
+                Vec::new()
+            },
+            phase: Phasor::new(omega, R::splat(0.0), dt),
             dt,
+            form,
+            switch,
         }
+    }
+
+    /// The form of every lane at time `t`, and the time of the next switch
+    /// after it.
+    #[cold]
+    fn form_at(refs: &[&Reference], t: f64) -> (Form<R>, f64) {
+        let c = |j: usize| R::from_lanes(|i| form(refs[i], t)[j]);
+        let form = Form {
+            offset: [c(0), c(1), c(2)],
+            psi0: c(3),
+            amplitude: [c(4), c(5), c(6)],
+            psi_amplitude: c(7),
+            rate: [c(8), c(8), c(9)],
+            psi_rate: c(10),
+            psi_accel: c(11),
+        };
+        let switch = refs
+            .iter()
+            .map(|r| next_switch(r, t))
+            .fold(f64::INFINITY, f64::min);
+        (form, switch)
     }
 
     /// The reference at step `k`.
     #[inline]
-    pub fn at(&mut self, k: usize) -> RefSample {
-        match self.reference {
-            Reference::Steps { .. } => self.reference.eval(k as f64 * self.dt),
-            _ => self.reference.sample(self.phase.at(k)),
+    pub fn at(&mut self, k: usize) -> Sample<R> {
+        let t = k as f64 * self.dt;
+        if t >= self.switch {
+            (self.form, self.switch) = Self::form_at(&self.steps, t);
+        }
+        let (s1, c1) = self.phase.at(k);
+        // Double-angle identities: exact to rounding, and one sin_cos
+        // fewer per step.
+        let (s2, c2) = (R::splat(2.0) * s1 * c1, c1 * c1 - s1 * s1);
+        let f = &self.form;
+        let [a, half_a, h] = f.amplitude;
+        Sample {
+            pos: [
+                f.offset[0] + a * s1,
+                f.offset[1] + half_a * s2,
+                f.offset[2] + h * s1,
+            ],
+            vel: [f.rate[0] * c1, f.rate[1] * c2, f.rate[2] * c1],
+            psi: f.psi0 + f.psi_amplitude * s1,
+            psi_dot: f.psi_rate * c1,
+            psi_ddot: f.psi_accel * s1,
         }
     }
 }
@@ -232,6 +378,21 @@ mod tests {
         }
     }
 
+    fn steps() -> Reference {
+        let point = |time: f64, x: f64, psi: f64| StepPoint {
+            time,
+            position: [x, -x, 1.0 + x],
+            psi,
+        };
+        Reference::Steps {
+            steps: vec![
+                point(0.5, 1.0, 0.1),
+                point(1.25, -2.0, 0.0),
+                point(3.0, 0.5, -0.2),
+            ],
+        }
+    }
+
     #[test]
     fn stepped_samples_match_direct_evaluation() {
         let dt = 1e-3;
@@ -241,20 +402,64 @@ mod tests {
                 position: [1.0, -2.0, 3.0],
                 psi: 0.4,
             },
+            steps(),
         ] {
-            let mut steps = ReferenceSteps::new(&r, dt);
+            let mut stepped = ReferenceSteps::new(&[&r], dt);
             for k in 0..45_000 {
-                let (a, b) = (steps.at(k), r.eval(k as f64 * dt));
+                let (a, b) = (stepped.at(k), r.eval(k as f64 * dt));
                 let close = |x: f64, y: f64| (x - y).abs() < 1e-12;
                 assert!(
-                    (0..3).all(|i| close(a.pos[i], b.pos[i])
-                        && close(a.vel[i], b.vel[i])
-                        && close(a.acc[i], b.acc[i]))
+                    (0..3).all(|i| close(a.pos[i], b.pos[i]) && close(a.vel[i], b.vel[i]))
                         && close(a.psi, b.psi)
                         && close(a.psi_dot, b.psi_dot)
                         && close(a.psi_ddot, b.psi_ddot),
                     "step {k}: {a:?} vs {b:?}"
                 );
+            }
+        }
+    }
+
+    /// Four different references in lanes: each lane is that reference
+    /// stepped alone, to the bit.
+    #[test]
+    fn each_lane_steps_its_own_reference_exactly() {
+        let dt = 1e-3;
+        let faster = Reference::FigureEight {
+            amplitude: 1.5,
+            omega: 0.9,
+            z0: 2.0,
+            height: -0.5,
+            psi_amplitude: 0.1,
+        };
+        let hover = Reference::Hover {
+            position: [0.5, 0.25, 2.0],
+            psi: -0.3,
+        };
+        let (eight, steps) = (Reference::default(), steps());
+        let refs = [&steps, &eight, &hover, &faster];
+        let mut lanes = ReferenceSteps::<crate::lanes::F64x4>::new(&refs, dt);
+        let mut alone: Vec<ReferenceSteps> =
+            refs.iter().map(|r| ReferenceSteps::new(&[r], dt)).collect();
+        for k in 0..5000 {
+            let wide = lanes.at(k);
+            for (i, one) in alone.iter_mut().enumerate() {
+                let o = one.at(k);
+                let lane = |v: crate::lanes::F64x4| v.lane(i).to_bits();
+                let all = |w: &Sample<crate::lanes::F64x4>| {
+                    [w.pos, w.vel]
+                        .concat()
+                        .into_iter()
+                        .chain([w.psi, w.psi_dot, w.psi_ddot])
+                        .map(lane)
+                        .collect::<Vec<_>>()
+                };
+                let one: Vec<u64> = [o.pos, o.vel]
+                    .concat()
+                    .into_iter()
+                    .chain([o.psi, o.psi_dot, o.psi_ddot])
+                    .map(f64::to_bits)
+                    .collect();
+                assert_eq!(all(&wide), one, "lane {i}, step {k}");
             }
         }
     }

@@ -43,9 +43,10 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::loads::DisturbanceStages;
 use super::noise::GaussMarkov;
-use super::reference::{RefSample, ReferenceSteps};
-use super::scenario::{Actuation, DisturbanceStages, MassProfile, Scenario, ScenarioName};
+use super::reference::{ReferenceSteps, Sample};
+use super::scenario::{Actuation, MassProfile, Scenario, ScenarioName};
 use super::sink::{NoTrace, Sink, StepRecord};
 use crate::control::filter::CommandFilter;
 use crate::control::fpid::{FpidAxisGains, FuzzyPid, convert};
@@ -159,13 +160,14 @@ pub struct RunResult {
 
 /// The plant as the scenario makes it: everything the RK4 stages need, for
 /// `L` flights in lockstep (one a lane of `R`; `L` = 1 with `f64`).
-struct Plant<'a, R, const L: usize> {
+struct Plant<'a, R: Real, const L: usize> {
     /// The integration step, s: the control period.
     dt: f64,
     body: Body<R>,
     mass0: R,
-    mass: [Option<&'a MassProfile>; L],
-    disturbances: [DisturbanceStages<'a>; L],
+    /// Each lane's mass profile; `None` in every lane when no lane has one.
+    mass: Option<[Option<&'a MassProfile>; L]>,
+    disturbances: DisturbanceStages<R>,
     mixer: Mixer<R>,
     /// `Some((1/τ_m))` when the rotors are states.
     lag: Option<R>,
@@ -187,9 +189,12 @@ struct Held<R> {
 impl<R: Real, const L: usize> Plant<'_, R, L> {
     #[inline]
     fn mass(&self, t: f64) -> R {
+        let Some(profiles) = &self.mass else {
+            return self.mass0;
+        };
         R::from_lanes(|i| {
             let m0 = self.mass0.lane(i);
-            match &self.mass[i] {
+            match profiles[i] {
                 Some(p) => m0 * (1.0 + p.delta(t)),
                 None => m0,
             }
@@ -238,15 +243,17 @@ impl<R: Real, const L: usize> Plant<'_, R, L> {
     fn rk4(&mut self, k: usize, y: &PlantState<R>, held: &Held<R>) -> PlantState<R> {
         let h = self.dt;
         let t = k as f64 * h;
-        let loads: [_; L] = std::array::from_fn(|i| self.disturbances[i].stages(k));
+        let loads = self.disturbances.stages(k);
         let [e0, e_mid, e1] = [0, 1, 2].map(|s| Environment {
             mass: self.mass(t + 0.5 * h * s as f64),
-            force: std::array::from_fn(|j| R::from_lanes(|i| loads[i][s].0[j])),
-            torque: std::array::from_fn(|j| R::from_lanes(|i| loads[i][s].1[j])),
+            force: loads[s].0,
+            torque: loads[s].1,
         });
         let base = [y[3], y[4], y[5]].map(R::sin_cos);
         let stage_trig = |c: f64, k: &PlantState<R>| -> [(R, R); 3] {
-            std::array::from_fn(|j| rotate_small(base[j], y[3 + j], R::splat(c) * k[3 + j]))
+            let c = R::splat(c);
+            let at = |j: usize| rotate_small(base[j], y[3 + j], c * k[3 + j]);
+            [at(0), at(1), at(2)]
         };
         let k1 = self.derivative(&e0, y, &base, held);
         let k2 = self.derivative(
@@ -299,32 +306,6 @@ fn diverged<R: Real>(y: &PlantState<R>, pos: &[R; 3], limits: &Limits<R>) -> R::
         | e2.sqrt().gt(limits.position)
         | y[3].abs().gt(limits.tilt)
         | y[4].abs().gt(limits.tilt)
-}
-
-/// A reference sample of each lane.
-struct Sample<R> {
-    pos: [R; 3],
-    vel: [R; 3],
-    psi: R,
-    psi_dot: R,
-    psi_ddot: R,
-}
-
-impl<R: Real> Sample<R> {
-    #[inline(always)]
-    fn gather(each: &[RefSample]) -> Self {
-        // Generic, not `dyn`: on the per-step path each field is a load.
-        fn lane<R: Real>(each: &[RefSample], f: impl Fn(&RefSample) -> f64) -> R {
-            R::from_lanes(|i| f(&each[i]))
-        }
-        Self {
-            pos: std::array::from_fn(|j| lane(each, |r| r.pos[j])),
-            vel: std::array::from_fn(|j| lane(each, |r| r.vel[j])),
-            psi: lane(each, |r| r.psi),
-            psi_dot: lane(each, |r| r.psi_dot),
-            psi_ddot: lane(each, |r| r.psi_ddot),
-        }
-    }
 }
 
 /// Runs the closed loop of `cfg`, streaming every step into `sink`.
@@ -390,8 +371,11 @@ fn run_lockstep<R: Real, S: Sink, const L: usize>(
             lane(&|c| c.vehicle.g),
         ),
         mass0: lane(&|c| c.vehicle.m),
-        mass: cfgs.map(|c| c.scenario.mass.as_ref()),
-        disturbances: cfgs.map(|c| DisturbanceStages::new(&c.scenario.disturbance, dt)),
+        mass: cfgs
+            .iter()
+            .any(|c| c.scenario.mass.is_some())
+            .then(|| cfgs.map(|c| c.scenario.mass.as_ref())),
+        disturbances: DisturbanceStages::new(&cfgs.map(|c| &c.scenario.disturbance), dt),
         mixer,
         lag: match cfg.scenario.actuation {
             Actuation::Ideal => None,
@@ -448,7 +432,7 @@ fn run_lockstep<R: Real, S: Sink, const L: usize>(
     y[11] = r0.psi_dot;
     y[12..16].fill(hover);
 
-    let mut reference = cfgs.map(|c| ReferenceSteps::new(&c.scenario.reference, dt));
+    let mut reference = ReferenceSteps::<R>::new(&cfgs.map(|c| &c.scenario.reference), dt);
     let mut metrics = Accumulator::new(
         R::splat(dt),
         [
@@ -471,7 +455,7 @@ fn run_lockstep<R: Real, S: Sink, const L: usize>(
 
     for k in 0..n {
         let t = k as f64 * dt;
-        let r = Sample::<R>::gather(&std::array::from_fn::<_, L, _>(|i| reference[i].at(k)));
+        let r = reference.at(k);
         let bad = diverged(&y, &r.pos, &limits);
         if R::any(bad) {
             let k1 = attitude.k1();
@@ -495,7 +479,8 @@ fn run_lockstep<R: Real, S: Sink, const L: usize>(
             }
         }
 
-        let mut meas: RigidState<R> = y[..12].try_into().expect("12 rigid-body states");
+        let mut meas: RigidState<R> = [R::splat(0.0); 12];
+        meas.copy_from_slice(&y[..12]);
         if noisy {
             for (j, m) in meas.iter_mut().enumerate() {
                 *m += R::from_lanes(|i| noise[i].as_ref().map_or(0.0, |nz| nz.value[j]));
@@ -625,8 +610,8 @@ mod tests {
             dt: h,
             body: Body::new(v.ix, v.iy, v.iz, v.jr, v.g),
             mass0: v.m,
-            mass: [Some(mass)],
-            disturbances: [DisturbanceStages::new(disturbance, h)],
+            mass: Some([Some(mass)]),
+            disturbances: DisturbanceStages::new(&[disturbance], h),
             mixer: Mixer::new(&v),
             lag,
         }
@@ -771,7 +756,7 @@ mod tests {
             position: d.max_position_error,
             tilt: d.max_tilt,
         };
-        let r = RefSample::default().pos;
+        let r = crate::sim::reference::RefSample::default().pos;
         let mut y: PlantState = [0.0; 16];
         assert!(!diverged(&y, &r, &limits));
         y[4] = 1.2;

@@ -7,9 +7,8 @@
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
-use super::phasor::Phasor;
 use super::reference::Reference;
-use crate::model::plant::rotate;
+use crate::lanes::Real;
 use crate::names::{Named, named_enum};
 use std::str::FromStr;
 
@@ -195,14 +194,16 @@ impl Disturbance {
         self.loads(t, torque)
     }
 
-    /// `(force, torque)` at time `t`, given the torque sinusoids' sum there.
+    /// `(force, torque)` at time `t`, given the torque sinusoids' sum there
+    /// (the loop's stepped version is `sim::loads`: the same operations).
     #[inline]
     fn loads(&self, t: f64, sines: [f64; 3]) -> ([f64; 3], [f64; 3]) {
         let mut force = [0.0; 3];
         for g in &self.gusts {
             if (g.start..=g.start + g.length).contains(&t) {
-                force[g.axis as usize] +=
-                    0.5 * g.amplitude * (1.0 - libm::cos(2.0 * PI / g.length * (t - g.start)));
+                force[g.axis as usize] += 0.5
+                    * g.amplitude
+                    * (1.0 - Real::sin_cos(2.0 * PI / g.length * (t - g.start)).1);
             }
         }
         let mut torque = sines;
@@ -212,66 +213,6 @@ impl Disturbance {
             torque[2] += step.size;
         }
         (force, torque)
-    }
-}
-
-/// One torque sinusoid as the loop steps it.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct SteppedSine {
-    axis: usize,
-    amplitude: f64,
-    phasor: Phasor,
-    /// `(sin, cos)` of its phase advance over h/2.
-    half_step: (f64, f64),
-}
-
-/// A disturbance evaluated at the three distinct RK4 stage times of step k
-/// of fixed length `h`: `t_k`, `t_k + h/2`, `t_k + h`. Each torque sinusoid
-/// is a [`Phasor`] stepped with k, and reaches the later stages by the
-/// angle-sum identity (the rotation by h/2 is computed once): no `sin_cos`
-/// per step at all.
-#[derive(Debug, Clone)]
-pub struct DisturbanceStages<'a> {
-    kind: &'a Disturbance,
-    h: f64,
-    sines: [Option<SteppedSine>; MAX_TORQUE_SINES],
-}
-
-impl<'a> DisturbanceStages<'a> {
-    /// `kind` must have at most [`MAX_TORQUE_SINES`] torque sinusoids
-    /// (scenario validation says so); any beyond are ignored.
-    pub fn new(kind: &'a Disturbance, h: f64) -> Self {
-        let mut sines = [None; MAX_TORQUE_SINES];
-        for (slot, s) in sines.iter_mut().zip(&kind.torques) {
-            let w = 2.0 * PI * s.frequency;
-            *slot = Some(SteppedSine {
-                axis: s.axis as usize,
-                amplitude: s.amplitude,
-                phasor: Phasor::new(w, s.phase, h),
-                half_step: libm::sincos(0.5 * w * h),
-            });
-        }
-        Self { kind, h, sines }
-    }
-
-    /// (force, torque) at the stage times of step `k`.
-    #[inline]
-    pub fn stages(&mut self, k: usize) -> [([f64; 3], [f64; 3]); 3] {
-        if self.kind.is_none() {
-            return [([0.0; 3], [0.0; 3]); 3];
-        }
-        let mut sums = [[0.0; 3]; 3];
-        for s in self.sines.iter_mut().flatten() {
-            let (sa, ca) = s.phasor.at(k);
-            let mid = rotate((sa, ca), s.half_step);
-            let end = rotate(mid, s.half_step).0;
-            for (sum, v) in sums.iter_mut().zip([sa, mid.0, end]) {
-                sum[s.axis] += s.amplitude * v;
-            }
-        }
-        let t = k as f64 * self.h;
-        let times = [t, t + 0.5 * self.h, t + self.h];
-        std::array::from_fn(|i| self.kind.loads(times[i], sums[i]))
     }
 }
 
@@ -930,44 +871,6 @@ mod tests {
         assert!((d.eval(31.0).0[1] - 0.5).abs() < 1e-12);
         assert_eq!(d.eval(4.999).1[2], 0.0);
         assert_eq!(d.eval(5.0).1[2], 2e-3);
-    }
-
-    #[test]
-    fn stage_times_match_direct_evaluation() {
-        let d = Disturbance::gusty();
-        let h = 1e-3;
-        // The last stage of step 4999 is the yaw step's onset, of step 29999 the y gust's.
-        for k in [0, 4999, 15700, 29999, 39999] {
-            let t = k as f64 * h;
-            let staged = DisturbanceStages::new(&d, h).stages(k);
-            for (i, dt) in [0.0, 0.5 * h, h].into_iter().enumerate() {
-                let tt = t + dt;
-                let direct = (
-                    5e-3 * (2.0 * PI * 0.7 * tt).sin(),
-                    5e-3 * (2.0 * PI * 0.9 * tt + 1.0).sin(),
-                );
-                assert!((staged[i].1[0] - direct.0).abs() < 1e-15, "{t} {i}");
-                assert!((staged[i].1[1] - direct.1).abs() < 1e-15, "{t} {i}");
-                assert_eq!(staged[i].0, d.eval(tt).0);
-            }
-        }
-    }
-
-    #[test]
-    fn stepping_through_a_flight_matches_fresh_evaluation() {
-        let h = 1e-3;
-        let d = Disturbance::gusty();
-        let mut stepped = DisturbanceStages::new(&d, h);
-        for k in 0..40_000 {
-            let fresh = DisturbanceStages::new(&d, h).stages(k);
-            let next = stepped.stages(k);
-            for (a, b) in fresh.iter().zip(&next) {
-                assert_eq!(a.0, b.0, "forces at step {k}");
-                for i in 0..3 {
-                    assert!((a.1[i] - b.1[i]).abs() < 1e-15, "torque {i} at step {k}");
-                }
-            }
-        }
     }
 
     /// `realistic` written out by hand from its parts, starting from `nominal`.
