@@ -87,6 +87,9 @@ fn throughput(
         .num_threads(threads)
         .build()
         .expect("pool");
+    // Untimed: the first evaluation records the flights' measurement
+    // errors (`Objective`'s recorded noise), which every later one replays.
+    std::hint::black_box(objective.evaluate(&batch[0], None));
     let mut rates = vec![Vec::new(); widths.len()];
     let mut costs_of = vec![Vec::new(); widths.len()];
     for _ in 0..reps {

@@ -4,6 +4,13 @@
 //! `seed_from_u64`: portable and stable across platforms and rand releases,
 //! unlike `StdRng`. Draws are standard normals (`rand_distr`, ziggurat), one
 //! per component per step, in state order.
+//!
+//! The errors depend on the scenario's noise, `dt` and the seed alone, not
+//! on the flight: a [`RecordedNoise`] computes a flight's once, and every
+//! flight of that scenario and seed reads the same bits from it (a tuning
+//! run flies its objective's flights once per candidate).
+
+use std::sync::Arc;
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -56,6 +63,119 @@ impl GaussMarkov {
     }
 }
 
+/// The errors of `steps` control steps of one noise process, recorded:
+/// entry `k` is [`GaussMarkov::value`] at step `k`.
+#[derive(Clone)]
+pub struct RecordedNoise {
+    spec: Noise,
+    dt: f64,
+    seed: u64,
+    values: Arc<[[f64; 12]]>,
+}
+
+impl RecordedNoise {
+    /// Bytes a recording of `steps` steps holds.
+    pub const fn bytes(steps: usize) -> usize {
+        steps * std::mem::size_of::<[f64; 12]>()
+    }
+
+    pub fn record(spec: &Noise, dt: f64, seed: u64, steps: usize) -> Self {
+        let mut live = GaussMarkov::new(spec, dt, seed);
+        let values = (0..steps)
+            .map(|_| {
+                let v = live.value;
+                live.advance();
+                v
+            })
+            .collect();
+        Self {
+            spec: *spec,
+            dt,
+            seed,
+            values,
+        }
+    }
+
+    /// Is this the recording of that process, for at least `steps` steps?
+    pub fn fits(&self, spec: &Noise, dt: f64, seed: u64, steps: usize) -> bool {
+        self.spec == *spec
+            && self.dt.to_bits() == dt.to_bits()
+            && self.seed == seed
+            && self.values.len() >= steps
+    }
+
+    pub fn values(&self) -> &[[f64; 12]] {
+        &self.values
+    }
+}
+
+/// Two recordings are equal when they record the same process (their
+/// values then are equal too, to the bit).
+impl PartialEq for RecordedNoise {
+    fn eq(&self, other: &Self) -> bool {
+        self.fits(&other.spec, other.dt, other.seed, other.values.len())
+            && self.values.len() == other.values.len()
+    }
+}
+
+impl std::fmt::Debug for RecordedNoise {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RecordedNoise")
+            .field("spec", &self.spec)
+            .field("dt", &self.dt)
+            .field("seed", &self.seed)
+            .field("steps", &self.values.len())
+            .finish()
+    }
+}
+
+/// Where a flight's measurement errors come from, step by step.
+// One per lane, on the loop's stack: boxing the generator would cost an
+// allocation a run to save a few hundred bytes of stack.
+#[allow(clippy::large_enum_variant)]
+pub(crate) enum NoiseSource<'a> {
+    /// A scenario without noise.
+    Exact,
+    Live(GaussMarkov),
+    Replay(&'a [[f64; 12]]),
+}
+
+impl<'a> NoiseSource<'a> {
+    /// The errors of `noise` with this `dt` and `seed`, read from
+    /// `recorded` if it is their recording for `steps` steps.
+    pub(crate) fn new(
+        noise: Option<&Noise>,
+        dt: f64,
+        seed: u64,
+        steps: usize,
+        recorded: Option<&'a RecordedNoise>,
+    ) -> Self {
+        match (noise, recorded) {
+            (None, _) => Self::Exact,
+            (Some(spec), Some(r)) if r.fits(spec, dt, seed, steps) => Self::Replay(r.values()),
+            (Some(spec), _) => Self::Live(GaussMarkov::new(spec, dt, seed)),
+        }
+    }
+
+    /// The errors at step `k`; `k` counts up by one a step from 0, and
+    /// [`Self::advance`] follows each step.
+    #[inline]
+    pub(crate) fn at(&self, k: usize) -> &[f64; 12] {
+        match self {
+            Self::Exact => &[0.0; 12],
+            Self::Live(live) => &live.value,
+            Self::Replay(values) => &values[k],
+        }
+    }
+
+    #[inline]
+    pub(crate) fn advance(&mut self) {
+        if let Self::Live(live) = self {
+            live.advance();
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -101,5 +221,37 @@ mod tests {
             "rho {}",
             cov / var
         );
+    }
+
+    #[test]
+    fn a_recording_replays_the_live_errors_and_only_its_own() {
+        let spec = Noise::paper();
+        let (dt, seed, steps) = (1e-3, 11, 3000);
+        let recorded = RecordedNoise::record(&spec, dt, seed, steps);
+        let mut live = NoiseSource::new(Some(&spec), dt, seed, steps, None);
+        let replay = NoiseSource::new(Some(&spec), dt, seed, steps, Some(&recorded));
+        assert!(matches!(replay, NoiseSource::Replay(_)));
+        for k in 0..steps {
+            assert_eq!(
+                live.at(k).map(f64::to_bits),
+                replay.at(k).map(f64::to_bits),
+                "step {k}"
+            );
+            live.advance();
+        }
+        // Another seed, dt, spec or a longer flight flies live.
+        let other = Noise { tau: 0.1, ..spec };
+        for source in [
+            NoiseSource::new(Some(&spec), dt, seed + 1, steps, Some(&recorded)),
+            NoiseSource::new(Some(&spec), 2e-3, seed, steps, Some(&recorded)),
+            NoiseSource::new(Some(&other), dt, seed, steps, Some(&recorded)),
+            NoiseSource::new(Some(&spec), dt, seed, steps + 1, Some(&recorded)),
+        ] {
+            assert!(matches!(source, NoiseSource::Live(_)));
+        }
+        assert!(matches!(
+            NoiseSource::new(None, dt, seed, steps, Some(&recorded)),
+            NoiseSource::Exact
+        ));
     }
 }

@@ -44,7 +44,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::loads::DisturbanceStages;
-use super::noise::GaussMarkov;
+use super::noise::{NoiseSource, RecordedNoise};
 use super::reference::{ReferenceSteps, Sample};
 use super::scenario::{Actuation, MassProfile, Scenario, ScenarioName};
 use super::sink::{NoTrace, Sink, StepRecord};
@@ -100,6 +100,10 @@ pub struct SimConfig {
     pub reducer: TypeReducer,
     pub weights: CostWeights,
     pub limits: DivergenceLimits,
+    /// The scenario's measurement errors for this seed, if recorded: the
+    /// loop reads them instead of drawing them (the same bits; a recording
+    /// of another process or too short is ignored).
+    pub recorded_noise: Option<RecordedNoise>,
 }
 
 impl SimConfig {
@@ -117,6 +121,7 @@ impl SimConfig {
             reducer: TypeReducer::default(),
             weights: CostWeights::default(),
             limits: DivergenceLimits::default(),
+            recorded_noise: None,
         }
     }
 
@@ -250,11 +255,7 @@ impl<R: Real, const L: usize> Plant<'_, R, L> {
             torque: loads[s].1,
         });
         let base = [y[3], y[4], y[5]].map(R::sin_cos);
-        let stage_trig = |c: f64, k: &PlantState<R>| -> [(R, R); 3] {
-            let c = R::splat(c);
-            let at = |j: usize| rotate_small(base[j], y[3 + j], c * k[3 + j]);
-            [at(0), at(1), at(2)]
-        };
+        let stage_trig = |c: f64, k: &PlantState<R>| stage_trig(&base, y, c, k);
         let k1 = self.derivative(&e0, y, &base, held);
         let k2 = self.derivative(
             &e_mid,
@@ -272,6 +273,25 @@ impl<R: Real, const L: usize> Plant<'_, R, L> {
         let (sixth, two) = (R::splat(h / 6.0), R::splat(2.0));
         std::array::from_fn(|i| y[i] + sixth * (k1[i] + two * k2[i] + two * k3[i] + k4[i]))
     }
+}
+
+/// The sines and cosines of the Euler angles at `y + c·k`, rotated from
+/// `base`, theirs at `y`.
+// Written out, not a closure or `array::map`: LLVM outlined either (8 %
+// of a four-lane `realistic` flight).
+#[inline(always)]
+fn stage_trig<R: Real>(
+    base: &[(R, R); 3],
+    y: &PlantState<R>,
+    c: f64,
+    k: &PlantState<R>,
+) -> [(R, R); 3] {
+    let c = R::splat(c);
+    [
+        rotate_small(base[0], y[3], c * k[3]),
+        rotate_small(base[1], y[4], c * k[4]),
+        rotate_small(base[2], y[5], c * k[5]),
+    ]
 }
 
 /// Mass and external loads at one stage time.
@@ -409,13 +429,16 @@ fn run_lockstep<R: Real, S: Sink, const L: usize>(
     let mut attitude = AttitudeController::<R>::from_lanes(
         &cfgs.map(|c| AttitudeController::new(c.controller, &c.gains.attitude, &c.vehicle)),
     );
-    let mut noise: [Option<GaussMarkov>; L] = cfgs.map(|c| {
-        c.scenario
-            .noise
-            .as_ref()
-            .map(|spec| GaussMarkov::new(spec, dt, c.seed))
+    let mut noise: [NoiseSource; L] = cfgs.map(|c| {
+        NoiseSource::new(
+            c.scenario.noise.as_ref(),
+            dt,
+            c.seed,
+            n,
+            c.recorded_noise.as_ref(),
+        )
     });
-    let noisy = noise.iter().any(Option::is_some);
+    let noisy = noise.iter().any(|s| !matches!(s, NoiseSource::Exact));
     let limits = Limits {
         position: lane(&|c| c.limits.max_position_error),
         tilt: lane(&|c| c.limits.max_tilt),
@@ -482,8 +505,9 @@ fn run_lockstep<R: Real, S: Sink, const L: usize>(
         let mut meas: RigidState<R> = [R::splat(0.0); 12];
         meas.copy_from_slice(&y[..12]);
         if noisy {
+            let errors: [&[f64; 12]; L] = std::array::from_fn(|i| noise[i].at(k));
             for (j, m) in meas.iter_mut().enumerate() {
-                *m += R::from_lanes(|i| noise[i].as_ref().map_or(0.0, |nz| nz.value[j]));
+                *m += R::from_lanes(|i| errors[i][j]);
             }
         }
 
@@ -568,7 +592,7 @@ fn run_lockstep<R: Real, S: Sink, const L: usize>(
         // Ideal: the speeds applied during step k. Lag: the states at t_k+1.
         omega_d_ctrl = omega_d(&[y[12], y[13], y[14], y[15]]);
 
-        for nz in noise.iter_mut().flatten() {
+        for nz in &mut noise {
             nz.advance();
         }
     }

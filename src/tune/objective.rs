@@ -7,7 +7,9 @@ use super::space::{ParameterSpec, SearchSpace};
 use crate::control::{ControllerKind, Gains};
 use crate::metrics::CostWeights;
 use crate::optim::{OptimizerKind, Until};
+use crate::sim::noise::RecordedNoise;
 use crate::sim::{Lanes, RunResult, SimConfig, simulate_all};
+use std::sync::{Arc, OnceLock};
 
 /// How the costs of an objective's scenarios combine.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -317,6 +319,11 @@ pub struct FlightRun {
     pub label: String,
 }
 
+/// The most memory an objective's recorded measurement errors take (96
+/// bytes a flight-step: a 30 s flight takes 2.9 MB). Flights past it draw
+/// their errors each time, as flights without a recording do.
+pub const NOISE_RECORDING_BUDGET: usize = 128 << 20;
+
 /// A validated objective, ready to evaluate gains.
 #[derive(Debug, Clone)]
 pub struct Objective {
@@ -330,6 +337,11 @@ pub struct Objective {
     /// The start gains' cost on each flight, for `"normalise": "start"`:
     /// computed at the first evaluation, not while validating a request.
     start_costs: std::sync::OnceLock<Vec<f64>>,
+    /// The measurement errors of each flight with noise, recorded at its
+    /// first flight and replayed by every later one (the same bits; see
+    /// `sim::noise`): `None` for flights without noise and past
+    /// [`NOISE_RECORDING_BUDGET`]. Shared by clones.
+    recorded_noise: Arc<[Option<OnceLock<RecordedNoise>>]>,
     /// How many flights fly in lockstep ([`Lanes::current`] unless set):
     /// a matter of speed only, results are the same bits at any width.
     pub lanes: Lanes,
@@ -571,11 +583,39 @@ impl Objective {
             file,
             space,
             start,
-            runs,
             validation,
             start_costs: std::sync::OnceLock::new(),
+            recorded_noise: Self::noise_slots(&runs),
+            runs,
             lanes: Lanes::current(),
         })
+    }
+
+    /// A slot for the recording of each flight with noise, in objective
+    /// order while the recordings fit in [`NOISE_RECORDING_BUDGET`].
+    fn noise_slots(runs: &[FlightRun]) -> Arc<[Option<OnceLock<RecordedNoise>>]> {
+        let mut bytes = 0;
+        runs.iter()
+            .map(|r| {
+                r.cfg.scenario.noise?;
+                bytes += RecordedNoise::bytes(r.cfg.steps());
+                (bytes <= NOISE_RECORDING_BUDGET).then(OnceLock::new)
+            })
+            .collect()
+    }
+
+    /// Flight `i`'s config with `gains`, its noise replayed if recorded.
+    fn flight_config(&self, i: usize, gains: &Gains) -> SimConfig {
+        let mut cfg = self.runs[i].cfg.clone();
+        cfg.gains = *gains;
+        if let Some(slot) = &self.recorded_noise[i]
+            && let Some(spec) = &cfg.scenario.noise
+        {
+            let recorded =
+                slot.get_or_init(|| RecordedNoise::record(spec, cfg.dt, cfg.seed, cfg.steps()));
+            cfg.recorded_noise = Some(recorded.clone());
+        }
+        cfg
     }
 
     /// The `objectives` section and what it rules out.
@@ -802,7 +842,9 @@ impl Objective {
     /// The start gains' cost on each flight (for normalisation).
     fn start_costs(&self) -> &[f64] {
         self.start_costs.get_or_init(|| {
-            let cfgs: Vec<SimConfig> = self.runs.iter().map(|r| r.cfg.clone()).collect();
+            let cfgs: Vec<SimConfig> = (0..self.runs.len())
+                .map(|i| self.flight_config(i, &self.start))
+                .collect();
             simulate_all(&cfgs, self.lanes)
                 .into_iter()
                 .map(|r| r.metrics.cost)
@@ -989,11 +1031,7 @@ impl Objective {
     fn fly(&self, which: &[usize], gains: &Gains) -> Vec<ScenarioOutcome> {
         let cfgs: Vec<SimConfig> = which
             .iter()
-            .map(|&i| {
-                let mut cfg = self.runs[i].cfg.clone();
-                cfg.gains = *gains;
-                cfg
-            })
+            .map(|&i| self.flight_config(i, gains))
             .collect();
         which
             .iter()
@@ -1326,6 +1364,14 @@ mod tests {
             "the paper's gains diverge on {diverged:?}"
         );
         assert_eq!(flights.len(), 16 + 32);
+        // Replayed from the recordings, the objective's flights fly the
+        // same bits as with their errors drawn live.
+        let replayed: Vec<SimConfig> = (0..robust.runs.len())
+            .map(|i| robust.flight_config(i, &robust.start))
+            .collect();
+        assert!(replayed.iter().all(|c| c.recorded_noise.is_some()));
+        let live = simulate_all(&cfgs[..robust.runs.len()], Lanes::current());
+        assert_eq!(simulate_all(&replayed, Lanes::current()), live);
     }
 
     #[test]
