@@ -6,7 +6,7 @@
 //! solver.
 
 use super::pareto::{BoxCosts, Costs};
-use super::{BoxCost, Partial, Race, Restart, Staged, Trial, Until};
+use super::{BoxCost, Partial, Race, Restart, Trial, Until};
 use argmin::core::{CostFunction, Error, SendAlias, SyncAlias};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -243,16 +243,21 @@ impl<'a, O: BoxCost + ?Sized> Evaluator<'a, O> {
             Race::KeepBest(_) => Until::FirstStage,
             Race::Beat(bounds) => Until::Above(bounds.get(i).copied().unwrap_or(f64::INFINITY)),
         };
-        let thresholds: Vec<Until> = (0..allowed).map(first).collect();
-        let mut entries: Vec<Option<Entry>> = params[..allowed]
-            .par_iter()
-            .zip(&thresholds)
-            .map(|(p, &until)| {
-                if self.cancel.load(Ordering::Relaxed) {
-                    return None;
-                }
-                let x = to_box(p.borrow());
-                let staged = self.obj.cost_until(&x, until, None);
+        let xs: Vec<Vec<f64>> = params[..allowed]
+            .iter()
+            .map(|p| to_box(p.borrow()))
+            .collect();
+        let items = xs
+            .iter()
+            .enumerate()
+            .map(|(i, x)| (x.as_slice(), first(i), None))
+            .collect();
+        let staged = self.obj.cost_until_many(items, self.cancel);
+        let mut entries: Vec<Option<Entry>> = xs
+            .into_iter()
+            .zip(staged)
+            .map(|(x, staged)| {
+                let staged = staged?;
                 Some(Entry {
                     x,
                     cost: sanitize(staged.cost),
@@ -316,18 +321,26 @@ impl<'a, O: BoxCost + ?Sized> Evaluator<'a, O> {
             } else {
                 (open, kth)
             };
-            let work: Vec<(usize, Vec<f64>, Partial)> = open
+            let mut work: Vec<(usize, Vec<f64>, Option<Partial>)> = open
                 .into_iter()
                 .filter_map(|i| {
                     let e = entries[i].as_mut()?;
-                    Some((i, e.x.clone(), e.rest.take()?))
+                    Some((i, e.x.clone(), Some(e.rest.take()?)))
                 })
                 .collect();
-            let done: Vec<(usize, Staged)> = work
-                .into_par_iter()
-                .map(|(i, x, rest)| (i, self.obj.cost_until(&x, Until::Above(bound), Some(rest))))
+            // Not cancelled half-way: a resumed evaluation must finish (its
+            // state was handed over); `cancel` is checked each round above.
+            let go_on = AtomicBool::new(false);
+            let items = work
+                .iter_mut()
+                .map(|(_, x, rest)| {
+                    let rest = rest.take().expect("each stopped entry's state, once");
+                    (x.as_slice(), Until::Above(bound), Some(rest))
+                })
                 .collect();
-            for (i, staged) in done {
+            let done = self.obj.cost_until_many(items, &go_on);
+            for ((i, _, _), staged) in work.iter().zip(done) {
+                let (i, staged) = (*i, staged.expect("never cancelled"));
                 if let Some(e) = entries[i].as_mut() {
                     e.cost = sanitize(staged.cost);
                     e.rest = staged.rest;

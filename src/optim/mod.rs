@@ -86,6 +86,26 @@ pub trait BoxCost: Sync {
         }
     }
 
+    /// [`Self::cost_until`] of several points at once, each result what that
+    /// point alone would give, in order; `None` for the points `cancel`
+    /// (checked before each is started) skipped. The default evaluates
+    /// them in parallel, one a thread; a cost whose points can share work
+    /// (flights of several candidates in one lockstep group) overrides it.
+    fn cost_until_many(
+        &self,
+        items: Vec<(&[f64], Until, Option<Partial>)>,
+        cancel: &std::sync::atomic::AtomicBool,
+    ) -> Vec<Option<Staged>> {
+        use rayon::prelude::*;
+        use std::sync::atomic::Ordering;
+        items
+            .into_par_iter()
+            .map(|(x, until, resume)| {
+                (!cancel.load(Ordering::Relaxed)).then(|| self.cost_until(x, until, resume))
+            })
+            .collect()
+    }
+
     /// Called before each batch of candidates is evaluated, on the solver's
     /// thread, when every earlier evaluation has finished: a staged cost
     /// fixes here what the batch's evaluations share (such as the order of

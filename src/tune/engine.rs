@@ -377,6 +377,58 @@ impl optim::BoxCost for Problem<'_> {
         }
     }
 
+    /// The batch's flights fly together (`Objective::evaluate_many`): the
+    /// same flight of four candidates fills a lockstep group as well as four
+    /// flights of one. Each result is what `cost_until` of that point alone
+    /// gives.
+    fn cost_until_many(
+        &self,
+        items: Vec<(&[f64], Until, Option<Partial>)>,
+        cancel: &std::sync::atomic::AtomicBool,
+    ) -> Vec<Option<Staged>> {
+        let race = self.objective.file.early_stop;
+        let points: Vec<(&[f64], bool)> = items.iter().map(|(x, _, r)| (*x, r.is_some())).collect();
+        let candidates = items
+            .into_iter()
+            .map(|(x, until, resume)| {
+                let no_bound = matches!(until, Until::Above(b) if !b.is_finite());
+                // Nothing to race: every flight.
+                let until = if resume.is_none() && (!race || no_bound) {
+                    Until::Above(f64::INFINITY)
+                } else {
+                    until
+                };
+                let heat = resume
+                    .and_then(|p| p.0.downcast::<Heat>().ok())
+                    .map(|b| *b)
+                    .unwrap_or_default();
+                (self.gains_of(x), until, heat)
+            })
+            .collect();
+        let order = self.order();
+        self.objective
+            .evaluate_many(candidates, &order, cancel)
+            .into_iter()
+            .zip(points)
+            .map(|(raced, (x, resumed))| match raced? {
+                Raced::Complete(eval) => {
+                    self.remember_complete(x, &eval, resumed);
+                    Some(Staged {
+                        cost: eval.cost,
+                        rest: None,
+                    })
+                }
+                Raced::Stopped { bound, heat, .. } => {
+                    self.remember(x, heat.costs(), resumed);
+                    Some(Staged {
+                        cost: bound,
+                        rest: Some(Partial(Box::new(heat))),
+                    })
+                }
+            })
+            .collect()
+    }
+
     /// The next batch flies the flights the leaders so far found hardest first.
     fn new_batch(&self) {
         if !self.objective.file.early_stop {

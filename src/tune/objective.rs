@@ -400,6 +400,23 @@ fn flown(
         .filter_map(|(i, o)| o.as_ref().map(|o| (i, o)))
 }
 
+/// One candidate in [`Objective::evaluate_many`].
+struct Race {
+    gains: Gains,
+    /// Stop once the partial cost exceeds this...
+    bound: f64,
+    /// ...with at least this many flights flown (a probe's depth).
+    depth: usize,
+    slots: Vec<Option<ScenarioOutcome>>,
+    /// The flights still to fly, in race order; `next` indexes the first.
+    todo: Vec<usize>,
+    next: usize,
+    /// The partial cost and feasibility where it stopped.
+    stopped: Option<(f64, bool)>,
+    /// Not finished when the batch was cancelled.
+    cancelled: bool,
+}
+
 /// How far a raced evaluation went ([`Objective::evaluate_from`]).
 #[derive(Debug, Clone)]
 pub enum Raced {
@@ -925,56 +942,130 @@ impl Objective {
     /// order either. Without `early_stop` in the objective, every flight is
     /// flown.
     pub fn evaluate_from(&self, gains: &Gains, until: Until, order: &[usize], heat: Heat) -> Raced {
+        let never = std::sync::atomic::AtomicBool::new(false);
+        let mut one = self.evaluate_many(vec![(*gains, until, heat)], order, &never);
+        one.pop().flatten().expect("one candidate, not cancelled")
+    }
+
+    /// [`Self::evaluate_from`] of several candidates at once, each with its
+    /// own bound and heat; each outcome is what that candidate alone would
+    /// give. Their flights fly together, round by round (each live
+    /// candidate's next few in `order`), so that lanes fill with the same
+    /// flight of several candidates ("many candidates, one flight") as well
+    /// as with one candidate's several flights. Once `cancel` is set (it is
+    /// checked before each round), the candidates not finished are `None`.
+    pub fn evaluate_many(
+        &self,
+        candidates: Vec<(Gains, Until, Heat)>,
+        order: &[usize],
+        cancel: &std::sync::atomic::AtomicBool,
+    ) -> Vec<Option<Raced>> {
         let n = self.runs.len();
         debug_assert!(order.len() == n && order.iter().all(|&i| i < n));
-        let race = self.file.early_stop;
-        let (bound, depth) = match until {
-            Until::Above(bound) => (bound, 0),
-            Until::FirstStage => (f64::NEG_INFINITY, self.probe_depth()),
-        };
         if self.file.normalise == Normalise::Start {
             self.start_costs();
         }
-        let mut slots = heat.0;
-        slots.resize(n, None);
-        let todo: Vec<usize> = order
-            .iter()
-            .copied()
-            .filter(|&i| slots[i].is_none())
+        let mut races: Vec<Race> = candidates
+            .into_iter()
+            .map(|(gains, until, heat)| {
+                let (bound, depth) = match until {
+                    Until::Above(bound) => (bound, 0),
+                    Until::FirstStage => (f64::NEG_INFINITY, self.probe_depth()),
+                };
+                let mut slots = heat.0;
+                slots.resize(n, None);
+                let todo = order
+                    .iter()
+                    .copied()
+                    .filter(|&i| slots[i].is_none())
+                    .collect();
+                Race {
+                    gains,
+                    bound,
+                    depth,
+                    slots,
+                    todo,
+                    next: 0,
+                    stopped: None,
+                    cancelled: false,
+                }
+            })
             .collect();
-        let mut left = todo.len();
-        // Flights fly a few at a time in parallel (a lane group a thread),
-        // so that a candidate left alone in a racing round still uses every
-        // core; the bound is checked after each flight in order, and flights
-        // past the one that stops the candidate are dropped, so what is
-        // returned depends on neither the thread count nor the lanes.
-        let chunk = rayon::current_num_threads().max(1) * self.lanes.width();
-        for next in todo.chunks(chunk) {
-            let batch = next.iter().copied().zip(self.fly(next, gains));
-            for (i, outcome) in batch {
-                slots[i] = Some(outcome);
-                left -= 1;
+        // A round flies about `threads × lanes` flights (at least one of
+        // each live candidate), so that even a candidate left alone uses
+        // every core. The bound is checked after each flight in order, and
+        // flights past the one that stops a candidate are dropped, so what
+        // is returned depends on neither the rounds, the thread count nor
+        // the lanes.
+        let round = rayon::current_num_threads().max(1) * self.lanes.width();
+        loop {
+            let live: Vec<usize> = (0..races.len())
+                .filter(|&c| races[c].stopped.is_none() && races[c].next < races[c].todo.len())
+                .collect();
+            if live.is_empty() {
+                break;
+            }
+            if cancel.load(std::sync::atomic::Ordering::Relaxed) {
+                for &c in &live {
+                    races[c].cancelled = true;
+                }
+                break;
+            }
+            let each = round.div_ceil(live.len());
+            let flights: Vec<(usize, usize)> = live
+                .iter()
+                .flat_map(|&c| {
+                    let r = &races[c];
+                    r.todo[r.next..].iter().take(each).map(move |&i| (c, i))
+                })
+                .collect();
+            let cfgs: Vec<SimConfig> = flights
+                .iter()
+                .map(|&(c, i)| self.flight_config(i, &races[c].gains))
+                .collect();
+            for (&(c, i), result) in flights.iter().zip(simulate_all(&cfgs, self.lanes)) {
+                let r = &mut races[c];
+                if r.stopped.is_some() {
+                    continue;
+                }
+                r.slots[i] = Some(self.outcome(i, result));
+                r.next += 1;
+                let left = r.todo.len() - r.next;
                 // A flight failing a constraint puts the partial cost in the
                 // infeasible band, above any bound a feasible cost set.
-                let (partial, feasible) = self.score(flown(&slots));
-                let deep = n - left >= depth || !feasible;
-                if race && partial > bound && left > 0 && deep {
-                    return Raced::Stopped {
-                        bound: partial,
-                        feasible,
-                        heat: Heat(slots),
-                    };
+                let (partial, feasible) = self.score(flown(&r.slots));
+                let deep = n - left >= r.depth || !feasible;
+                if self.file.early_stop && partial > r.bound && left > 0 && deep {
+                    r.stopped = Some((partial, feasible));
                 }
             }
         }
-        let scenarios: Vec<ScenarioOutcome> = slots.into_iter().flatten().collect();
-        let (cost, feasible) = self.score(scenarios.iter().enumerate());
-        Raced::Complete(Evaluation {
-            cost,
-            scenarios,
-            complete: true,
-            feasible,
-        })
+        races
+            .into_iter()
+            .map(|r| {
+                if r.cancelled {
+                    return None;
+                }
+                Some(match r.stopped {
+                    Some((bound, feasible)) => Raced::Stopped {
+                        bound,
+                        feasible,
+                        heat: Heat(r.slots),
+                    },
+                    None => {
+                        let scenarios: Vec<ScenarioOutcome> =
+                            r.slots.into_iter().flatten().collect();
+                        let (cost, feasible) = self.score(scenarios.iter().enumerate());
+                        Raced::Complete(Evaluation {
+                            cost,
+                            scenarios,
+                            complete: true,
+                            feasible,
+                        })
+                    }
+                })
+            })
+            .collect()
     }
 
     /// How many flights a race's first stage flies (hardest first, see
@@ -1036,12 +1127,17 @@ impl Objective {
         which
             .iter()
             .zip(simulate_all(&cfgs, self.lanes))
-            .map(|(&i, result)| ScenarioOutcome {
-                label: self.runs[i].label.clone(),
-                weight: self.runs[i].weight,
-                result,
-            })
+            .map(|(&i, result)| self.outcome(i, result))
             .collect()
+    }
+
+    /// Flight `i`'s result as part of an evaluation.
+    fn outcome(&self, i: usize, result: RunResult) -> ScenarioOutcome {
+        ScenarioOutcome {
+            label: self.runs[i].label.clone(),
+            weight: self.runs[i].weight,
+            result,
+        }
     }
 
     /// The cost of the flights so far, `(index, outcome)` in objective order
@@ -1543,6 +1639,64 @@ mod tests {
             assert_eq!(resumed.cost.to_bits(), full.cost.to_bits(), "{order:?}");
             assert_eq!(costs(&resumed), costs(&full), "{order:?}");
         }
+    }
+
+    /// Candidates raced together, with different bounds, probes and heats,
+    /// each end where and as they end alone, whatever the lanes.
+    #[test]
+    fn candidates_raced_together_end_as_each_alone() {
+        let mut v: serde_json::Value = serde_json::from_str(DRAWN).unwrap();
+        v["early_stop"] = true.into();
+        v["combine"] = "cvar".into();
+        v["alpha"] = 0.5.into();
+        v["normalise"] = "start".into();
+        let mut o = Objective::from_value(&v).unwrap();
+        let order = [2, 0, 3, 1];
+        let gains = |kp: f64| {
+            let mut g = Gains::paper();
+            g.fpid.kp = [kp, kp, 10.0];
+            g
+        };
+        let Raced::Stopped { heat, .. } =
+            o.evaluate_from(&gains(2.0), Until::Above(0.0), &order, Heat::default())
+        else {
+            panic!("a zero bound stops after one flight");
+        };
+        let candidates = vec![
+            (gains(3.0), Until::Above(f64::INFINITY), Heat::default()),
+            (gains(2.0), Until::Above(f64::INFINITY), heat),
+            (gains(4.0), Until::FirstStage, Heat::default()),
+            (gains(1.5), Until::Above(0.0), Heat::default()),
+            (gains(3.5), Until::Above(1.0), Heat::default()),
+        ];
+        let key = |r: &Raced| match r {
+            Raced::Complete(e) => format!("complete {e:?}"),
+            Raced::Stopped {
+                bound,
+                feasible,
+                heat,
+            } => {
+                format!("stopped {bound:?} {feasible} {:?}", heat.costs())
+            }
+        };
+        let alone: Vec<String> = candidates
+            .iter()
+            .map(|(g, until, heat)| key(&o.evaluate_from(g, *until, &order, heat.clone())))
+            .collect();
+        assert!(alone[0].starts_with("complete") && alone[3].starts_with("stopped"));
+        for lanes in [Lanes::One, Lanes::Four] {
+            o.lanes = lanes;
+            let never = std::sync::atomic::AtomicBool::new(false);
+            let together: Vec<String> = o
+                .evaluate_many(candidates.clone(), &order, &never)
+                .iter()
+                .map(|r| key(r.as_ref().expect("not cancelled")))
+                .collect();
+            assert_eq!(together, alone, "{lanes:?}");
+        }
+        let cancelled = std::sync::atomic::AtomicBool::new(true);
+        let none = o.evaluate_many(candidates, &order, &cancelled);
+        assert!(none.iter().all(Option::is_none));
     }
 
     #[test]
