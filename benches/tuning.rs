@@ -2,7 +2,7 @@
 //! each measurement is a whole optimisation run).
 //!
 //! ```text
-//! cargo bench --bench tuning -- throughput   # evaluations/s, 1 and 2 threads, scalar and 4 lanes
+//! cargo bench --bench tuning -- throughput   # evaluations/s, 1 and 2 threads, scalar and 4 lanes (a candidate at a time, the batch together)
 //! cargo bench --bench tuning -- quality      # CMA-ES vs random, budget 2000, 5 seeds
 //! cargo bench --bench tuning -- robust       # robust vs paper wall time; racing on vs off
 //! cargo bench --bench tuning -- pareto       # NSGA-II vs random on pareto.json, 5 seeds; bookkeeping share
@@ -35,9 +35,9 @@ use std::time::Instant;
 
 use quadtune::optim::pareto::front::Archive;
 use quadtune::optim::pareto::{BoxCosts, Costs, minimize_multi};
-use quadtune::optim::{BoxCost, OptimizerKind, Settings, Trial, minimize};
+use quadtune::optim::{BoxCost, OptimizerKind, Settings, Trial, Until, minimize};
 use quadtune::sim::Lanes;
-use quadtune::tune::objective::builtin;
+use quadtune::tune::objective::{Heat, Raced, builtin};
 use quadtune::tune::{Objective, TuneOptions, tune};
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
@@ -60,16 +60,21 @@ fn median(v: &mut [f64]) -> f64 {
     }
 }
 
+/// How a batch is flown: the lane width, and whether the batch's
+/// candidates fly together (`Objective::evaluate_many`, as a tuning run
+/// does) or one at a time (`evaluate` of each, in parallel).
+type Mode = (Lanes, bool);
+
 /// Evaluations per second of a batch of `size` candidates near the start
 /// gains (the kind an optimiser evaluates once it has found the basin), in
-/// a pool of `threads` threads, for each lane width in `widths`: the
-/// widths take turns within each repetition, so that they are measured
-/// side by side. Medians of `reps` repetitions, in the order of `widths`.
+/// a pool of `threads` threads, for each of `modes`: they take turns within
+/// each repetition, so that they are measured side by side. Medians of
+/// `reps` repetitions, in the order of `modes`.
 fn throughput(
     objective: &Objective,
     size: usize,
     threads: usize,
-    widths: &[Lanes],
+    modes: &[Mode],
     reps: usize,
 ) -> Vec<f64> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
@@ -90,18 +95,32 @@ fn throughput(
     // Untimed: the first evaluation records the flights' measurement
     // errors (`Objective`'s recorded noise), which every later one replays.
     std::hint::black_box(objective.evaluate(&batch[0], None));
-    let mut rates = vec![Vec::new(); widths.len()];
-    let mut costs_of = vec![Vec::new(); widths.len()];
+    let order: Vec<usize> = (0..objective.runs.len()).collect();
+    let mut rates = vec![Vec::new(); modes.len()];
+    let mut costs_of = vec![Vec::new(); modes.len()];
     for _ in 0..reps {
-        for (k, &lanes) in widths.iter().enumerate() {
+        for (k, &(lanes, together)) in modes.iter().enumerate() {
             let mut objective = objective.clone();
             objective.lanes = lanes;
             let t = Instant::now();
             let costs: Vec<f64> = pool.install(|| {
-                batch
-                    .par_iter()
-                    .map(|g| objective.evaluate(g, None).cost)
-                    .collect()
+                if together {
+                    let all = Until::Above(f64::INFINITY);
+                    let candidates = batch.iter().map(|g| (*g, all, Heat::default())).collect();
+                    objective
+                        .evaluate_many(candidates, &order, &AtomicBool::new(false))
+                        .into_iter()
+                        .map(|r| match r {
+                            Some(Raced::Complete(e)) => e.cost,
+                            other => panic!("an unbounded race completes: {other:?}"),
+                        })
+                        .collect()
+                } else {
+                    batch
+                        .par_iter()
+                        .map(|g| objective.evaluate(g, None).cost)
+                        .collect()
+                }
             });
             assert!(costs.iter().all(|c| c.is_finite()));
             rates[k].push(batch.len() as f64 / t.elapsed().as_secs_f64());
@@ -110,27 +129,34 @@ fn throughput(
     }
     assert!(
         costs_of.windows(2).all(|w| w[0] == w[1]),
-        "the lane widths gave different costs"
+        "the modes gave different costs"
     );
     rates.iter_mut().map(|r| median(r)).collect()
 }
 
 fn run_throughput() {
-    let widths = [Lanes::One, Lanes::Four];
+    let modes = [
+        (Lanes::One, true),
+        (Lanes::Four, false),
+        (Lanes::Four, true),
+    ];
     for (name, size, reps) in [("paper", 16, 5), ("robust", 4, 3)] {
         let objective = shipped(name);
         println!(
-            "## Throughput on objectives/{name}.json (evaluations/s, median of {reps} batches of {size}, widths side by side)\n"
+            "## Throughput on objectives/{name}.json (evaluations/s, median of {reps} batches of {size}, side by side)\n"
         );
-        println!("| threads | scalar | 4 lanes | lanes / scalar |\n|---|---|---|---|");
+        println!(
+            "| threads | scalar | 4 lanes, a candidate at a time | 4 lanes, the batch together | lanes / scalar |\n|---|---|---|---|---|"
+        );
         let mut scalar = Vec::new();
         for threads in [1, 2] {
-            let r = throughput(&objective, size, threads, &widths, reps);
+            let r = throughput(&objective, size, threads, &modes, reps);
             println!(
-                "| {threads} | {:.1} | {:.1} | {:.2}× |",
+                "| {threads} | {:.1} | {:.1} | {:.1} | {:.2}× |",
                 r[0],
                 r[1],
-                r[1] / r[0]
+                r[2],
+                r[2] / r[0]
             );
             scalar.push(r[0]);
         }
