@@ -67,8 +67,30 @@ fn small_objective(name: &str, three: bool) -> Value {
     })
 }
 
+/// [`small_objective`] with three dimensions and 10 s flights, for the
+/// tests that kill a job part-way: five times the work of the 2 s flights,
+/// so that a job lasts long enough (seconds, since candidates fly in
+/// lockstep groups) to be caught a third through.
+fn killable_objective(name: &str) -> Value {
+    let mut o = small_objective(name, true);
+    o["scenarios"][0]["duration"] = 10.into();
+    o
+}
+
 fn job_body(name: &str, budget: u64, seed: u64) -> Value {
     json!({"objective": small_objective(name, false), "budget": budget, "seed": seed})
+}
+
+/// A random search over [`killable_objective`]'s 10 s flights: it never
+/// converges early, so it uses its whole budget, a few seconds in either
+/// build, long enough to be killed or cancelled while it runs.
+fn long_job(name: &str, budget: u64, seed: u64) -> Value {
+    json!({
+        "objective": killable_objective(name),
+        "budget": budget,
+        "seed": seed,
+        "optimizer": "random",
+    })
 }
 
 // ------------------------------------------------------------------ processes
@@ -825,8 +847,7 @@ fn sigkill_keeps_the_queue_reruns_the_running_job_and_keeps_results() {
     // Random search: it never converges early, so it uses its whole budget
     // (a few seconds in either build).
     let long = budget(40, 2000);
-    let mut long_body = job_body("long", long, 5);
-    long_body["optimizer"] = "random".into();
+    let long_body = long_job("long", long, 5);
     let interrupted = s.submit(&long_body);
     let twin = s.submit(&long_body);
     let last = s.submit(&job_body("last", budget(20, 100), 6));
@@ -994,7 +1015,7 @@ fn killed_job_resumes(optimizer: &str) {
     };
     let n = budget(80, 1500);
     let body = json!({
-        "objective": small_objective("resume", true),
+        "objective": killable_objective("resume"),
         "budget": n,
         "seed": 3,
         "optimizer": optimizer,
@@ -1078,7 +1099,7 @@ fn a_checkpoint_that_does_not_fit_its_job_is_refused_and_the_job_starts_again() 
         ..Opts::default()
     };
     let n = budget(80, 600);
-    let body = json!({"objective": small_objective("misfit", true), "budget": n, "seed": 4});
+    let body = json!({"objective": killable_objective("misfit"), "budget": n, "seed": 4});
     let (twin, id, _) = twin_and_killed_a_third_through(&dir, &opts, &body, n);
     let db = rusqlite::Connection::open(dir.data().join("quadtune.db")).unwrap();
     let changed = db
@@ -2366,8 +2387,7 @@ fn serve_on_postgres_runs_jobs_and_keeps_them_across_a_sigkill() {
     assert_eq!(finished["attempt"], 1);
     let result = s.get_bytes(&format!("/v1/jobs/{done}/result"));
 
-    let mut long_body = job_body("pg_long", budget(40, 2000), 5);
-    long_body["optimizer"] = "random".into();
+    let long_body = long_job("pg_long", budget(40, 2000), 5);
     let interrupted = s.submit(&long_body);
     let queued = s.submit(&job_body("pg_last", budget(20, 100), 6));
     let before = s.wait_evaluating(&interrupted);
@@ -2523,8 +2543,7 @@ fn an_api_node_and_a_worker_share_the_store(dir: &TestDir, store: &[&str]) {
     assert_eq!(gauge(&s, "quadtune_workers_alive"), 0);
     // Nothing runs it yet: an API-only node has no dispatcher.
     let n = budget(40, 1500);
-    let mut body = job_body("roles", n, 7);
-    body["optimizer"] = "random".into();
+    let body = long_job("roles", n, 7);
     let id = s.submit(&body);
     std::thread::sleep(Duration::from_millis(300));
     assert_eq!(status_of(&s.job(&id)), "queued");
@@ -2628,8 +2647,7 @@ fn an_api_node_and_a_worker_share_the_store(dir: &TestDir, store: &[&str]) {
 
     // A cancel on the API node reaches the worker at its next heartbeat.
     // Random search: CMA-ES could converge before the cancel arrives.
-    let mut endless_body = job_body("roles-endless", 100_000, 3);
-    endless_body["optimizer"] = "random".into();
+    let endless_body = long_job("roles-endless", 100_000, 3);
     let endless = s.submit(&endless_body);
     s.wait_evaluating(&endless);
     resumes_after_the_last_event_id(&s, &endless);
@@ -2781,8 +2799,7 @@ fn a_killed_workers_job_is_reclaimed_and_finishes_exactly_once() {
         },
     );
     let long = budget(40, 2000);
-    let mut body = job_body("reclaimed", long, 5);
-    body["optimizer"] = "random".into();
+    let body = long_job("reclaimed", long, 5);
     let id = s.submit(&body);
     let mut w1 = Worker::start(&dir, &QUICK_HEARTBEAT);
     let before = s.wait_evaluating(&id);
