@@ -330,7 +330,7 @@ impl<'a, O: BoxCost + ?Sized> Evaluator<'a, O> {
                 .collect();
             // Not cancelled half-way: a resumed evaluation must finish (its
             // state was handed over); `cancel` is checked each round above.
-            let go_on = AtomicBool::new(false);
+            let never = AtomicBool::new(false);
             let items = work
                 .iter_mut()
                 .map(|(_, x, rest)| {
@@ -338,7 +338,7 @@ impl<'a, O: BoxCost + ?Sized> Evaluator<'a, O> {
                     (x.as_slice(), Until::Above(bound), Some(rest))
                 })
                 .collect();
-            let done = self.obj.cost_until_many(items, &go_on);
+            let done = self.obj.cost_until_many(items, &never);
             for ((i, _, _), staged) in work.iter().zip(done) {
                 let (i, staged) = (*i, staged.expect("never cancelled"));
                 if let Some(e) = entries[i].as_mut() {

@@ -342,39 +342,9 @@ impl optim::BoxCost for Problem<'_> {
     }
 
     fn cost_until(&self, x: &[f64], until: Until, resume: Option<Partial>) -> Staged {
-        let no_bound = matches!(until, Until::Above(b) if !b.is_finite());
-        if resume.is_none() && (!self.objective.file.early_stop || no_bound) {
-            // Nothing to race: fly the flights in parallel.
-            return Staged {
-                cost: self.cost(x),
-                rest: None,
-            };
-        }
-        let resumed = resume.is_some();
-        let heat = resume
-            .and_then(|p| p.0.downcast::<Heat>().ok())
-            .map(|b| *b)
-            .unwrap_or_default();
-        let order = self.order();
-        match self
-            .objective
-            .evaluate_from(&self.gains_of(x), until, &order, heat)
-        {
-            Raced::Complete(eval) => {
-                self.remember_complete(x, &eval, resumed);
-                Staged {
-                    cost: eval.cost,
-                    rest: None,
-                }
-            }
-            Raced::Stopped { bound, heat, .. } => {
-                self.remember(x, heat.costs(), resumed);
-                Staged {
-                    cost: bound,
-                    rest: Some(Partial(Box::new(heat))),
-                }
-            }
-        }
+        let never = std::sync::atomic::AtomicBool::new(false);
+        let mut one = self.cost_until_many(vec![(x, until, resume)], &never);
+        one.pop().flatten().expect("one point, not cancelled")
     }
 
     /// The batch's flights fly together (`Objective::evaluate_many`): the
