@@ -181,6 +181,7 @@ fn run_quality() {
                 budget: 2000,
                 seed,
                 warm: None,
+                cmaes_strategy: None,
             };
             let t = Instant::now();
             let out = tune(&objective, &options, &mut |_| {}, &AtomicBool::new(false))
@@ -238,6 +239,7 @@ fn timed_run(objective: &Objective, seed: u64) -> Timed {
         budget: 600,
         seed,
         warm: None,
+        cmaes_strategy: None,
     };
     let (t, c) = (Instant::now(), cpu_secs());
     let out = tune(objective, &options, &mut |_| {}, &AtomicBool::new(false)).expect("tuning run");
@@ -334,6 +336,7 @@ fn front_run(objective: &Objective, optimizer: OptimizerKind, seed: u64) -> Fron
         budget: 2000,
         seed,
         warm: None,
+        cmaes_strategy: None,
     };
     let t = Instant::now();
     let out = tune(objective, &options, &mut |_| {}, &AtomicBool::new(false)).expect("tuning run");

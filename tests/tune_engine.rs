@@ -59,6 +59,7 @@ fn options(optimizer: OptimizerKind, budget: usize, seed: u64) -> TuneOptions {
         budget,
         seed,
         warm: None,
+        cmaes_strategy: None,
     }
 }
 

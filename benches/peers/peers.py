@@ -194,8 +194,12 @@ def run_quadtune(quadtune, objective, optimizer, seed, budget):
             quadtune, "tune", objective, "--budget", str(budget), "--seed", str(seed),
             "--threads", "1", "--out", out, "--json", "--quiet", "--no-plots",
         ]
+        # NAME/STRATEGY picks a CMA-ES strategy too (quadtune:cmaes/tutorial).
+        optimizer, _, strategy = optimizer.partition("/")
         if optimizer:
             cmd += ["--optimizer", optimizer]
+        if strategy:
+            cmd += ["--cmaes-strategy", strategy]
         start = time.monotonic()
         done = subprocess.run(cmd, capture_output=True, text=True)
         secs = time.monotonic() - start

@@ -235,6 +235,7 @@ impl Engine for TuningEngine {
             budget: job.budget as usize,
             seed: job.seed,
             warm: job.warm.clone(),
+            cmaes_strategy: None,
         };
         let resumable = options.optimizer.resumes() && !objective.is_multi();
         let resume = if resumable {

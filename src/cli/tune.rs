@@ -13,7 +13,7 @@ use super::stdout::{emit, emit_line};
 use super::{CliResult, named, out_error, usage};
 use crate::control::Gains;
 use crate::export::{self, Format, Provenance};
-use crate::optim::OptimizerKind;
+use crate::optim::{CmaesStrategy, OptimizerKind};
 use crate::tune::objective::{builtin, is_identifier};
 use crate::tune::pareto::Pick;
 use crate::tune::rundir::{self, Summary};
@@ -53,6 +53,11 @@ pub struct TuneArgs {
     /// covariance. The search space must be the same.
     #[arg(long, value_name = "RUN_DIR")]
     warm_start: Option<PathBuf>,
+    /// CMA-ES's strategy: active (active CMA, pycma's box transform; the
+    /// default) or tutorial (Hansen's tutorial, samples projected onto the
+    /// box: the CMA-ES of earlier quadtune runs). Ignored by other optimisers.
+    #[arg(long, value_parser = named::<CmaesStrategy>())]
+    cmaes_strategy: Option<CmaesStrategy>,
 }
 
 #[derive(Args)]
@@ -165,6 +170,7 @@ pub fn run_tune(args: TuneArgs) -> CliResult {
             .check(&objective)
             .map_err(|m| usage(format!("--optimizer {kind}: {m}")))?;
     }
+    options.cmaes_strategy = args.cmaes_strategy;
     if let Some(b) = args.budget {
         if b == 0 {
             return Err(usage("--budget: must be at least 1 evaluation"));

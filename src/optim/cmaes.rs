@@ -1,15 +1,39 @@
 //! (μ/μ_w, λ)-CMA-ES as an argmin [`Solver`].
 //!
-//! The algorithm and every default constant follow Hansen, N. (2016), *The CMA
-//! Evolution Strategy: A Tutorial*, arXiv:1604.00772, Appendix A ("Algorithm
-//! summary") and its Table 1 ("Default strategy parameters"), with positive
-//! recombination weights only (no active CMA): weighted recombination of the
-//! μ best, cumulative step-size adaptation (CSA), rank-one update through the
-//! evolution path `p_c` (with the `h_σ` stall) and rank-μ update.
+//! The algorithm follows Hansen, N. (2016), *The CMA Evolution Strategy: A
+//! Tutorial*, arXiv:1604.00772, Appendix A ("Algorithm summary"): weighted
+//! recombination of the μ best, cumulative step-size adaptation (CSA),
+//! rank-one update through the evolution path `p_c` (with the `h_σ` stall)
+//! and rank-μ update. Two strategies ([`CmaesStrategy`]) differ in three
+//! places:
 //!
-//! # Box handling: repair by projection
+//! | | `active` (the default) | `tutorial` |
+//! |---|---|---|
+//! | weights | the tutorial's active CMA: the `λ − μ` worst get negative weights (eq. 53), scaled by `n/‖C^{-1/2}y‖²` | positive for the μ best only |
+//! | `c_σ`, `c_μ` | pycma 4.6's: `(μ_eff+2)/(n+μ_eff+3)`, rank-μ numerator `+ 0.25` | Table 1's: `(μ_eff+2)/(n+μ_eff+5)` |
+//! | the box | pycma's lin-quad transform | projection (below) |
 //!
-//! A sample `x = m + σ·B·D·z` that leaves `[0, 1]^n` is projected onto the box
+//! `active` is the default because it had the lower median best cost on
+//! `paper` at 2000 evaluations and on `asmc` at 500 and 2000 (5 seeds;
+//! docs/performance.md, "CMA-ES strategy"). `tutorial` is quadtune's CMA-ES
+//! of before, kept for runs that must repeat earlier ones; a checkpoint
+//! written before strategies existed resumes as `tutorial`.
+//!
+//! # The box: lin-quad transform (`active`)
+//!
+//! The distribution lives in `ℝⁿ`; a sample `x = m + σ·B·D·z` is evaluated
+//! at `T(x)`, where `T` is pycma's `BoxConstraintsLinQuadTransformation` for
+//! `[0, 1]`: the identity on `[0.05, 0.95]`, quadratic from there to the
+//! bound (reached at `−0.05` and `1.05`), then mirrored and periodic. The
+//! update uses the sampled step, so nothing biases the step lengths CSA
+//! relies on, and the cost is flat in `x` at the bound, so a bound optimum
+//! draws the mean past it rather than starving it of samples. The mean may
+//! leave the box; a snapshot ([`CmaesSnapshot`]) holds `T(m)`, the point it
+//! stands for, and a warm start takes the preimage back.
+//!
+//! # The box: projection (`tutorial`)
+//!
+//! A sample that leaves `[0, 1]^n` is projected onto the box
 //! (coordinate-wise clamp) and the *repaired* point is both evaluated and used
 //! in the update (Lamarckian repair): its step is `y = (x_repaired − m)/σ`.
 //! Because repair changes the step, `y` may be unlikely under `N(0, C)`; as
@@ -19,8 +43,14 @@
 //! Clipping shortens `y` towards the mean, so with `m` in the box (it starts
 //! at `x0` and each new mean is a convex combination of points of the segments
 //! from `m` to in-box points) the mean never leaves the box either.
-//! Resampling was rejected: near a face of the box in 30 dimensions most
-//! samples would be rejected, and it biases the step lengths CSA relies on.
+//! Repaired steps are short, and near a face they are selected: CSA then
+//! shrinks σ early, which is what the transform avoids.
+//!
+//! # Racing
+//!
+//! Only the μ parents' costs need be exact ([`Race::KeepBest`]). The others
+//! are lower bounds; `active` gives its negative weights in their order,
+//! which is the exact order wherever racing stopped none of them.
 //!
 //! # Restarts
 //!
@@ -127,6 +157,41 @@ crate::names::named_enum! {
     }
 }
 
+crate::names::named_enum! {
+    /// The update rule and box handling of a CMA-ES run (see the
+    /// [module docs](self)).
+    #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+    #[serde(rename_all = "kebab-case")]
+    pub enum CmaesStrategy {
+        /// Active CMA (negative weights for the `λ − μ` worst), pycma 4.6's
+        /// learning rates, and pycma's lin-quad transform into the box.
+        Active = "active",
+        /// Hansen's 2016 tutorial: positive weights only, samples projected
+        /// onto the box (the CMA-ES of quadtune runs before strategies existed).
+        Tutorial = "tutorial",
+    }
+}
+
+impl std::str::FromStr for CmaesStrategy {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        use crate::names::Named as _;
+        Self::from_name(s).ok_or_else(|| {
+            format!(
+                "unknown CMA-ES strategy '{s}', valid: {}",
+                Self::name_list()
+            )
+        })
+    }
+}
+
+impl CmaesStrategy {
+    /// What checkpoints without a strategy were written by.
+    fn tutorial() -> Self {
+        CmaesStrategy::Tutorial
+    }
+}
+
 /// Which run of a restarting CMA-ES an evaluation belongs to: run 0 is the
 /// first; run `k > 0` began because run `k − 1` stopped for `reason`. Every
 /// other optimiser's evaluations are all of run 0.
@@ -202,6 +267,10 @@ struct Es {
     n: usize,
     lambda: usize,
     weights: Vec<f64>,
+    /// Active CMA's negative weights of ranks μ+1…λ (empty for
+    /// [`CmaesStrategy::Tutorial`]).
+    neg_weights: Vec<f64>,
+    strategy: CmaesStrategy,
     mu_eff: f64,
     c_sigma: f64,
     d_sigma: f64,
@@ -246,7 +315,7 @@ const MAX_CONDITION: f64 = 1e14;
 const STAGNATION_MAX: usize = 20_000;
 
 impl Es {
-    fn new(mean: Vec<f64>, sigma0: f64, lambda: usize) -> Self {
+    fn new(mean: Vec<f64>, sigma0: f64, lambda: usize, strategy: CmaesStrategy) -> Self {
         let n = mean.len();
         let nf = n as f64;
         // Table 1: μ = ⌊λ/2⌋, w'_i = ln((λ+1)/2) − ln i, normalised to sum 1.
@@ -257,20 +326,46 @@ impl Es {
         let sum: f64 = raw.iter().sum();
         let weights: Vec<f64> = raw.iter().map(|w| w / sum).collect();
         let mu_eff = 1.0 / weights.iter().map(|w| w * w).sum::<f64>();
+        let active = strategy == CmaesStrategy::Active;
         // Table 1, step-size control.
-        let c_sigma = (mu_eff + 2.0) / (nf + mu_eff + 5.0);
+        // Table 1's c_σ; pycma 4.6 has `+ 3` where the tutorial has `+ 5`.
+        let c_sigma = (mu_eff + 2.0) / (nf + mu_eff + if active { 3.0 } else { 5.0 });
         let d_sigma = 1.0 + 2.0 * (((mu_eff - 1.0) / (nf + 1.0)).sqrt() - 1.0).max(0.0) + c_sigma;
         // Table 1, covariance matrix adaptation (α_cov = 2).
         let c_c = (4.0 + mu_eff / nf) / (nf + 4.0 + 2.0 * mu_eff / nf);
         let c_1 = 2.0 / ((nf + 1.3).powi(2) + mu_eff);
         let c_mu =
-            (2.0 * (mu_eff - 2.0 + 1.0 / mu_eff) / ((nf + 2.0).powi(2) + mu_eff)).min(1.0 - c_1);
+            // pycma 4.6 adds a rank-μ offset of 0.25 to the numerator.
+            (2.0 * (mu_eff - 2.0 + 1.0 / mu_eff + if active { 0.25 } else { 0.0 })
+                / ((nf + 2.0).powi(2) + mu_eff))
+                .min(1.0 - c_1);
+        let neg_weights = if active {
+            let raw: Vec<f64> = (mu + 1..=lambda)
+                .map(|i| ((lambda as f64 + 1.0) / 2.0).ln() - (i as f64).ln())
+                .collect();
+            let sum_neg: f64 = raw.iter().map(|w| w.abs()).sum();
+            let sq: f64 = raw.iter().map(|w| w * w).sum();
+            let mu_eff_neg = if sq > 0.0 {
+                sum_neg * sum_neg / sq
+            } else {
+                0.0
+            };
+            let alpha_mu = 1.0 + c_1 / c_mu;
+            let alpha_mu_eff = 1.0 + 2.0 * mu_eff_neg / (mu_eff + 2.0);
+            let alpha_posdef = (1.0 - c_1 - c_mu) / (nf * c_mu);
+            let scale = alpha_mu.min(alpha_mu_eff).min(alpha_posdef);
+            raw.iter().map(|w| scale * w / sum_neg).collect()
+        } else {
+            Vec::new()
+        };
         // The tutorial's approximation of E‖N(0, I)‖.
         let chi_n = nf.sqrt() * (1.0 - 1.0 / (4.0 * nf) + 1.0 / (21.0 * nf * nf));
         Self {
             n,
             lambda,
             weights,
+            neg_weights,
+            strategy,
             mu_eff,
             c_sigma,
             d_sigma,
@@ -302,6 +397,11 @@ impl Es {
         let z = DVector::from_fn(self.n, |_, _| rng.sample::<f64, _>(StandardNormal));
         let y = &self.b * z.component_mul(&self.d);
         let x = &self.mean + self.sigma * &y;
+        if self.strategy == CmaesStrategy::Active {
+            // The step stays the sampled one: the transform is the cost's,
+            // not the distribution's.
+            return (x.iter().map(|&v| self.phenotype(v)).collect(), y);
+        }
         let repaired: Vec<f64> = x.iter().map(|v| v.clamp(0.0, 1.0)).collect();
         if repaired.iter().zip(x.iter()).all(|(r, v)| r == v) {
             return (repaired, y);
@@ -312,6 +412,14 @@ impl Es {
             y *= clip / len;
         }
         (repaired, y)
+    }
+
+    /// The point of the box a coordinate of the distribution stands for.
+    fn phenotype(&self, v: f64) -> f64 {
+        match self.strategy {
+            CmaesStrategy::Active => lin_quad(v),
+            CmaesStrategy::Tutorial => v,
+        }
     }
 
     /// `‖C^{-1/2} y‖ = ‖D^{-1} Bᵀ y‖`.
@@ -361,9 +469,16 @@ impl Es {
         // C ← (1 + c1 δ(h_σ) − c1 − cμ Σw) C + c1 p_c p_cᵀ + cμ Σ w_i y_i y_iᵀ,
         // Σw = 1 with positive weights.
         let delta_h = (1.0 - h) * self.c_c * (2.0 - self.c_c);
-        let mut cov = (1.0 + self.c_1 * delta_h - self.c_1 - self.c_mu) * &self.cov;
+        let sum_w = 1.0 + self.neg_weights.iter().sum::<f64>();
+        let mut cov = (1.0 + self.c_1 * delta_h - self.c_1 - self.c_mu * sum_w) * &self.cov;
         cov += self.c_1 * &self.p_c * self.p_c.transpose();
         for (w, y) in self.weights.iter().zip(sorted_steps) {
+            cov += (self.c_mu * w) * *y * y.transpose();
+        }
+        let mu = self.weights.len();
+        for (w, y) in self.neg_weights.iter().zip(&sorted_steps[mu..]) {
+            let len2 = self.mahalanobis(y).powi(2);
+            let w = w * n / len2.max(f64::MIN_POSITIVE);
             cov += (self.c_mu * w) * *y * y.transpose();
         }
         self.cov = cov;
@@ -461,7 +576,9 @@ impl Es {
 
     fn snapshot(&self) -> CmaesSnapshot {
         CmaesSnapshot {
-            mean: self.mean.as_slice().to_vec(),
+            // With the lin-quad transform the mean may lie outside the box;
+            // a warm start gets the point it stands for.
+            mean: self.mean.iter().map(|&m| self.phenotype(m)).collect(),
             sigma: self.sigma,
             cov: self
                 .cov
@@ -500,6 +617,10 @@ pub struct EsCheckpoint {
     evaluations: usize,
     max_evaluations: Option<usize>,
     stop: Option<CmaesStop>,
+    /// Absent from checkpoints written before strategies existed, which were
+    /// all of the tutorial's.
+    #[serde(default = "CmaesStrategy::tutorial")]
+    strategy: CmaesStrategy,
 }
 
 /// The CMA-ES solver's state with its restart regime's, exactly.
@@ -563,6 +684,7 @@ impl Es {
             evaluations: self.evaluations,
             max_evaluations: self.max_evaluations,
             stop: self.stop,
+            strategy: self.strategy,
         }
     }
 
@@ -577,6 +699,7 @@ impl Es {
             vector(&c.mean, n, "mean")?.as_slice().to_vec(),
             c.sigma0,
             c.lambda,
+            c.strategy,
         );
         es.sigma = c.sigma;
         es.cov = matrix(&c.cov, n, "cov")?;
@@ -593,6 +716,43 @@ impl Es {
         es.max_evaluations = c.max_evaluations;
         es.stop = c.stop;
         Ok(es)
+    }
+}
+
+/// pycma's `BoxConstraintsLinQuadTransformation` for `[0, 1]` (margins
+/// 0.05): periodic, the identity on `[0.05, 0.95]`, quadratic to the bounds.
+fn lin_quad(v: f64) -> f64 {
+    const A: f64 = 0.05;
+    let mut y = v;
+    if !(-2.0 * A - 0.5..=1.0 + 2.0 * A + 0.5).contains(&y) {
+        let r = 2.0 * (1.0 + 2.0 * A);
+        let s = -2.0 * A - 0.5;
+        y -= r * ((y - s) / r).floor();
+    }
+    if y > 1.0 + A {
+        y -= 2.0 * (y - 1.0 - A);
+    }
+    if y < -A {
+        y += 2.0 * (-A - y);
+    }
+    if y < A {
+        y = (y + A).powi(2) / (4.0 * A);
+    }
+    if y > 1.0 - A {
+        y = 1.0 - (y - (1.0 + A)).powi(2) / (4.0 * A);
+    }
+    y.clamp(0.0, 1.0)
+}
+
+/// The preimage of `p ∈ [0, 1]` under [`lin_quad`] in `[−0.05, 1.05]`.
+fn lin_quad_inverse(p: f64) -> f64 {
+    const A: f64 = 0.05;
+    if p < A {
+        -A + (4.0 * A * p).sqrt()
+    } else if p > 1.0 - A {
+        1.0 + A - (4.0 * A * (1.0 - p)).sqrt()
+    } else {
+        p
     }
 }
 
@@ -641,6 +801,12 @@ impl Cmaes {
     /// regimes gave the same runs; IPOP, the simpler, is the default.
     pub const DEFAULT_RESTARTS: Restarts = Restarts::Ipop;
 
+    /// The strategy of a run that names none: [`CmaesStrategy::Active`],
+    /// which had the lower median best cost on `paper` and `asmc` at 2000
+    /// evaluations and on `asmc` at 500 (docs/performance.md, "CMA-ES
+    /// strategy").
+    pub const DEFAULT_STRATEGY: CmaesStrategy = CmaesStrategy::Active;
+
     /// Default population size `λ = 4 + ⌊3 ln n⌋` (Table 1).
     pub fn default_lambda(n: usize) -> usize {
         4 + (3.0 * (n.max(1) as f64).ln()).floor() as usize
@@ -683,7 +849,7 @@ impl Cmaes {
             )));
         }
         Ok(Self {
-            es: Es::new(x0, sigma0, lambda),
+            es: Es::new(x0, sigma0, lambda, Self::DEFAULT_STRATEGY),
             rng: ChaCha8Rng::seed_from_u64(seed),
             regime: Restarts::None,
             sigma0,
@@ -706,10 +872,21 @@ impl Cmaes {
     ///
     /// A `state` that fails [`CmaesSnapshot::check`], a non-positive `sigma0`,
     /// or a covariance that cannot be decomposed.
-    pub fn resume(state: &CmaesSnapshot, sigma0: f64, seed: u64) -> Result<Self, OptimError> {
+    pub fn resume(
+        state: &CmaesSnapshot,
+        sigma0: f64,
+        seed: u64,
+        strategy: CmaesStrategy,
+    ) -> Result<Self, OptimError> {
         let n = state.mean.len();
         state.check(n, "optimizer state")?;
-        let mut s = Self::with_lambda(state.mean.clone(), sigma0, seed, state.lambda)?;
+        // The snapshot holds the point the mean stands for; the
+        // distribution's mean is its preimage.
+        let mean = match strategy {
+            CmaesStrategy::Active => state.mean.iter().map(|&p| lin_quad_inverse(p)).collect(),
+            CmaesStrategy::Tutorial => state.mean.clone(),
+        };
+        let mut s = Self::with_lambda(mean, sigma0, seed, state.lambda)?.with_strategy(strategy);
         let es = &mut s.es;
         es.sigma = state.sigma;
         es.cov = DMatrix::from_fn(n, n, |i, j| state.cov[i][j]);
@@ -722,6 +899,32 @@ impl Cmaes {
             ));
         }
         Ok(s)
+    }
+
+    /// The same solver with `strategy`; before its first generation only
+    /// (the strategy's constants are the run's).
+    pub fn with_strategy(mut self, strategy: CmaesStrategy) -> Self {
+        let old = &self.es;
+        let mut es = Es::new(
+            old.mean.as_slice().to_vec(),
+            old.sigma0,
+            old.lambda,
+            strategy,
+        );
+        es.sigma = old.sigma;
+        es.cov = old.cov.clone();
+        es.b = old.b.clone();
+        es.d = old.d.clone();
+        es.p_sigma = old.p_sigma.clone();
+        es.p_c = old.p_c.clone();
+        es.generation = old.generation;
+        self.es = es;
+        self
+    }
+
+    /// The run's strategy.
+    pub fn strategy(&self) -> CmaesStrategy {
+        self.es.strategy
     }
 
     /// The same solver with restart regime `regime`.
@@ -842,7 +1045,7 @@ impl Cmaes {
             (self.large_lambda, self.sigma0, None)
         };
         let mean: Vec<f64> = (0..n).map(|_| self.rng.random::<f64>()).collect();
-        self.es = Es::new(mean, sigma, lambda);
+        self.es = Es::new(mean, sigma, lambda, self.es.strategy);
         self.es.max_evaluations = cap;
         self.small = small;
         if let Some(s) = &mut self.surrogate {
@@ -903,8 +1106,9 @@ where
             .unzip();
         let (costs, exact, evaluated, tau) = match &mut self.surrogate {
             None => {
-                // Only the μ parents' costs enter the update (positive
-                // weights only).
+                // The μ parents' costs are exact. The others are what
+                // racing showed them to cost at least, so active CMA's
+                // negative weights go by that order, not the exact one.
                 let race = Race::KeepBest(self.es.weights.len());
                 let costs =
                     problem.bulk_problem("cost_count", xs.len(), |p| p.race_cost(&xs, &race))?;
@@ -983,6 +1187,136 @@ where
             (Some(_), Restarts::None) => {
                 TerminationStatus::Terminated(TerminationReason::SolverConverged)
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn close(a: f64, b: f64, what: &str) {
+        assert!(
+            (a - b).abs() <= 1e-12 * b.abs().max(1e-300),
+            "{what}: {a} vs {b}"
+        );
+    }
+
+    /// pycma 4.6.0's strategy parameters (`es.sp`, `es.adapt_sigma`) for
+    /// `CMAEvolutionStrategy(n * [0.5], 1/6, {'bounds': [0, 1]})`, printed by
+    /// pycma itself: an independent implementation of the same formulas.
+    #[test]
+    fn active_constants_and_weights_are_pycmas() {
+        #[rustfmt::skip]
+        let cases: [(usize, usize, [f64; 5], &[f64]); 3] = [
+            (15, 12, [0.26367241594121305, 1.2636724159412132, 0.007423368779341557,
+                      0.015356119963948416, 0.21790909779312997],
+             &[0.4024029428187127, 0.25338908403288657, 0.16622156455542053,
+               0.10437522524706053, 0.0564034775763251, 0.017207705769594468,
+               -0.05049391096508631, -0.14147632559978493, -0.22172850283241133,
+               -0.2935165216143377, -0.3584566838295879, -0.41774240701130455]),
+            (24, 13, [0.19305039957288334, 1.1930503995728834, 0.003105248344127383,
+                      0.007300413021077882, 0.14703896342192718],
+             &[0.3818347890600878, 0.24582249290900893, 0.1662604000236473,
+               0.10981019675793004, 0.0660240173767575, 0.03024810387256846, 0.0,
+               -0.08093809345409644, -0.15233055151128025, -0.21619328142876085,
+               -0.273964147803388, -0.32670481667485857, -0.3752215289375438]),
+            (10, 10, [0.3196142529106334, 1.3196142529106334, 0.015283824524751714,
+                      0.02355177665041747, 0.29499038303562225],
+             &[0.45627264690340597, 0.2707530970017852, 0.16223111715866978,
+               0.08523354710016448, 0.025509591835974777, -0.08001260758087224,
+               -0.22176416099914653, -0.34455494178482093, -0.45286408637842196,
+               -0.5497499176973853]),
+        ];
+        for (n, lambda, [cs, damps, c1, cmu, cc], weights) in cases {
+            assert_eq!(Cmaes::default_lambda(n), lambda);
+            let es = Es::new(vec![0.5; n], 1.0 / 6.0, lambda, CmaesStrategy::Active);
+            close(es.c_sigma, cs, "c_sigma");
+            close(es.d_sigma, damps, "d_sigma");
+            close(es.c_1, c1, "c_1");
+            close(es.c_mu, cmu, "c_mu");
+            close(es.c_c, cc, "c_c");
+            let ours: Vec<f64> = es.weights.iter().chain(&es.neg_weights).copied().collect();
+            assert_eq!(ours.len(), lambda);
+            for (i, (a, b)) in ours.iter().zip(weights).enumerate() {
+                assert!((a - b).abs() < 1e-12, "n {n}, weight {i}: {a} vs {b}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_tutorial_strategy_has_no_negative_weights_and_table_1s_c_sigma() {
+        let es = Es::new(vec![0.5; 15], 1.0 / 6.0, 12, CmaesStrategy::Tutorial);
+        assert!(es.neg_weights.is_empty());
+        close(
+            es.c_sigma,
+            (es.mu_eff + 2.0) / (15.0 + es.mu_eff + 5.0),
+            "c_sigma",
+        );
+        close(es.weights.iter().sum(), 1.0, "Σw");
+    }
+
+    #[test]
+    fn lin_quad_is_pycmas_transform_into_the_unit_box() {
+        // The identity inside the margins, the bounds at −0.05 and 1.05.
+        for v in [0.05, 0.3, 0.5, 0.95] {
+            assert_eq!(lin_quad(v), v);
+        }
+        assert_eq!(lin_quad(-0.05), 0.0);
+        assert_eq!(lin_quad(1.05), 1.0);
+        // pycma's doctest points for [1, 2], shifted to [0, 1] (margins 0.05
+        // there too): 1.52 → 1.52 is the identity; at the margin's middle
+        // the parabola gives (0.05)²/(4·0.05) = 0.0125.
+        assert!((lin_quad(0.0) - 0.0125).abs() < 1e-15);
+        assert!((lin_quad(1.0) - 0.9875).abs() < 1e-15);
+        // C¹ at the joins: value and slope 1 at 0.05 and 0.95.
+        let h = 1e-7;
+        for x in [0.05, 0.95] {
+            let slope = (lin_quad(x + h) - lin_quad(x - h)) / (2.0 * h);
+            assert!((slope - 1.0).abs() < 1e-5, "slope at {x}: {slope}");
+        }
+        // Mirrored beyond the bound, periodic with period 2.2, always in [0, 1].
+        for i in 0..2000 {
+            let v = -5.0 + i as f64 * 0.00517;
+            let y = lin_quad(v);
+            assert!((0.0..=1.0).contains(&y), "{v} → {y}");
+            assert!((lin_quad(v + 2.2) - y).abs() < 1e-9, "period at {v}");
+            assert!(
+                (lin_quad(-0.1 - v) - y).abs() < 1e-9,
+                "mirror at −0.05, {v}"
+            );
+        }
+        // The inverse is a preimage of every point of the box.
+        for i in 0..=1000 {
+            let p = i as f64 / 1000.0;
+            let back = lin_quad(lin_quad_inverse(p));
+            assert!((back - p).abs() < 1e-12, "{p} → {back}");
+        }
+    }
+
+    #[test]
+    fn a_checkpoint_without_a_strategy_resumes_as_the_tutorials() {
+        let es = Es::new(vec![0.5; 4], 0.2, 8, CmaesStrategy::Active);
+        let mut json = serde_json::to_value(es.checkpoint()).unwrap();
+        assert_eq!(json["strategy"], "active");
+        json.as_object_mut().unwrap().remove("strategy");
+        let old: EsCheckpoint = serde_json::from_value(json).unwrap();
+        let resumed = Es::from_checkpoint(&old, 4).unwrap();
+        assert_eq!(resumed.strategy, CmaesStrategy::Tutorial);
+        assert!(resumed.neg_weights.is_empty());
+    }
+
+    #[test]
+    fn an_active_snapshot_holds_the_point_its_mean_stands_for() {
+        let mut es = Es::new(vec![0.5; 3], 0.2, 6, CmaesStrategy::Active);
+        es.mean = DVector::from_vec(vec![-0.02, 0.5, 1.2]);
+        let snap = es.snapshot();
+        assert_eq!(snap.mean, vec![lin_quad(-0.02), 0.5, lin_quad(1.2)]);
+        snap.check(3, "state").unwrap();
+        // A warm start from it samples around the same points.
+        let warm = Cmaes::resume(&snap, 0.2, 1, CmaesStrategy::Active).unwrap();
+        for (a, b) in warm.snapshot().mean.iter().zip(&snap.mean) {
+            assert!((a - b).abs() < 1e-12, "{a} vs {b}");
         }
     }
 }

@@ -235,6 +235,7 @@ pub(crate) fn run<O: BoxCost + ?Sized>(
         | OptimizerKind::CmaesNoRestart
         | OptimizerKind::LqCmaes => {
             let sigma0 = settings.sigma0.unwrap_or(Cmaes::DEFAULT_SIGMA0);
+            let strategy = settings.strategy.unwrap_or(Cmaes::DEFAULT_STRATEGY);
             let solver = match (solver_state, &settings.warm) {
                 (Some(c), _) => {
                     let c = expect(
@@ -246,9 +247,10 @@ pub(crate) fn run<O: BoxCost + ?Sized>(
                     )?;
                     Cmaes::from_checkpoint(c, n)?
                 }
-                (None, Some(w)) => Cmaes::resume(w, sigma0, seed)?
+                (None, Some(w)) => Cmaes::resume(w, sigma0, seed, strategy)?
                     .with_restarts(kind.restarts().unwrap_or(Restarts::None)),
                 (None, None) => Cmaes::new(x0.clone(), sigma0, seed)?
+                    .with_strategy(strategy)
                     .with_restarts(kind.restarts().unwrap_or(Restarts::None)),
             };
             // A checkpoint of lq-cmaes brings its surrogate with it; a fresh

@@ -53,7 +53,7 @@ mod wrapped;
 mod tests;
 
 pub use checkpoint::{Checkpoint, Observer};
-pub use cmaes::{Cmaes, CmaesSnapshot, CmaesStop, Restart, Restarts};
+pub use cmaes::{Cmaes, CmaesSnapshot, CmaesStop, CmaesStrategy, Restart, Restarts};
 pub use de::{DeStrategy, DifferentialEvolution};
 pub use ledger::FAILED_COST;
 pub use random::RandomSearch;
@@ -277,6 +277,10 @@ pub struct Settings {
     /// optimisers, which start from `x0` alone.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub warm: Option<CmaesSnapshot>,
+    /// CMA-ES's strategy; `None` is [`Cmaes::DEFAULT_STRATEGY`]. Ignored by
+    /// the other optimisers, and by a resumed run, which keeps its own.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub strategy: Option<CmaesStrategy>,
 }
 
 impl Settings {
@@ -289,6 +293,7 @@ impl Settings {
             x0,
             sigma0: None,
             warm: None,
+            strategy: None,
         }
     }
 }

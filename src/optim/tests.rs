@@ -604,13 +604,20 @@ fn an_optimum_outside_the_box_is_found_on_its_corner() {
     // Centre (1.3, …): the constrained minimum is the corner (1, …, 1).
     let obj = ShiftedSphere { c: vec![1.3; 6] };
     let corner = obj.cost(&[1.0; 6]);
-    for kind in [OptimizerKind::Cmaes, OptimizerKind::De, OptimizerKind::Pso] {
-        let s = settings(kind, 1500, 8, vec![0.4; 6]);
+    let cmaes = |strategy| (OptimizerKind::Cmaes, Some(strategy));
+    for (kind, strategy) in [
+        cmaes(CmaesStrategy::Active),
+        cmaes(CmaesStrategy::Tutorial),
+        (OptimizerKind::De, None),
+        (OptimizerKind::Pso, None),
+    ] {
+        let mut s = settings(kind, 1500, 8, vec![0.4; 6]);
+        s.strategy = strategy;
         let (seen, out) = run(&obj, &s);
         check_invariants(&s, &seen, &out);
         assert!(
             out.best_cost - corner < 1e-3,
-            "{kind}: {} vs {corner}",
+            "{kind} {strategy:?}: {} vs {corner}",
             out.best_cost
         );
     }
@@ -820,9 +827,11 @@ impl BoxCost for Stages {
 }
 
 /// Racing stops losers early but never changes a decision: with and without
-/// it, CMA-ES (whose μ parents stay exact), DE (trial against parent) and
-/// random search (against the best so far) make the same run, while flying
-/// fewer stages; each reported cost is the true one or a lower bound of it.
+/// it, CMA-ES of the tutorial's strategy (whose μ parents, all it weighs,
+/// stay exact), DE (trial against parent) and random search (against the
+/// best so far) make the same run, while flying fewer stages; each reported
+/// cost is the true one or a lower bound of it. (Active CMA also weighs the
+/// losers, by their raced order: `racing_keeps_every_cmaes_parent_exact`.)
 #[test]
 fn racing_changes_no_decision_and_saves_stages() {
     for kind in [
@@ -830,7 +839,8 @@ fn racing_changes_no_decision_and_saves_stages() {
         OptimizerKind::De,
         OptimizerKind::Random,
     ] {
-        let s = settings(kind, 400, 11, vec![0.35; 5]);
+        let mut s = settings(kind, 400, 11, vec![0.35; 5]);
+        s.strategy = Some(CmaesStrategy::Tutorial);
         let exact = Stages::new(5, 8, false);
         let raced = Stages::new(5, 8, true);
         let (seen_exact, out_exact) = run(&exact, &s);
@@ -1182,7 +1192,8 @@ fn a_warm_start_continues_from_the_stored_state() {
         state.sigma
     );
     // The resumed solver starts at the stored mean, σ and covariance.
-    let resumed = Cmaes::resume(&state, 0.3, 2).unwrap_or_else(|e| panic!("{e}"));
+    let resumed =
+        Cmaes::resume(&state, 0.3, 2, Cmaes::DEFAULT_STRATEGY).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(resumed.mean(), state.mean.as_slice());
     assert_eq!(resumed.sigma(), state.sigma);
     assert_eq!(resumed.snapshot(), state);

@@ -13,7 +13,8 @@ use super::warm::WarmStart;
 use crate::control::Gains;
 use crate::optim::pareto::{Costs, front::Archive};
 use crate::optim::{
-    self, CmaesSnapshot, OptimError, OptimizerKind, Partial, Restart, Settings, Staged, Stop, Until,
+    self, CmaesSnapshot, CmaesStrategy, OptimError, OptimizerKind, Partial, Restart, Settings,
+    Staged, Stop, Until,
 };
 
 /// What to run, once the command line or the request has overridden the
@@ -26,6 +27,11 @@ pub struct TuneOptions {
     /// Start from an earlier run (`--warm-start`, a job's `warm_start`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub warm: Option<WarmStart>,
+    /// CMA-ES's strategy (`--cmaes-strategy`); `None` is
+    /// [`Cmaes::DEFAULT_STRATEGY`](crate::optim::Cmaes::DEFAULT_STRATEGY).
+    /// Ignored by the other optimisers.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cmaes_strategy: Option<CmaesStrategy>,
 }
 
 impl TuneOptions {
@@ -37,6 +43,7 @@ impl TuneOptions {
             budget: d.budget,
             seed: d.seed,
             warm: None,
+            cmaes_strategy: None,
         }
     }
 }
@@ -700,6 +707,7 @@ pub fn tune_from(
         None => Settings::new(options.optimizer, options.budget, options.seed, start),
     };
     settings.warm = options.warm.as_ref().and_then(|w| w.cmaes.clone());
+    settings.strategy = options.cmaes_strategy;
     let (checkpoint, history) = match resume {
         Some(r) => (Some(r.checkpoint), r.history),
         // A budget is a ceiling, not a promise: do not reserve for a huge one.

@@ -55,6 +55,9 @@ pub struct Summary {
     pub objective: String,
     pub controller: String,
     pub optimizer: String,
+    /// A CMA-ES run's strategy (`--cmaes-strategy`, or the default).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cmaes_strategy: Option<crate::optim::CmaesStrategy>,
     pub seed: u64,
     pub budget: usize,
     pub evaluations: usize,
@@ -252,6 +255,12 @@ pub fn summary(objective: &Objective, outcome: &TuneOutcome, dir: &Path) -> Summ
         objective: objective.name().to_string(),
         controller: objective.file.controller.to_string(),
         optimizer: outcome.options.optimizer.to_string(),
+        cmaes_strategy: outcome.options.optimizer.restarts().map(|_| {
+            outcome
+                .options
+                .cmaes_strategy
+                .unwrap_or(crate::optim::Cmaes::DEFAULT_STRATEGY)
+        }),
         seed: outcome.options.seed,
         budget: outcome.options.budget,
         evaluations: outcome.evaluations,
@@ -917,6 +926,7 @@ mod tests {
             budget: 12,
             seed,
             warm: None,
+            cmaes_strategy: None,
         };
         let cancel = std::sync::atomic::AtomicBool::new(false);
         let outcome = super::super::tune(&objective, &options, &mut |_| {}, &cancel).unwrap();
@@ -1005,6 +1015,7 @@ mod tests {
             budget: 4,
             seed: 1,
             warm: None,
+            cmaes_strategy: None,
         };
         let cancel = std::sync::atomic::AtomicBool::new(false);
         let outcome = super::super::tune(&objective, &options, &mut |_| {}, &cancel).unwrap();

@@ -400,6 +400,7 @@ impl Engine for FakeEngine {
                 objective: job.objective_name.clone(),
                 controller: ControllerKind::Iasmc.to_string(),
                 optimizer: job.optimizer.to_string(),
+                cmaes_strategy: None,
                 seed: job.seed,
                 budget: job.budget as usize,
                 evaluations: evaluations as usize,
