@@ -7,7 +7,7 @@
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use quadtune::optim::{OptimizerKind, Stop};
+use quadtune::optim::{CmaesStrategy, OptimizerKind, Stop};
 use quadtune::tune::{Objective, TuneOptions, TuneOutcome, TuneProgress, tune};
 
 fn objective(early_stop: bool) -> Objective {
@@ -194,14 +194,26 @@ fn early_stop_runs_do_not_depend_on_the_thread_count() {
             "{kind}"
         );
     }
-    // Early stopping does cut candidates short (else this test shows nothing).
-    let (o, _) = run(&obj, &options(OptimizerKind::Cmaes, 40, 3), None);
-    let cut = o
-        .history
-        .iter()
-        .filter(|r| r.parts.iter().any(|p| p.is_nan()))
-        .count();
-    assert!(cut > 0, "no candidate was cut short");
+    // Early stopping does cut candidates short (else this test shows
+    // nothing): in CMA-ES's runs of either strategy.
+    for strategy in [CmaesStrategy::Active, CmaesStrategy::Tutorial] {
+        let cut: Vec<usize> = (1..=4)
+            .map(|seed| {
+                let mut opts = options(OptimizerKind::Cmaes, 60, seed);
+                opts.cmaes_strategy = Some(strategy);
+                let (o, _) = run(&obj, &opts, None);
+                o.history
+                    .iter()
+                    .filter(|r| r.parts.iter().any(|p| p.is_nan()))
+                    .count()
+            })
+            .collect();
+        eprintln!("{strategy}: candidates cut short, seeds 1–4: {cut:?}");
+        assert!(
+            cut.iter().sum::<usize>() > 0,
+            "{strategy}: no candidate was cut short"
+        );
+    }
 }
 
 /// Racing changes no decision on a real objective either: with early
@@ -216,7 +228,10 @@ fn racing_on_and_off_make_the_same_run() {
         OptimizerKind::De,
         OptimizerKind::Random,
     ] {
-        let opts = options(kind, 60, 4);
+        let mut opts = options(kind, 60, 4);
+        // Active CMA weighs the losers too, in their raced order: only the
+        // tutorial's CMA-ES is bound to make the same run.
+        opts.cmaes_strategy = Some(CmaesStrategy::Tutorial);
         let (on, _) = run(&raced, &opts, None);
         let (off, _) = run(&exact, &opts, None);
         assert_eq!(on.best_gains, off.best_gains, "{kind}");
