@@ -285,6 +285,10 @@ def main():
         f"optimisers), or a peer: {', '.join(PEERS)}",
     )
     p.add_argument("--jobs", type=int, default=2, help="runs at a time")
+    p.add_argument(
+        "--table-only", action="store_true",
+        help="print the tables of the runs in --out (with --resume) and run nothing",
+    )
     p.add_argument("--out", type=Path, help="CSV of every run (default runs/peers-<time>.csv)")
     p.add_argument(
         "--resume",
@@ -303,6 +307,8 @@ def main():
         p.error(f"--quadtune: {a.quadtune} does not exist (cargo build --release)")
     if a.resume and not a.out:
         p.error("--resume: name the CSV to resume with --out")
+    if a.table_only and not a.resume:
+        p.error("--table-only: give the runs with --out FILE --resume")
     out = a.out or ROOT / "runs" / time.strftime("peers-%Y%m%dT%H%M%SZ.csv", time.gmtime())
     out.parent.mkdir(parents=True, exist_ok=True)
     results = []
@@ -316,6 +322,10 @@ def main():
                     )
                 )
     done = {(r.objective, r.method, r.seed, r.budget) for r in results}
+    if a.table_only:
+        # The tables of the runs on record, missing ones left out.
+        print(table(results, objectives, budgets, methods, a.seeds))
+        return
 
     starts = {o: space(a.quadtune, o) for o in objectives}
     tasks = [
