@@ -780,7 +780,8 @@ components:
               type: string
               description: |
                 Machine-readable: invalid_json, invalid_request, limit_exceeded,
-                unknown_objective, unknown_optimizer, too_many_flights, invalid_objective (every
+                unknown_objective, unknown_optimizer, unknown_cmaes_strategy,
+                invalid_cmaes_strategy, too_many_flights, invalid_objective (every
                 objective validation failure, e.g. inverted or equal bounds,
                 with `field` naming the offending value such as
                 `objective.space[0].low[0]`), invalid_budget, invalid_gains,
@@ -829,6 +830,18 @@ components:
             dimension by dimension (gain, bounds, scale): a 422 naming
             `warm_start` otherwise, as for an unknown job; a 409 while that
             job has not succeeded.
+        cmaes_strategy:
+          type: [string, 'null']
+          enum: [active, tutorial, null]
+          description: |
+            CMA-ES's update and box handling, for the CMA-ES optimisers
+            (cmaes, ipop-cmaes, bipop-cmaes, cmaes-no-restart, lq-cmaes):
+            `active` (active CMA with pycma's box transform, the default) or
+            `tutorial` (Hansen's tutorial, samples projected onto the box;
+            quadtune's CMA-ES before the strategies existed). A 422 naming
+            `cmaes_strategy` for another optimiser
+            (`invalid_cmaes_strategy`) or another name
+            (`unknown_cmaes_strategy`).
 
     Progress:
       type: object
@@ -885,6 +898,10 @@ components:
         status: {$ref: '#/components/schemas/JobStatus'}
         objective: {type: [string, 'null']}
         optimizer: {type: [string, 'null']}
+        cmaes_strategy:
+          type: string
+          enum: [active, tutorial]
+          description: A CMA-ES job's strategy, the default written out; absent for other optimisers.
         budget: {type: [integer, 'null']}
         seed: {type: [integer, 'null']}
         scenarios: {type: [integer, 'null']}

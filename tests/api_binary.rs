@@ -449,6 +449,8 @@ fn submit_poll_and_fetch_every_artefact() {
     assert_eq!(job["seed"], 7);
     assert_eq!(job["scenarios"], 1);
     assert_eq!(job["sim_seconds_per_eval"], 2.0);
+    // The default strategy, written out at submission.
+    assert_eq!(job["cmaes_strategy"], "active");
 
     // The retried submission is the same job.
     let r = s
@@ -514,6 +516,7 @@ fn submit_poll_and_fetch_every_artefact() {
         result["summary"]
     );
     assert_eq!(result["summary"]["evaluations"], n);
+    assert_eq!(result["summary"]["cmaes_strategy"], "active");
     let scenarios = result["scenarios"].as_array().expect("scenarios");
     assert_eq!(scenarios.len(), 1);
     assert_eq!(scenarios[0]["name"], "nominal");
@@ -742,6 +745,39 @@ fn submit_poll_and_fetch_every_artefact() {
 /// `POST /v1/evaluate` answers synchronously with the engine's evaluation,
 /// queues nothing, uses the gains it is given, and gives the same answer to
 /// the same request (a simulation is a pure function of its config).
+/// A job's `cmaes_strategy` reaches its optimiser: the same job under the
+/// two strategies says which it ran and searches differently; a job of
+/// another optimiser has none.
+#[test]
+fn a_jobs_cmaes_strategy_is_the_one_it_runs() {
+    let dir = TestDir::new();
+    let s = Server::start(&dir);
+    let n = budget(30, 60);
+    let with = |strategy: &str| {
+        let mut body = job_body("strategy", n, 4);
+        body["cmaes_strategy"] = strategy.into();
+        s.submit(&body)
+    };
+    let (tutorial, active) = (with("tutorial"), with("active"));
+    let mut random = job_body("strategy", 5, 4);
+    random["optimizer"] = "random".into();
+    let random = s.submit(&random);
+    let mut histories = Vec::new();
+    for (id, strategy) in [(&tutorial, "tutorial"), (&active, "active")] {
+        let job = s.wait_status(id, "succeeded");
+        assert_eq!(job["cmaes_strategy"], strategy, "{job}");
+        let result = s.get_json(&format!("/v1/jobs/{id}/result"));
+        assert_eq!(result["summary"]["cmaes_strategy"], strategy);
+        histories.push(s.get_bytes(&format!("/v1/jobs/{id}/history")));
+    }
+    // The first generation is the start and samples from the same normal
+    // draws, so the runs part once the strategies' updates (or box
+    // handling) differ.
+    assert_ne!(histories[0], histories[1]);
+    let job = s.wait_status(&random, "succeeded");
+    assert!(job.get("cmaes_strategy").is_none(), "{job}");
+}
+
 #[test]
 fn evaluate_answers_synchronously_and_deterministically() {
     let dir = TestDir::new();

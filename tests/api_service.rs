@@ -930,6 +930,9 @@ async fn every_bad_input_is_a_clear_4xx() {
         case("POST", jobs, Some(json!({"objective": "../../etc/passwd"})), 422, "invalid_objective_name", Some("objective")),
         case("POST", jobs, Some(json!({"objective": "nope"})), 422, "unknown_objective", Some("objective")),
         case("POST", jobs, Some(json!({"objective": "quick", "optimizer": "gradient-descent"})), 422, "unknown_optimizer", Some("optimizer")),
+        case("POST", jobs, Some(json!({"objective": "quick", "cmaes_strategy": "passive"})), 422, "unknown_cmaes_strategy", Some("cmaes_strategy")),
+        case("POST", jobs, Some(json!({"objective": "quick", "cmaes_strategy": 1})), 422, "invalid_request", Some("cmaes_strategy")),
+        case("POST", jobs, Some(json!({"objective": "quick", "optimizer": "de", "cmaes_strategy": "tutorial"})), 422, "invalid_cmaes_strategy", Some("cmaes_strategy")),
         case("POST", jobs, Some(json!({"objective": "quick", "budget": 100_001})), 422, "limit_exceeded", Some("budget")),
         case("POST", jobs, Some(json!({"objective": "quick", "budget": 0})), 422, "invalid_budget", Some("budget")),
         case("POST", jobs, Some(json!({"objective": {"scenarios": scenarios(1, 10.0), "budget": 200_000}})), 422, "limit_exceeded", Some("objective.optimizer.budget")),
@@ -1167,9 +1170,11 @@ async fn late_heads_are_closed_unanswered() {
     );
 
     // An idle keep-alive connection is closed the same way; a client's pool
-    // notices and opens another.
+    // notices and opens another. The wait is well past the timeout: were the
+    // server's close still on its way when the pool reused the connection,
+    // the request would fail, and a loaded machine fires timers late.
     assert_eq!(s.get("/healthz").await.status(), StatusCode::OK);
-    tokio::time::sleep(SHORT * 2).await;
+    tokio::time::sleep(SHORT * 5).await;
     assert_eq!(s.get("/healthz").await.status(), StatusCode::OK);
     s.shutdown().await;
 }
@@ -1348,6 +1353,7 @@ fn inverted_bounds_are_invalid_objective_in_both_engines() {
         budget: None,
         seed: None,
         warm_start: None,
+        cmaes_strategy: None,
     };
     let real = |low: f64, high: f64| {
         TuningEngine::default()
@@ -1408,6 +1414,7 @@ fn a_warm_start_from_another_space_is_refused_by_the_real_engine() {
         budget: None,
         seed: None,
         warm_start: Some(state.clone()),
+        cmaes_strategy: None,
     };
     let engine = TuningEngine {
         objectives_dir: None,
@@ -1441,6 +1448,7 @@ fn the_fake_accepts_the_real_optimisers() {
         budget: None,
         seed: None,
         warm_start: None,
+        cmaes_strategy: None,
     };
     for kind in OptimizerKind::ALL {
         let p = e

@@ -1378,6 +1378,32 @@ fn bad_objective_files_exit_2_naming_the_field() {
         ],
     );
     assert_rejected(
+        &[
+            "tune",
+            path_str(&good),
+            "--optimizer",
+            "de",
+            "--cmaes-strategy",
+            "tutorial",
+            "--out",
+            o,
+        ],
+        Some(&out),
+        &["--cmaes-strategy tutorial", "de is not CMA-ES"],
+    );
+    assert_rejected(
+        &[
+            "tune",
+            path_str(&good),
+            "--cmaes-strategy",
+            "passive",
+            "--out",
+            o,
+        ],
+        Some(&out),
+        &["--cmaes-strategy", "passive", "active", "tutorial"],
+    );
+    assert_rejected(
         &["tune", path_str(&good), "--threads", "0", "--out", o],
         Some(&out),
         &["--threads"],

@@ -139,6 +139,8 @@ pub struct JobRequest {
     /// A warm start: the `optimizer-state.json` of the job the submission's
     /// `warm_start` names, read by the service.
     pub warm_start: Option<crate::tune::warm::OptimizerState>,
+    /// CMA-ES's strategy; `None` is the default.
+    pub cmaes_strategy: Option<crate::optim::CmaesStrategy>,
 }
 
 /// A submission resolved by the engine: everything needed to run it again,
@@ -162,6 +164,12 @@ pub struct PreparedJob {
     /// deleting that job does not change a queued one).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub warm: Option<crate::tune::warm::WarmStart>,
+    /// A CMA-ES job's strategy, resolved (the default written out, so that
+    /// a later default does not change a queued job); `None` for the other
+    /// optimisers, and in jobs stored before the field existed, which run
+    /// the default.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cmaes_strategy: Option<crate::optim::CmaesStrategy>,
 }
 
 pub use crate::store::JobProgress;

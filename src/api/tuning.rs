@@ -183,6 +183,12 @@ impl Engine for TuningEngine {
         if let Some(s) = req.seed {
             options.seed = s;
         }
+        if let Some(strategy) = req.cmaes_strategy {
+            options.cmaes_strategy = Some(strategy);
+            options.check(&objective).map_err(|m| {
+                EngineError::invalid("invalid_cmaes_strategy", m, Some("cmaes_strategy"))
+            })?;
+        }
         if let Some(state) = &req.warm_start {
             let warm = state.warm_start(&objective.space).map_err(|e| {
                 EngineError::invalid(
@@ -217,6 +223,7 @@ impl Engine for TuningEngine {
             seed: options.seed,
             scenarios: objective.runs.len(),
             sim_seconds_per_eval: objective.sim_seconds(),
+            cmaes_strategy: options.resolved_cmaes_strategy(),
             warm: options.warm,
         })
     }
@@ -235,7 +242,7 @@ impl Engine for TuningEngine {
             budget: job.budget as usize,
             seed: job.seed,
             warm: job.warm.clone(),
-            cmaes_strategy: None,
+            cmaes_strategy: job.cmaes_strategy,
         };
         let resumable = options.optimizer.resumes() && !objective.is_multi();
         let resume = if resumable {
@@ -487,6 +494,7 @@ mod tests {
             budget: Some(budget),
             seed: Some(1),
             warm_start: None,
+            cmaes_strategy: None,
         }
     }
 

@@ -94,6 +94,8 @@ pub(crate) struct JobView<'a> {
     /// From the stored request, as submitted and resolved.
     pub objective: Option<&'a Value>,
     pub optimizer: Option<&'a Value>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cmaes_strategy: Option<&'a Value>,
     pub budget: Option<&'a Value>,
     pub seed: Option<&'a Value>,
     pub scenarios: Option<&'a Value>,
@@ -141,6 +143,7 @@ impl<'a> JobView<'a> {
             status: job.status,
             objective: req.get("objective_name"),
             optimizer: req.get("optimizer"),
+            cmaes_strategy: req.get("cmaes_strategy"),
             budget: req.get("budget"),
             seed: req.get("seed"),
             scenarios: req.get("scenarios"),

@@ -55,7 +55,8 @@ pub struct TuneArgs {
     warm_start: Option<PathBuf>,
     /// CMA-ES's strategy: active (active CMA, pycma's box transform; the
     /// default) or tutorial (Hansen's tutorial, samples projected onto the
-    /// box: the CMA-ES of earlier quadtune runs). Ignored by other optimisers.
+    /// box: the CMA-ES of earlier quadtune runs). Only for the CMA-ES
+    /// optimisers (cmaes, ipop-cmaes, bipop-cmaes, cmaes-no-restart, lq-cmaes).
     #[arg(long, value_parser = named::<CmaesStrategy>())]
     cmaes_strategy: Option<CmaesStrategy>,
 }
@@ -170,7 +171,12 @@ pub fn run_tune(args: TuneArgs) -> CliResult {
             .check(&objective)
             .map_err(|m| usage(format!("--optimizer {kind}: {m}")))?;
     }
-    options.cmaes_strategy = args.cmaes_strategy;
+    if let Some(strategy) = args.cmaes_strategy {
+        options.cmaes_strategy = Some(strategy);
+        options
+            .check(&objective)
+            .map_err(|m| usage(format!("--cmaes-strategy {strategy}: {m}")))?;
+    }
     if let Some(b) = args.budget {
         if b == 0 {
             return Err(usage("--budget: must be at least 1 evaluation"));

@@ -27,9 +27,9 @@ pub struct TuneOptions {
     /// Start from an earlier run (`--warm-start`, a job's `warm_start`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub warm: Option<WarmStart>,
-    /// CMA-ES's strategy (`--cmaes-strategy`); `None` is
-    /// [`Cmaes::DEFAULT_STRATEGY`](crate::optim::Cmaes::DEFAULT_STRATEGY).
-    /// Ignored by the other optimisers.
+    /// CMA-ES's strategy (`--cmaes-strategy`, a job's `cmaes_strategy`);
+    /// `None` is [`Cmaes::DEFAULT_STRATEGY`](crate::optim::Cmaes::DEFAULT_STRATEGY).
+    /// [`Self::check`] refuses one for the other optimisers.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cmaes_strategy: Option<CmaesStrategy>,
 }
@@ -49,6 +49,15 @@ impl TuneOptions {
 }
 
 impl TuneOptions {
+    /// The strategy a CMA-ES run uses (the default where none was asked
+    /// for); `None` for the other optimisers.
+    pub fn resolved_cmaes_strategy(&self) -> Option<CmaesStrategy> {
+        self.optimizer.restarts().map(|_| {
+            self.cmaes_strategy
+                .unwrap_or(optim::Cmaes::DEFAULT_STRATEGY)
+        })
+    }
+
     /// Can this optimiser run this objective? Those of one cost cannot run
     /// a trade-off objective, nor SMS-EMOA a single cost.
     pub fn check(&self, objective: &Objective) -> Result<(), String> {
@@ -64,6 +73,14 @@ impl TuneOptions {
         }
         if objective.is_multi() && self.warm.is_some() {
             return Err("a trade-off run (\"objectives\") cannot warm-start".to_string());
+        }
+        if let Some(strategy) = self.cmaes_strategy
+            && self.optimizer.restarts().is_none()
+        {
+            return Err(format!(
+                "a CMA-ES strategy ({strategy}) needs cmaes, ipop-cmaes, bipop-cmaes, cmaes-no-restart or lq-cmaes; {} is not CMA-ES",
+                self.optimizer
+            ));
         }
         Ok(())
     }

@@ -255,12 +255,7 @@ pub fn summary(objective: &Objective, outcome: &TuneOutcome, dir: &Path) -> Summ
         objective: objective.name().to_string(),
         controller: objective.file.controller.to_string(),
         optimizer: outcome.options.optimizer.to_string(),
-        cmaes_strategy: outcome.options.optimizer.restarts().map(|_| {
-            outcome
-                .options
-                .cmaes_strategy
-                .unwrap_or(crate::optim::Cmaes::DEFAULT_STRATEGY)
-        }),
+        cmaes_strategy: outcome.options.resolved_cmaes_strategy(),
         seed: outcome.options.seed,
         budget: outcome.options.budget,
         evaluations: outcome.evaluations,

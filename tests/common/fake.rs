@@ -327,8 +327,22 @@ impl Engine for FakeEngine {
             .and_then(Value::as_str)
             .map(str::to_owned)
             .unwrap_or(default_name);
+        // As the real engine: a CMA-ES job's strategy is resolved, and one
+        // asked of another optimiser refused.
+        let cmaes_strategy = match (optimizer.restarts(), req.cmaes_strategy) {
+            (None, Some(s)) => {
+                return Err(EngineError::invalid(
+                    "invalid_cmaes_strategy",
+                    format!("a CMA-ES strategy ({s}) needs a CMA-ES optimiser, not {optimizer}"),
+                    Some("cmaes_strategy"),
+                ));
+            }
+            (None, None) => None,
+            (Some(_), s) => Some(s.unwrap_or(quadtune::optim::Cmaes::DEFAULT_STRATEGY)),
+        };
         Ok(PreparedJob {
             warm: None,
+            cmaes_strategy,
             objective,
             objective_name,
             optimizer,
@@ -525,6 +539,7 @@ mod tests {
             budget: None,
             seed: None,
             warm_start: None,
+            cmaes_strategy: None,
         }
     }
 
@@ -551,6 +566,7 @@ mod tests {
             budget: None,
             seed: None,
             warm_start: None,
+            cmaes_strategy: None,
         };
         let err = invalid(&inline);
         assert_eq!(err.code, "invalid_objective");

@@ -77,6 +77,7 @@ pub(crate) async fn evaluate(
             budget: None,
             seed: None,
             warm_start: None,
+            cmaes_strategy: None,
         };
         let prepared = st
             .engine

@@ -16,6 +16,7 @@ use super::super::limits;
 use super::super::time::now_ms;
 use super::super::views::{JobView, is_identifier, is_job_id, new_job_id};
 use super::{AppStateRef, blocking, db, job_dir};
+use crate::optim::CmaesStrategy;
 use crate::store::{Created, JobRecord, JobStatus, NewJob};
 use crate::tune::warm::{OPTIMIZER_STATE, OptimizerState};
 use std::sync::Arc;
@@ -34,6 +35,9 @@ pub(crate) struct SubmitBody {
     /// The id of a succeeded job to warm-start from.
     #[serde(default)]
     warm_start: Option<String>,
+    /// CMA-ES's strategy, by name.
+    #[serde(default)]
+    cmaes_strategy: Option<String>,
 }
 
 /// The optimiser state a succeeded job left, for `warm_start`.
@@ -210,6 +214,16 @@ pub(crate) async fn submit_job(
             })
         })
         .transpose()?;
+    let cmaes_strategy = body
+        .cmaes_strategy
+        .as_deref()
+        .map(|name| {
+            name.parse::<CmaesStrategy>().map_err(|e| {
+                ApiError::unprocessable("unknown_cmaes_strategy", e.to_string())
+                    .with_field("cmaes_strategy")
+            })
+        })
+        .transpose()?;
     let warm_start = match &body.warm_start {
         Some(id) => Some(warm_state(&state, id).await?),
         None => None,
@@ -220,6 +234,7 @@ pub(crate) async fn submit_job(
         budget: body.budget,
         seed: body.seed,
         warm_start,
+        cmaes_strategy,
     };
     let engine = state.engine.clone();
     let prepared = blocking("engine prepare", move || engine.prepare(&request))
