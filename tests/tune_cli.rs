@@ -398,6 +398,39 @@ fn tune_json_and_run_directory_hold_what_was_promised() {
     );
 }
 
+/// An objective file may pin CMA-ES's strategy: the run uses it (the
+/// same as asking for it on the command line), `--cmaes-strategy`
+/// overrides it, and another optimiser drops it.
+#[test]
+fn an_objective_pins_its_cmaes_strategy() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut pinned = small_objective();
+    pinned["optimizer"]["cmaes_strategy"] = "tutorial".into();
+    let pinned = write_json(tmp.path(), "pinned.json", &pinned);
+    let plain = write_json(tmp.path(), "plain.json", &small_objective());
+    let run = |obj: &Path, out: &str, extra: &[&str]| {
+        let out = tmp.path().join(out);
+        let mut args = vec!["--budget", "30", "--seed", "2"];
+        args.extend_from_slice(extra);
+        let summary = tune(obj, &out, &args);
+        (summary, std::fs::read(out.join("history.csv")).unwrap())
+    };
+    let (from_file, h_file) = run(&pinned, "file", &[]);
+    let (from_flag, h_flag) = run(&plain, "flag", &["--cmaes-strategy", "tutorial"]);
+    let (default, h_default) = run(&plain, "default", &[]);
+    let (overridden, h_over) = run(&pinned, "over", &["--cmaes-strategy", "active"]);
+    assert_eq!(from_file["cmaes_strategy"], "tutorial");
+    assert_eq!(h_file, h_flag, "the pinned strategy is the flag's");
+    assert_eq!(default["cmaes_strategy"], "active");
+    assert_eq!(overridden["cmaes_strategy"], "active");
+    assert_eq!(h_over, h_default);
+    assert_ne!(h_file, h_default);
+    assert_eq!(from_flag["best_cost"], from_file["best_cost"]);
+    let (de, _) = run(&pinned, "de", &["--optimizer", "de"]);
+    assert_eq!(de["optimizer"], "de");
+    assert!(de.get("cmaes_strategy").is_none(), "{de}");
+}
+
 #[test]
 fn a_warm_start_continues_from_the_earlier_run_and_a_changed_space_is_refused() {
     let tmp = tempfile::tempdir().unwrap();

@@ -165,7 +165,7 @@ impl Engine for TuningEngine {
         };
         let mut options = TuneOptions::defaults_of(&objective);
         if let Some(kind) = req.optimizer {
-            options.optimizer = kind;
+            options.set_optimizer(kind);
             options
                 .check(&objective)
                 .map_err(|m| EngineError::invalid("invalid_optimizer", m, Some("optimizer")))?;

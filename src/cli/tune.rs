@@ -166,7 +166,7 @@ pub fn run_tune(args: TuneArgs) -> CliResult {
     let objective = load_objective(&args.objective)?;
     let mut options = TuneOptions::defaults_of(&objective);
     if let Some(kind) = args.optimizer {
-        options.optimizer = kind;
+        options.set_optimizer(kind);
         options
             .check(&objective)
             .map_err(|m| usage(format!("--optimizer {kind}: {m}")))?;

@@ -43,7 +43,16 @@ impl TuneOptions {
             budget: d.budget,
             seed: d.seed,
             warm: None,
-            cmaes_strategy: None,
+            cmaes_strategy: d.cmaes_strategy,
+        }
+    }
+
+    /// Runs `kind` rather than the objective's optimiser. An objective's
+    /// CMA-ES strategy does not follow a change to another kind.
+    pub fn set_optimizer(&mut self, kind: OptimizerKind) {
+        self.optimizer = kind;
+        if kind.restarts().is_none() {
+            self.cmaes_strategy = None;
         }
     }
 }

@@ -172,6 +172,11 @@ pub struct OptimizerDefaults {
     pub budget: usize,
     #[serde(deserialize_with = "super::whole::u64")]
     pub seed: u64,
+    /// CMA-ES's strategy, pinned (default: the build's
+    /// [`Cmaes::DEFAULT_STRATEGY`](crate::optim::Cmaes::DEFAULT_STRATEGY));
+    /// only with a CMA-ES optimiser, and dropped when a run picks another.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cmaes_strategy: Option<crate::optim::CmaesStrategy>,
 }
 
 impl Default for OptimizerDefaults {
@@ -180,8 +185,20 @@ impl Default for OptimizerDefaults {
             name: None,
             budget: 2000,
             seed: 0,
+            cmaes_strategy: None,
         }
     }
+}
+
+/// The file's optimiser, or cmaes (nsga2 with `objectives`).
+fn default_optimizer(file: &ObjectiveFile) -> OptimizerKind {
+    file.optimizer
+        .name
+        .unwrap_or(if file.objectives.is_empty() {
+            OptimizerKind::Cmaes
+        } else {
+            OptimizerKind::Nsga2
+        })
 }
 
 fn is_zero(v: &u64) -> bool {
@@ -528,6 +545,17 @@ impl Objective {
                 ),
             ));
         }
+        let kind = default_optimizer(&file);
+        if let Some(strategy) = file.optimizer.cmaes_strategy
+            && kind.restarts().is_none()
+        {
+            return Err(oerr(
+                "optimizer.cmaes_strategy",
+                format!(
+                    "is {strategy}, a CMA-ES strategy, but the objective's optimiser is {kind}; it applies to cmaes, ipop-cmaes, bipop-cmaes, cmaes-no-restart and lq-cmaes"
+                ),
+            ));
+        }
         // Scenarios first: they come first in the file, and their errors
         // are the likelier ones.
         let mut runs = Self::flights(
@@ -722,11 +750,7 @@ impl Objective {
 
     /// The optimiser a run uses unless told otherwise.
     pub fn default_optimizer(&self) -> OptimizerKind {
-        self.file.optimizer.name.unwrap_or(if self.is_multi() {
-            OptimizerKind::Nsga2
-        } else {
-            OptimizerKind::Cmaes
-        })
+        default_optimizer(&self.file)
     }
 
     /// The objectives' names, as `ise_pos` or `ise_pos (max)` when its
@@ -1309,6 +1333,15 @@ mod tests {
             r#"{"name": "x", "scenarios": [{"name": "nominal"}], "space": [{"path": "fpid.kp", "low": 1, "high": 20}], "optimizer": {"name": "bfgs"}}"#,
         );
         assert_eq!(e.field, "optimizer.name");
+        for bad in [
+            r#"{"name": "de", "cmaes_strategy": "tutorial"}"#,
+            r#"{"cmaes_strategy": "passive"}"#,
+        ] {
+            let e = err(&format!(
+                r#"{{"name": "x", "scenarios": [{{"name": "nominal"}}], "space": [{{"path": "fpid.kp", "low": 1, "high": 20}}], "optimizer": {bad}}}"#
+            ));
+            assert_eq!(e.field, "optimizer.cmaes_strategy", "{bad}: {e}");
+        }
         let e = err(
             r#"{"name": "x", "scenarios": [{"name": "nominal"}], "space": [{"path": "fpid.kp", "low": 1, "high": 20}], "start": {"fpid": {"kp": [1]}}}"#,
         );
