@@ -80,6 +80,23 @@ fn lanes(c: &mut Criterion) {
             b.iter(|| simulate_x4(black_box(cfgs.each_ref())))
         });
     }
+    // Two flights: alone one after the other, or in a four-lane group
+    // whose other lanes fly them again, unread (what `sim::batch` does with
+    // a group too small to fill); decides its smallest group.
+    let cfgs: [SimConfig; 2] = std::array::from_fn(|i| {
+        let mut c = SimConfig::new(ScenarioName::Gusty, ControllerKind::Iasmc);
+        c.duration = 8.0;
+        c.seed = i as u64;
+        c
+    });
+    group.throughput(Throughput::Elements(2 * cfgs[0].steps() as u64));
+    group.bench_function("gusty/iasmc/two/scalar", |b| {
+        b.iter(|| cfgs.each_ref().map(|c| simulate(black_box(c), NoTrace)))
+    });
+    group.bench_function("gusty/iasmc/two/x4", |b| {
+        let [a, b2] = cfgs.each_ref();
+        b.iter(|| simulate_x4(black_box([a, b2, a, b2])))
+    });
     group.finish();
 }
 

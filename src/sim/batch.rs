@@ -74,9 +74,11 @@ impl Lanes {
     }
 }
 
-/// The smallest group worth a four-lane flight: three flights in lockstep
-/// cost less than three alone; one or two cost more.
-const MIN_GROUP: usize = 3;
+/// The smallest group worth a four-lane flight: two flights in lockstep
+/// cost less than two alone (`cargo bench --bench step -- lanes/gusty/iasmc/two`:
+/// 4.61 ms against 6.10 ms on a 2-core AMD EPYC); one costs more (a
+/// four-lane flight takes about 1.5 scalar ones).
+const MIN_GROUP: usize = 2;
 
 /// Flies every config (each must pass [`SimConfig::validate`]) and returns
 /// the results in the configs' order, the same whatever `lanes` and the
@@ -93,10 +95,14 @@ pub fn simulate_all(cfgs: &[SimConfig], lanes: Lanes) -> Vec<RunResult> {
                 let r = simulate_x4([&cfgs[a], &cfgs[b], &cfgs[c], &cfgs[d]]);
                 [a, b, c, d].into_iter().zip(r).collect()
             }
-            // Three: the fourth lane flies the first flight again, unread.
+            // Three or two: the spare lanes fly the first flights again, unread.
             &[a, b, c] => {
                 let [ra, rb, rc, _] = simulate_x4([&cfgs[a], &cfgs[b], &cfgs[c], &cfgs[a]]);
                 vec![(a, ra), (b, rb), (c, rc)]
+            }
+            &[a, b] => {
+                let [ra, rb, _, _] = simulate_x4([&cfgs[a], &cfgs[b], &cfgs[a], &cfgs[b]]);
+                vec![(a, ra), (b, rb)]
             }
             one => one
                 .iter()
@@ -175,11 +181,12 @@ mod tests {
             cfg(Realistic, Iasmc, 6),
             cfg(Realistic, Iasmc, 7),
             cfg(Nominal, Iasmc, 8),
+            cfg(Gusty, Smc, 9),
         ];
         let g = groups(&cfgs, Lanes::Four);
         assert_eq!(
             g,
-            vec![vec![0, 2, 3, 5], vec![1, 6, 7], vec![4], vec![8]],
+            vec![vec![0, 2, 3, 5], vec![1, 6, 7], vec![4, 9], vec![8]],
             "{g:?}"
         );
         let g = groups(&cfgs, Lanes::One);
@@ -190,11 +197,24 @@ mod tests {
     fn results_come_in_order_and_do_not_depend_on_the_lanes() {
         use ControllerKind::*;
         use ScenarioName::*;
-        let cfgs: Vec<SimConfig> = [Nominal, Realistic, Gusty, Mass, Realistic, Realistic, Gusty]
-            .into_iter()
-            .enumerate()
-            .map(|(i, s)| cfg(s, if i == 3 { Smc } else { Iasmc }, i as u64))
-            .collect();
+        // Groups of three (iasmc, ideal and with rotors), a pair (smc) and
+        // one alone (asmc).
+        let cfgs: Vec<SimConfig> = [
+            Nominal, Realistic, Gusty, Mass, Realistic, Realistic, Gusty, Nominal, Gusty,
+        ]
+        .into_iter()
+        .enumerate()
+        .map(|(i, s)| {
+            let c = match i {
+                3 | 7 => Smc,
+                8 => Asmc,
+                _ => Iasmc,
+            };
+            cfg(s, c, i as u64)
+        })
+        .collect();
+        let g = groups(&cfgs, Lanes::Four);
+        assert_eq!(g, vec![vec![0, 2, 6], vec![1, 4, 5], vec![3, 7], vec![8]]);
         let one = simulate_all(&cfgs, Lanes::One);
         let four = simulate_all(&cfgs, Lanes::Four);
         for (i, (a, b)) in one.iter().zip(&four).enumerate() {
