@@ -832,11 +832,13 @@ components:
             job has not succeeded.
         cmaes_strategy:
           type: [string, 'null']
-          enum: [active, tutorial, null]
+          enum: [orthogonal, active, tutorial, null]
           description: |
-            CMA-ES's update and box handling, for the CMA-ES optimisers
-            (cmaes, ipop-cmaes, bipop-cmaes, cmaes-no-restart, lq-cmaes):
-            `active` (active CMA with pycma's box transform, the default) or
+            CMA-ES's update, sampling and box handling, for the CMA-ES
+            optimisers (cmaes, ipop-cmaes, bipop-cmaes, cmaes-no-restart,
+            lq-cmaes): `orthogonal` (active CMA with pycma's box transform,
+            each generation's samples in orthogonal directions; the
+            default), `active` (the same with independent samples) or
             `tutorial` (Hansen's tutorial, samples projected onto the box;
             quadtune's CMA-ES before the strategies existed). A 422 naming
             `cmaes_strategy` for another optimiser
@@ -900,7 +902,7 @@ components:
         optimizer: {type: [string, 'null']}
         cmaes_strategy:
           type: string
-          enum: [active, tutorial]
+          enum: [orthogonal, active, tutorial]
           description: A CMA-ES job's strategy, the default written out; absent for other optimisers.
         budget: {type: [integer, 'null']}
         seed: {type: [integer, 'null']}

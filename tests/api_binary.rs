@@ -450,7 +450,12 @@ fn submit_poll_and_fetch_every_artefact() {
     assert_eq!(job["scenarios"], 1);
     assert_eq!(job["sim_seconds_per_eval"], 2.0);
     // The default strategy, written out at submission.
-    assert_eq!(job["cmaes_strategy"], "active");
+    assert_eq!(
+        job["cmaes_strategy"],
+        quadtune::optim::Cmaes::DEFAULT_STRATEGY
+            .to_string()
+            .as_str()
+    );
 
     // The retried submission is the same job.
     let r = s
@@ -516,7 +521,12 @@ fn submit_poll_and_fetch_every_artefact() {
         result["summary"]
     );
     assert_eq!(result["summary"]["evaluations"], n);
-    assert_eq!(result["summary"]["cmaes_strategy"], "active");
+    assert_eq!(
+        result["summary"]["cmaes_strategy"],
+        quadtune::optim::Cmaes::DEFAULT_STRATEGY
+            .to_string()
+            .as_str()
+    );
     let scenarios = result["scenarios"].as_array().expect("scenarios");
     assert_eq!(scenarios.len(), 1);
     assert_eq!(scenarios[0]["name"], "nominal");

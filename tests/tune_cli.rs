@@ -418,11 +418,12 @@ fn an_objective_pins_its_cmaes_strategy() {
     let (from_file, h_file) = run(&pinned, "file", &[]);
     let (from_flag, h_flag) = run(&plain, "flag", &["--cmaes-strategy", "tutorial"]);
     let (default, h_default) = run(&plain, "default", &[]);
-    let (overridden, h_over) = run(&pinned, "over", &["--cmaes-strategy", "active"]);
+    let default_name = quadtune::optim::Cmaes::DEFAULT_STRATEGY.to_string();
+    let (overridden, h_over) = run(&pinned, "over", &["--cmaes-strategy", &default_name]);
     assert_eq!(from_file["cmaes_strategy"], "tutorial");
     assert_eq!(h_file, h_flag, "the pinned strategy is the flag's");
-    assert_eq!(default["cmaes_strategy"], "active");
-    assert_eq!(overridden["cmaes_strategy"], "active");
+    assert_eq!(default["cmaes_strategy"], default_name.as_str());
+    assert_eq!(overridden["cmaes_strategy"], default_name.as_str());
     assert_eq!(h_over, h_default);
     assert_ne!(h_file, h_default);
     assert_eq!(from_flag["best_cost"], from_file["best_cost"]);

@@ -53,10 +53,12 @@ pub struct TuneArgs {
     /// covariance. The search space must be the same.
     #[arg(long, value_name = "RUN_DIR")]
     warm_start: Option<PathBuf>,
-    /// CMA-ES's strategy: active (active CMA, pycma's box transform; the
-    /// default) or tutorial (Hansen's tutorial, samples projected onto the
-    /// box: the CMA-ES of earlier quadtune runs). Only for the CMA-ES
-    /// optimisers (cmaes, ipop-cmaes, bipop-cmaes, cmaes-no-restart, lq-cmaes).
+    /// CMA-ES's strategy: orthogonal (active CMA, pycma's box transform,
+    /// each generation's samples in orthogonal directions; the default),
+    /// active (the same with independent samples) or tutorial (Hansen's
+    /// tutorial, samples projected onto the box). active and tutorial
+    /// repeat earlier quadtune runs. Only for the CMA-ES optimisers (cmaes,
+    /// ipop-cmaes, bipop-cmaes, cmaes-no-restart, lq-cmaes).
     #[arg(long, value_parser = named::<CmaesStrategy>())]
     cmaes_strategy: Option<CmaesStrategy>,
 }

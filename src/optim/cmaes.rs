@@ -4,20 +4,23 @@
 //! Tutorial*, arXiv:1604.00772, Appendix A ("Algorithm summary"): weighted
 //! recombination of the μ best, cumulative step-size adaptation (CSA),
 //! rank-one update through the evolution path `p_c` (with the `h_σ` stall)
-//! and rank-μ update. Two strategies ([`CmaesStrategy`]) differ in three
+//! and rank-μ update. Three strategies ([`CmaesStrategy`]) differ in four
 //! places:
 //!
-//! | | `active` (the default) | `tutorial` |
-//! |---|---|---|
-//! | weights | the tutorial's active CMA: the `λ − μ` worst get negative weights (eq. 53), scaled by `n/‖C^{-1/2}y‖²` | positive for the μ best only |
-//! | `c_σ`, `c_μ` | pycma 4.6's: `(μ_eff+2)/(n+μ_eff+3)`, rank-μ numerator `+ 0.25` | Table 1's: `(μ_eff+2)/(n+μ_eff+5)` |
-//! | the box | pycma's lin-quad transform | projection (below) |
+//! | | `active` | `orthogonal` (the default) | `tutorial` |
+//! |---|---|---|---|
+//! | weights | the tutorial's active CMA: the `λ − μ` worst get negative weights (eq. 53), scaled by `n/‖C^{-1/2}y‖²` | as `active` | positive for the μ best only |
+//! | `c_σ`, `c_μ` | pycma 4.6's: `(μ_eff+2)/(n+μ_eff+3)`, rank-μ numerator `+ 0.25` | as `active` | Table 1's: `(μ_eff+2)/(n+μ_eff+5)` |
+//! | the box | pycma's lin-quad transform | as `active` | projection (below) |
+//! | a generation's `z` | independent `N(0, I)` | orthogonal directions (below) | independent |
 //!
-//! `active` is the default because it had the lower median best cost on
-//! `paper` at 2000 evaluations and on `asmc` at 500 and 2000 (5 seeds;
-//! docs/performance.md, "CMA-ES strategy"). `tutorial` is quadtune's CMA-ES
-//! of before, kept for runs that must repeat earlier ones; a checkpoint
-//! written before strategies existed resumes as `tutorial`.
+//! `orthogonal` is the default because it had the lower median best cost
+//! than `active` in four of six columns (`paper`, `asmc`, `robust` at 500
+//! and 2000 evaluations, 5 seeds), as `active` had against `tutorial`
+//! (docs/performance.md, "CMA-ES strategy"). `active` and `tutorial` are
+//! quadtune's CMA-ES of before, kept for runs that must repeat earlier
+//! ones; a checkpoint written before strategies existed resumes as
+//! `tutorial`.
 //!
 //! # The box: lin-quad transform (`active`)
 //!
@@ -30,6 +33,16 @@
 //! draws the mean past it rather than starving it of samples. The mean may
 //! leave the box; a snapshot ([`CmaesSnapshot`]) holds `T(m)`, the point it
 //! stands for, and a warm start takes the preimage back.
+//!
+//! # Orthogonal samples (`orthogonal`)
+//!
+//! Wang, Emmerich and Bäck (2014), *Mirrored Orthogonal Sampling with
+//! Pairwise Selection in Evolution Strategies*: a generation's `z` are
+//! drawn, orthonormalised in order (Gram–Schmidt, a new block every `n`
+//! vectors when `λ > n`), and each scaled by the length of another
+//! `N(0, I)` draw. Each `z` is still `N(0, I)` on its own; together they
+//! cover `λ` directions where independent draws repeat some, which helps
+//! most when a budget allows few generations.
 //!
 //! # The box: projection (`tutorial`)
 //!
@@ -166,6 +179,8 @@ crate::names::named_enum! {
         /// Active CMA (negative weights for the `λ − μ` worst), pycma 4.6's
         /// learning rates, and pycma's lin-quad transform into the box.
         Active = "active",
+        /// `Active` with each generation's samples in orthogonal directions.
+        Orthogonal = "orthogonal",
         /// Hansen's 2016 tutorial: positive weights only, samples projected
         /// onto the box (the CMA-ES of quadtune runs before strategies existed).
         Tutorial = "tutorial",
@@ -189,6 +204,11 @@ impl CmaesStrategy {
     /// What checkpoints without a strategy were written by.
     fn tutorial() -> Self {
         CmaesStrategy::Tutorial
+    }
+
+    /// Active CMA's weights and rates, and the lin-quad box transform?
+    fn is_active(self) -> bool {
+        matches!(self, CmaesStrategy::Active | CmaesStrategy::Orthogonal)
     }
 }
 
@@ -326,7 +346,7 @@ impl Es {
         let sum: f64 = raw.iter().sum();
         let weights: Vec<f64> = raw.iter().map(|w| w / sum).collect();
         let mu_eff = 1.0 / weights.iter().map(|w| w * w).sum::<f64>();
-        let active = strategy == CmaesStrategy::Active;
+        let active = strategy.is_active();
         // Table 1, step-size control.
         // Table 1's c_σ; pycma 4.6 has `+ 3` where the tutorial has `+ 5`.
         let c_sigma = (mu_eff + 2.0) / (nf + mu_eff + if active { 3.0 } else { 5.0 });
@@ -392,12 +412,38 @@ impl Es {
         }
     }
 
-    /// Draws one candidate: returns the (repaired) point and its step `y`.
-    fn sample(&self, rng: &mut ChaCha8Rng, clip: f64) -> (Vec<f64>, DVector<f64>) {
-        let z = DVector::from_fn(self.n, |_, _| rng.sample::<f64, _>(StandardNormal));
+    /// A generation's `λ` standard normal vectors, drawn in order.
+    fn draw_z(&self, rng: &mut ChaCha8Rng, lambda: usize) -> Vec<DVector<f64>> {
+        let n = self.n;
+        let mut normal = || DVector::from_fn(n, |_, _| rng.sample::<f64, _>(StandardNormal));
+        if self.strategy != CmaesStrategy::Orthogonal {
+            return (0..lambda).map(|_| normal()).collect();
+        }
+        let mut out: Vec<DVector<f64>> = Vec::with_capacity(lambda);
+        let mut basis: Vec<DVector<f64>> = Vec::with_capacity(n.min(lambda));
+        for _ in 0..lambda {
+            if basis.len() == n {
+                basis.clear();
+            }
+            let mut v = normal();
+            for b in &basis {
+                let p = v.dot(b);
+                v.axpy(-p, b, 1.0);
+            }
+            // A draw in the span of the others has probability zero.
+            v /= v.norm();
+            basis.push(v.clone());
+            out.push(v * normal().norm());
+        }
+        out
+    }
+
+    /// The candidate of standard normal `z`: returns the (repaired) point
+    /// and its step `y`.
+    fn sample(&self, z: DVector<f64>, clip: f64) -> (Vec<f64>, DVector<f64>) {
         let y = &self.b * z.component_mul(&self.d);
         let x = &self.mean + self.sigma * &y;
-        if self.strategy == CmaesStrategy::Active {
+        if self.strategy.is_active() {
             // The step stays the sampled one: the transform is the cost's,
             // not the distribution's.
             return (x.iter().map(|&v| self.phenotype(v)).collect(), y);
@@ -417,7 +463,7 @@ impl Es {
     /// The point of the box a coordinate of the distribution stands for.
     fn phenotype(&self, v: f64) -> f64 {
         match self.strategy {
-            CmaesStrategy::Active => lin_quad(v),
+            CmaesStrategy::Active | CmaesStrategy::Orthogonal => lin_quad(v),
             CmaesStrategy::Tutorial => v,
         }
     }
@@ -801,11 +847,11 @@ impl Cmaes {
     /// regimes gave the same runs; IPOP, the simpler, is the default.
     pub const DEFAULT_RESTARTS: Restarts = Restarts::Ipop;
 
-    /// The strategy of a run that names none: [`CmaesStrategy::Active`],
-    /// which had the lower median best cost on `paper` and `asmc` at 2000
-    /// evaluations and on `asmc` at 500 (docs/performance.md, "CMA-ES
+    /// The strategy of a run that names none: [`CmaesStrategy::Orthogonal`],
+    /// whose median best cost was below `active`'s on `paper` at 500, `asmc`
+    /// at 500 and 2000 and `robust` at 500 (docs/performance.md, "CMA-ES
     /// strategy").
-    pub const DEFAULT_STRATEGY: CmaesStrategy = CmaesStrategy::Active;
+    pub const DEFAULT_STRATEGY: CmaesStrategy = CmaesStrategy::Orthogonal;
 
     /// Default population size `λ = 4 + ⌊3 ln n⌋` (Table 1).
     pub fn default_lambda(n: usize) -> usize {
@@ -883,7 +929,9 @@ impl Cmaes {
         // The snapshot holds the point the mean stands for; the
         // distribution's mean is its preimage.
         let mean = match strategy {
-            CmaesStrategy::Active => state.mean.iter().map(|&p| lin_quad_inverse(p)).collect(),
+            CmaesStrategy::Active | CmaesStrategy::Orthogonal => {
+                state.mean.iter().map(|&p| lin_quad_inverse(p)).collect()
+            }
             CmaesStrategy::Tutorial => state.mean.clone(),
         };
         let mut s = Self::with_lambda(mean, sigma0, seed, state.lambda)?.with_strategy(strategy);
@@ -1101,8 +1149,11 @@ where
         let n = self.es.n as f64;
         let clip = n.sqrt() + 2.0 * n / (n + 2.0);
         let lambda = self.es.lambda;
-        let (xs, ys): (Vec<Vec<f64>>, Vec<DVector<f64>>) = (0..lambda)
-            .map(|_| self.es.sample(&mut self.rng, clip))
+        let (xs, ys): (Vec<Vec<f64>>, Vec<DVector<f64>>) = self
+            .es
+            .draw_z(&mut self.rng, lambda)
+            .into_iter()
+            .map(|z| self.es.sample(z, clip))
             .unzip();
         let (costs, exact, evaluated, tau) = match &mut self.surrogate {
             None => {
@@ -1241,6 +1292,50 @@ mod tests {
             for (i, (a, b)) in ours.iter().zip(weights).enumerate() {
                 assert!((a - b).abs() < 1e-12, "n {n}, weight {i}: {a} vs {b}");
             }
+        }
+    }
+
+    /// `orthogonal`'s draws: within a block of `n`, mutually orthogonal;
+    /// each still `N(0, I)` (its coordinates' mean 0 and variance 1, its
+    /// squared length's mean `n`); the other strategies' draws independent
+    /// normals, one after another as before.
+    #[test]
+    fn orthogonal_draws_are_orthogonal_and_still_standard_normal() {
+        let (n, lambda) = (5, 12);
+        let es = Es::new(vec![0.5; n], 0.2, lambda, CmaesStrategy::Orthogonal);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let (mut sum, mut sq, mut len2, mut count) = (0.0, 0.0, 0.0, 0usize);
+        for _ in 0..2000 {
+            let z = es.draw_z(&mut rng, lambda);
+            assert_eq!(z.len(), lambda);
+            for (i, a) in z.iter().enumerate() {
+                for b in &z[(i / n) * n..i] {
+                    // One Gram–Schmidt pass leaves ~1e-11: orthogonal
+                    // enough for samples, and what the benchmarks ran.
+                    let cos = a.dot(b) / (a.norm() * b.norm());
+                    assert!(cos.abs() < 1e-9, "draw {i}: cos {cos}");
+                }
+                sum += a.sum();
+                sq += a.norm_squared();
+                len2 += a.norm_squared();
+                count += 1;
+            }
+        }
+        let coords = (count * n) as f64;
+        let mean = sum / coords;
+        let var = sq / coords - mean * mean;
+        assert!(mean.abs() < 0.02, "mean {mean}");
+        assert!((var - 1.0).abs() < 0.03, "variance {var}");
+        let l2 = len2 / count as f64;
+        assert!((l2 - n as f64).abs() < 0.1, "mean squared length {l2}");
+
+        let active = Es::new(vec![0.5; n], 0.2, lambda, CmaesStrategy::Active);
+        let mut a = ChaCha8Rng::seed_from_u64(3);
+        let mut b = ChaCha8Rng::seed_from_u64(3);
+        let z = active.draw_z(&mut a, lambda);
+        for zi in z {
+            let want = DVector::from_fn(n, |_, _| b.sample::<f64, _>(StandardNormal));
+            assert_eq!(zi, want);
         }
     }
 

@@ -607,6 +607,7 @@ fn an_optimum_outside_the_box_is_found_on_its_corner() {
     let cmaes = |strategy| (OptimizerKind::Cmaes, Some(strategy));
     for (kind, strategy) in [
         cmaes(CmaesStrategy::Active),
+        cmaes(CmaesStrategy::Orthogonal),
         cmaes(CmaesStrategy::Tutorial),
         (OptimizerKind::De, None),
         (OptimizerKind::Pso, None),
