@@ -1304,7 +1304,7 @@ mod tests {
         let (n, lambda) = (5, 12);
         let es = Es::new(vec![0.5; n], 0.2, lambda, CmaesStrategy::Orthogonal);
         let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let (mut sum, mut sq, mut len2, mut count) = (0.0, 0.0, 0.0, 0usize);
+        let (mut sum, mut sq, mut count) = (0.0, 0.0, 0usize);
         for _ in 0..2000 {
             let z = es.draw_z(&mut rng, lambda);
             assert_eq!(z.len(), lambda);
@@ -1317,7 +1317,6 @@ mod tests {
                 }
                 sum += a.sum();
                 sq += a.norm_squared();
-                len2 += a.norm_squared();
                 count += 1;
             }
         }
@@ -1326,7 +1325,7 @@ mod tests {
         let var = sq / coords - mean * mean;
         assert!(mean.abs() < 0.02, "mean {mean}");
         assert!((var - 1.0).abs() < 0.03, "variance {var}");
-        let l2 = len2 / count as f64;
+        let l2 = sq / count as f64;
         assert!((l2 - n as f64).abs() < 0.1, "mean squared length {l2}");
 
         let active = Es::new(vec![0.5; n], 0.2, lambda, CmaesStrategy::Active);

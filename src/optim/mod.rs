@@ -241,6 +241,17 @@ impl OptimizerKind {
         }
     }
 
+    /// The kinds that run CMA-ES (and so take a [`CmaesStrategy`]), by
+    /// name: "cmaes, ipop-cmaes, …".
+    pub fn cmaes_names() -> String {
+        Self::ALL
+            .iter()
+            .filter(|k| k.restarts().is_some())
+            .map(|k| k.name())
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+
     /// Does this kind rank CMA-ES's generations through a surrogate?
     pub fn surrogate(self) -> bool {
         self == OptimizerKind::LqCmaes

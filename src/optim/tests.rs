@@ -1571,3 +1571,11 @@ fn lq_cmaes_never_races() {
         assert_eq!(t.cost.to_bits(), truth.cost(&t.x).to_bits(), "{}", t.index);
     }
 }
+
+#[test]
+fn the_cmaes_kinds_are_those_that_take_a_strategy() {
+    assert_eq!(
+        OptimizerKind::cmaes_names(),
+        "cmaes, ipop-cmaes, bipop-cmaes, cmaes-no-restart, lq-cmaes"
+    );
+}

@@ -87,7 +87,8 @@ impl TuneOptions {
             && self.optimizer.restarts().is_none()
         {
             return Err(format!(
-                "a CMA-ES strategy ({strategy}) needs cmaes, ipop-cmaes, bipop-cmaes, cmaes-no-restart or lq-cmaes; {} is not CMA-ES",
+                "a CMA-ES strategy ({strategy}) needs one of {}; {} is not CMA-ES",
+                OptimizerKind::cmaes_names(),
                 self.optimizer
             ));
         }

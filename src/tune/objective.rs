@@ -552,7 +552,8 @@ impl Objective {
             return Err(oerr(
                 "optimizer.cmaes_strategy",
                 format!(
-                    "is {strategy}, a CMA-ES strategy, but the objective's optimiser is {kind}; it applies to cmaes, ipop-cmaes, bipop-cmaes, cmaes-no-restart and lq-cmaes"
+                    "is {strategy}, a CMA-ES strategy, but the objective's optimiser is {kind}; it applies to {}",
+                    OptimizerKind::cmaes_names()
                 ),
             ));
         }
