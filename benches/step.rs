@@ -10,7 +10,9 @@ use std::hint::black_box;
 
 use quadtune::control::ControllerKind;
 use quadtune::control::fuzzy::{It2Fuzzy, TypeReducer};
-use quadtune::sim::{NoTrace, ScenarioName, SimConfig, Trace, simulate, simulate_x4};
+use quadtune::sim::{
+    NoTrace, ScenarioName, SimConfig, Trace, simulate, simulate_queue_x4, simulate_x4,
+};
 
 fn flights(c: &mut Criterion) {
     let mut group = c.benchmark_group("flight_40s");
@@ -96,6 +98,44 @@ fn lanes(c: &mut Criterion) {
     group.bench_function("gusty/iasmc/two/x4", |b| {
         let [a, b2] = cfgs.each_ref();
         b.iter(|| simulate_x4(black_box([a, b2, a, b2])))
+    });
+    // Thirty-two flights of 8 s, every fourth of which diverges early (as
+    // candidates far out in the box do): in eight fixed groups of four,
+    // whose diverged lanes idle to the group's end (`groups`), or queued,
+    // a lane whose flight ends taking the next one (`queue`, what
+    // `sim::batch` does).
+    let cfgs: Vec<SimConfig> = (0..32)
+        .map(|i| {
+            let mut c = SimConfig::new(ScenarioName::Gusty, ControllerKind::Iasmc);
+            c.duration = 8.0;
+            c.seed = i as u64;
+            if i % 4 == 0 {
+                // Diverges at 1.455 s.
+                c.gains.fpid.ku = [100.0; 3];
+            }
+            c
+        })
+        .collect();
+    let queue: Vec<&SimConfig> = cfgs.iter().collect();
+    let t_f: Vec<f64> = simulate_queue_x4(&queue)
+        .iter()
+        .map(|r| r.metrics.t_f)
+        .collect();
+    assert!(
+        (0..32).all(|i| (i % 4 == 0) == (t_f[i] < 2.0)),
+        "every fourth flight diverges early: {t_f:?}"
+    );
+    group.throughput(Throughput::Elements(32 * cfgs[0].steps() as u64));
+    group.bench_function("gusty/iasmc/diverging/groups", |b| {
+        b.iter(|| {
+            queue
+                .chunks(4)
+                .map(|g| simulate_x4(black_box([g[0], g[1], g[2], g[3]])))
+                .collect::<Vec<_>>()
+        })
+    });
+    group.bench_function("gusty/iasmc/diverging/queue", |b| {
+        b.iter(|| simulate_queue_x4(black_box(&queue)))
     });
     group.finish();
 }

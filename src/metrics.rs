@@ -99,7 +99,8 @@ pub struct RunMetrics {
 #[derive(Debug, Clone)]
 pub struct Accumulator<R = f64> {
     dt: R,
-    steps: usize,
+    /// Steps recorded, lane by lane, counted in a float (exact to 2^53).
+    steps: R,
     ise_pos: R,
     ise_att: R,
     abs: [R; 6],
@@ -108,6 +109,9 @@ pub struct Accumulator<R = f64> {
     tv_att: R,
     tv_thr: R,
     prev: Option<[R; 4]>,
+    /// 1 in the lanes whose flight has no step yet although `prev` is
+    /// set (a lane handed to a new flight), else 0; `None` when no lane is.
+    fresh: Option<R>,
     max_tilt: R,
     /// Steps with a rotor at its limit, counted in a float (exact to 2^53).
     saturated: R,
@@ -121,7 +125,7 @@ impl<R: Real> Accumulator<R> {
         let zero = R::splat(0.0);
         Self {
             dt,
-            steps: 0,
+            steps: zero,
             ise_pos: zero,
             ise_att: zero,
             abs: [zero; 6],
@@ -130,6 +134,7 @@ impl<R: Real> Accumulator<R> {
             tv_att: zero,
             tv_thr: zero,
             prev: None,
+            fresh: None,
             max_tilt: zero,
             saturated: zero,
             input_scale: nominal.map(|v| R::splat(1.0) / v),
@@ -158,11 +163,25 @@ impl<R: Real> Accumulator<R> {
             inputs[3] * self.input_scale[3],
         ];
         if let Some(p) = self.prev {
-            self.tv_thr += (v[0] - p[0]).abs();
-            self.tv_att += (v[1] - p[1]).abs() + (v[2] - p[2]).abs() + (v[3] - p[3]).abs();
+            let thr = (v[0] - p[0]).abs();
+            let att = (v[1] - p[1]).abs() + (v[2] - p[2]).abs() + (v[3] - p[3]).abs();
+            match self.fresh {
+                None => {
+                    self.tv_thr += thr;
+                    self.tv_att += att;
+                }
+                // A fresh lane's first step has no variation: its sums
+                // stay at +0, as they do alone.
+                Some(fresh) => {
+                    let first = fresh.gt(R::splat(0.0));
+                    self.tv_thr = R::select(first, self.tv_thr, self.tv_thr + thr);
+                    self.tv_att = R::select(first, self.tv_att, self.tv_att + att);
+                    self.fresh = None;
+                }
+            }
         }
         self.prev = Some(v);
-        self.steps += 1;
+        self.steps += R::splat(1.0);
     }
 
     /// The true roll and pitch at one step.
@@ -179,11 +198,6 @@ impl<R: Real> Accumulator<R> {
         self.saturated += R::select(saturated, R::splat(1.0), R::splat(0.0));
     }
 
-    /// Steps recorded so far.
-    pub fn steps(&self) -> usize {
-        self.steps
-    }
-
     /// The metrics of lane `i` as [`Self::finish`] gives them, from the
     /// steps recorded so far.
     pub fn finish_lane(
@@ -198,7 +212,7 @@ impl<R: Real> Accumulator<R> {
         let lane = |v: R| v.lane(i);
         Accumulator::<f64> {
             dt: lane(self.dt),
-            steps: self.steps,
+            steps: lane(self.steps),
             ise_pos: lane(self.ise_pos),
             ise_att: lane(self.ise_att),
             abs: self.abs.map(lane),
@@ -207,11 +221,39 @@ impl<R: Real> Accumulator<R> {
             tv_att: lane(self.tv_att),
             tv_thr: lane(self.tv_thr),
             prev: self.prev.map(|p| p.map(lane)),
+            fresh: None,
             max_tilt: lane(self.max_tilt),
             saturated: lane(self.saturated),
             input_scale: self.input_scale.map(lane),
         }
         .finish(duration, t_f, diverged, k1_final, weights)
+    }
+}
+
+impl<R: Real> crate::lanes::Lanewise for Accumulator<R> {
+    type One = Accumulator;
+    /// Lane `i` starts afresh: no steps, zero sums, `one`'s scales.
+    fn put_lane(&mut self, i: usize, one: &Accumulator) {
+        debug_assert!(
+            one.steps == 0.0 && one.prev.is_none(),
+            "a fresh accumulator"
+        );
+        self.dt.put_lane(i, &one.dt);
+        self.steps.put_lane(i, &0.0);
+        self.ise_pos.put_lane(i, &0.0);
+        self.ise_att.put_lane(i, &0.0);
+        self.abs.put_lane(i, &[0.0; 6]);
+        self.sq.put_lane(i, &[0.0; 6]);
+        self.max.put_lane(i, &[0.0; 6]);
+        self.tv_att.put_lane(i, &0.0);
+        self.tv_thr.put_lane(i, &0.0);
+        if self.prev.is_some() {
+            let fresh = self.fresh.get_or_insert(R::splat(0.0));
+            fresh.put_lane(i, &1.0);
+        }
+        self.max_tilt.put_lane(i, &0.0);
+        self.saturated.put_lane(i, &0.0);
+        self.input_scale.put_lane(i, &one.input_scale);
     }
 }
 
@@ -226,7 +268,7 @@ impl Accumulator {
         k1_final: [f64; 3],
         weights: &CostWeights,
     ) -> RunMetrics {
-        let n = self.steps.max(1) as f64;
+        let n = self.steps.max(1.0);
         let dt = self.dt;
         let cost = if diverged {
             divergence_cost(t_f, duration)
@@ -237,7 +279,7 @@ impl Accumulator {
                 / duration
         };
         RunMetrics {
-            steps: self.steps,
+            steps: self.steps as usize,
             t_f,
             diverged,
             ise_pos: self.ise_pos,

@@ -6,7 +6,7 @@ use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use quadtune::control::ControllerKind;
-use quadtune::sim::{NoTrace, ScenarioName, SimConfig, simulate, simulate_x4};
+use quadtune::sim::{NoTrace, ScenarioName, SimConfig, simulate, simulate_queue_x4, simulate_x4};
 
 struct Counting;
 
@@ -80,7 +80,28 @@ fn metrics_only_runs_allocate_nothing_per_step() {
             "{scenario}, 4 lanes: {short} for 1 s, {long} for 10 s"
         );
         assert!(long <= 4, "{scenario}, 4 lanes: {long} allocations");
+        // A queue of seven for four lanes, whose lanes are refilled: a few
+        // allocations a flight, none a step.
+        let short = allocations_of_queue(scenario, 1.0);
+        let long = allocations_of_queue(scenario, 10.0);
+        assert_eq!(
+            short, long,
+            "{scenario}, a queue: {short} for 1 s, {long} for 10 s"
+        );
+        assert!(long <= 1 + 2 * 7, "{scenario}, a queue: {long} allocations");
     }
+}
+
+fn allocations_of_queue(scenario: ScenarioName, duration: f64) -> usize {
+    let cfgs: Vec<SimConfig> = (0..7)
+        .map(|i| config(scenario, duration * (1.0 + i as f64 / 7.0), i))
+        .collect();
+    let queue: Vec<&SimConfig> = cfgs.iter().collect();
+    allocations(|| {
+        simulate_queue_x4(&queue)
+            .iter()
+            .all(|r| !r.metrics.diverged)
+    })
 }
 
 fn allocations_of_x4(scenario: ScenarioName, duration: f64) -> usize {

@@ -10,7 +10,20 @@ pub struct CommandFilter<R = f64> {
     omega_f: R,
     c: R,
     c_dot: R,
+    /// Every lane has had its first input.
     started: bool,
+    /// 1 in the lanes still waiting for their first input, else 0.
+    unstarted: R,
+}
+
+impl<R: Real> crate::lanes::Lanewise for CommandFilter<R> {
+    type One = CommandFilter;
+    /// Lane `i` starts afresh at its next input.
+    fn put_lane(&mut self, i: usize, one: &CommandFilter) {
+        self.omega_f.put_lane(i, &one.omega_f);
+        self.unstarted.put_lane(i, &1.0);
+        self.started = false;
+    }
 }
 
 /// The filter's output at a step: the command and its derivatives.
@@ -28,6 +41,7 @@ impl<R: Real> CommandFilter<R> {
             c: R::splat(0.0),
             c_dot: R::splat(0.0),
             started: false,
+            unstarted: R::splat(1.0),
         }
     }
 
@@ -36,8 +50,11 @@ impl<R: Real> CommandFilter<R> {
     #[inline]
     pub fn output(&mut self, r: R) -> Filtered<R> {
         if !self.started {
-            self.c = r;
-            self.c_dot = R::splat(0.0);
+            let zero = R::splat(0.0);
+            let waiting = self.unstarted.gt(zero);
+            self.c = R::select(waiting, r, self.c);
+            self.c_dot = R::select(waiting, zero, self.c_dot);
+            self.unstarted = zero;
             self.started = true;
         }
         let w = self.omega_f;

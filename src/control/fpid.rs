@@ -33,6 +33,9 @@ pub struct FpidOutput<R = f64> {
     pub fuzzy: R,
 }
 
+crate::lanes::lanewise!(FpidAxisGains { kp, ki, kd, ku });
+crate::lanes::lanewise!(FuzzyPid { gains, integral });
+
 impl<R: Real> FuzzyPid<R> {
     pub fn new(gains: FpidAxisGains<R>) -> Self {
         Self {

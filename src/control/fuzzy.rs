@@ -53,6 +53,9 @@ pub struct It2Fuzzy<R = f64> {
     pub reducer: TypeReducer,
 }
 
+// The reducer is the group's: lanes in lockstep share it.
+crate::lanes::lanewise!(It2Fuzzy { rho });
+
 impl<R: Real> It2Fuzzy<R> {
     pub fn new(rho: [R; 3], reducer: TypeReducer) -> Self {
         Self { rho, reducer }

@@ -56,6 +56,36 @@ pub enum GainLaw<R = f64> {
     },
 }
 
+impl<R: Real> crate::lanes::Lanewise for GainLaw<R> {
+    type One = GainLaw;
+    fn put_lane(&mut self, i: usize, one: &GainLaw) {
+        match (self, one) {
+            (GainLaw::Constant, GainLaw::Constant) => {}
+            (GainLaw::Adaptive { beta }, GainLaw::Adaptive { beta: b }) => beta.put_lane(i, b),
+            (
+                GainLaw::Improved {
+                    eps,
+                    phi_up,
+                    phi_down,
+                    alpha,
+                },
+                GainLaw::Improved {
+                    eps: e,
+                    phi_up: u,
+                    phi_down: d,
+                    alpha: a,
+                },
+            ) => {
+                eps.put_lane(i, e);
+                phi_up.put_lane(i, u);
+                phi_down.put_lane(i, d);
+                alpha.put_lane(i, a);
+            }
+            _ => unreachable!("lanes of one controller"),
+        }
+    }
+}
+
 impl<R: Real> GainLaw<R> {
     /// The laws of several flights, lane `i` being `law(i)`; all of one
     /// kind (the batched loop groups flights by controller).
@@ -198,6 +228,16 @@ pub struct SlidingOutput<R = f64> {
     pub reaching: R,
 }
 
+// The switching function is the group's: lanes share a controller.
+crate::lanes::lanewise!(SlidingAxis {
+    lambda,
+    k2,
+    gamma,
+    law,
+    k1,
+    zeta
+});
+
 impl<R: Real> SlidingAxis<R> {
     #[inline]
     pub fn control(&self, e: R, e_dot: R) -> SlidingOutput<R> {
@@ -269,6 +309,8 @@ impl AttitudeController {
         }
     }
 }
+
+crate::lanes::lanewise!(AttitudeController { axes, inertia, a });
 
 impl<R: Real> AttitudeController<R> {
     /// The controllers of several flights, one a lane, all of one kind.

@@ -31,6 +31,9 @@ mod x4;
 
 pub use x4::F64x4;
 
+/// The most lanes any lane type has.
+pub const MAX_LANES: usize = 4;
+
 /// A number of the closed loop: one `f64` per lane.
 pub trait Real:
     Copy
@@ -264,6 +267,64 @@ impl Real for f64 {
         mask
     }
 }
+
+/// State or parameters that hold one flight a lane, whose lane `i` can
+/// be given to another flight: how the lockstep loop hands a lane whose
+/// flight has ended to the next flight waiting for one. `One` is the same
+/// thing for a single flight (its `f64` form), built by the same
+/// constructor.
+pub trait Lanewise {
+    type One;
+    /// Lane `i` becomes `one`; the other lanes keep their values.
+    fn put_lane(&mut self, i: usize, one: &Self::One);
+}
+
+impl<R: Real> Lanewise for R {
+    type One = f64;
+    #[inline]
+    fn put_lane(&mut self, i: usize, one: &f64) {
+        let old = *self;
+        *self = R::from_lanes(|j| if j == i { *one } else { old.lane(j) });
+    }
+}
+
+impl<T: Lanewise, const N: usize> Lanewise for [T; N] {
+    type One = [T::One; N];
+    fn put_lane(&mut self, i: usize, one: &Self::One) {
+        for (v, o) in self.iter_mut().zip(one) {
+            v.put_lane(i, o);
+        }
+    }
+}
+
+impl<A: Lanewise, B: Lanewise> Lanewise for (A, B) {
+    type One = (A::One, B::One);
+    fn put_lane(&mut self, i: usize, one: &Self::One) {
+        self.0.put_lane(i, &one.0);
+        self.1.put_lane(i, &one.1);
+    }
+}
+
+/// Lane `i` of `mask` becomes `one`.
+#[inline]
+pub fn put_mask_lane<R: Real>(mask: &mut R::Mask, i: usize, one: bool) {
+    let old = *mask;
+    *mask = R::mask_from_lanes(|j| if j == i { one } else { R::mask_lane(old, j) });
+}
+
+/// [`Lanewise`] for a struct generic over its lane type `R`, field by
+/// field (each field [`Lanewise`] with the `f64` struct's field as `One`).
+macro_rules! lanewise {
+    ($ty:ident { $($field:ident),* $(,)? }) => {
+        impl<R: $crate::lanes::Real> $crate::lanes::Lanewise for $ty<R> {
+            type One = $ty<f64>;
+            fn put_lane(&mut self, i: usize, one: &$ty<f64>) {
+                $( $crate::lanes::Lanewise::put_lane(&mut self.$field, i, &one.$field); )*
+            }
+        }
+    };
+}
+pub(crate) use lanewise;
 
 #[cfg(test)]
 mod tests;

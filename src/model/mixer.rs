@@ -11,6 +11,8 @@ pub struct Mixer<R = f64> {
     lb: R,
 }
 
+crate::lanes::lanewise!(Mixer { b, d, lb });
+
 impl Mixer {
     pub fn new(v: &Vehicle) -> Self {
         Self {

@@ -53,6 +53,15 @@ pub struct Body<R = f64> {
     inv_inertia: [R; 3],
 }
 
+crate::lanes::lanewise!(Body {
+    ix,
+    iy,
+    iz,
+    g,
+    a,
+    inv_inertia
+});
+
 impl<R: Real> Body<R> {
     pub fn new(ix: R, iy: R, iz: R, jr: R, g: R) -> Self {
         let one = R::splat(1.0);

@@ -1,6 +1,6 @@
-//! Many flights at once: grouped four by four into the lanes of an
+//! Many flights at once: queued for the four lanes of an
 //! [`F64x4`](crate::lanes::F64x4) where they can fly in lockstep, split
-//! across threads by rayon a group at a time.
+//! across threads by rayon a queue at a time.
 //!
 //! A flight's result does not depend on its group, its lane or the thread
 //! it flew on: the lockstep loop computes, lane by lane, the very bits of
@@ -9,7 +9,7 @@
 
 use std::sync::OnceLock;
 
-use super::run::{RunResult, SimConfig, lockstep_key, simulate, simulate_x4};
+use super::run::{RunResult, SimConfig, lockstep_key, simulate, simulate_queue_x4};
 use super::sink::NoTrace;
 
 /// The environment variable that overrides the lane width.
@@ -82,32 +82,24 @@ const MIN_GROUP: usize = 2;
 
 /// Flies every config (each must pass [`SimConfig::validate`]) and returns
 /// the results in the configs' order, the same whatever `lanes` and the
-/// thread count. Configs that share a [`lockstep_key`] fly four at a time;
-/// the rest, and groups too small to pay, fly alone. Groups run in
-/// parallel on rayon's pool.
+/// thread count. Configs that share a [`lockstep_key`] queue for four lanes
+/// (a lane whose flight ends takes the next one waiting); the rest, and
+/// queues too short to pay, fly alone. Queues run in parallel on rayon's
+/// pool.
 pub fn simulate_all(cfgs: &[SimConfig], lanes: Lanes) -> Vec<RunResult> {
     use rayon::prelude::*;
-    let groups = groups(cfgs, lanes);
-    let flown: Vec<Vec<(usize, RunResult)>> = groups
+    let queues = queues(cfgs, lanes, rayon::current_num_threads());
+    let flown: Vec<Vec<(usize, RunResult)>> = queues
         .par_iter()
-        .map(|g| match g.as_slice() {
-            &[a, b, c, d] => {
-                let r = simulate_x4([&cfgs[a], &cfgs[b], &cfgs[c], &cfgs[d]]);
-                [a, b, c, d].into_iter().zip(r).collect()
+        .map(|q| {
+            if q.len() < MIN_GROUP {
+                return q
+                    .iter()
+                    .map(|&i| (i, simulate(&cfgs[i], NoTrace)))
+                    .collect();
             }
-            // Three or two: the spare lanes fly the first flights again, unread.
-            &[a, b, c] => {
-                let [ra, rb, rc, _] = simulate_x4([&cfgs[a], &cfgs[b], &cfgs[c], &cfgs[a]]);
-                vec![(a, ra), (b, rb), (c, rc)]
-            }
-            &[a, b] => {
-                let [ra, rb, _, _] = simulate_x4([&cfgs[a], &cfgs[b], &cfgs[a], &cfgs[b]]);
-                vec![(a, ra), (b, rb)]
-            }
-            one => one
-                .iter()
-                .map(|&i| (i, simulate(&cfgs[i], NoTrace)))
-                .collect(),
+            let queue: Vec<&SimConfig> = q.iter().map(|&i| &cfgs[i]).collect();
+            q.iter().copied().zip(simulate_queue_x4(&queue)).collect()
         })
         .collect();
     let mut out: Vec<Option<RunResult>> = (0..cfgs.len()).map(|_| None).collect();
@@ -115,41 +107,37 @@ pub fn simulate_all(cfgs: &[SimConfig], lanes: Lanes) -> Vec<RunResult> {
         out[i] = Some(r);
     }
     out.into_iter()
-        .map(|r| r.expect("every flight is in one group"))
+        .map(|r| r.expect("every flight is in one queue"))
         .collect()
 }
 
-/// The configs' indices in groups: up to four that can fly in lockstep,
-/// in order of first appearance; with one lane, or for a group smaller
-/// than [`MIN_GROUP`], one flight a group.
-fn groups(cfgs: &[SimConfig], lanes: Lanes) -> Vec<Vec<usize>> {
+/// The configs' indices in queues of flights that can share lanes, in order
+/// of first appearance: each key's flights split into at most two queues a
+/// thread (so that rayon can balance them), each a whole number of lane
+/// widths but the last; with one lane, one flight a queue.
+fn queues(cfgs: &[SimConfig], lanes: Lanes, threads: usize) -> Vec<Vec<usize>> {
     let width = lanes.width();
-    let mut open: Vec<(usize, Vec<usize>)> = Vec::new();
-    let mut done = Vec::new();
+    if width == 1 {
+        return (0..cfgs.len()).map(|i| vec![i]).collect();
+    }
+    let mut keys: Vec<(usize, Vec<usize>)> = Vec::new();
     for (i, c) in cfgs.iter().enumerate() {
         let key = lockstep_key(c);
-        match open
-            .iter()
-            .position(|&(j, _)| lockstep_key(&cfgs[j]) == key)
+        match keys
+            .iter_mut()
+            .find(|(j, _)| lockstep_key(&cfgs[*j]) == key)
         {
-            Some(p) => {
-                open[p].1.push(i);
-                if open[p].1.len() == width {
-                    done.push(open.remove(p).1);
-                }
-            }
-            None if width == 1 => done.push(vec![i]),
-            None => open.push((i, vec![i])),
+            Some((_, same)) => same.push(i),
+            None => keys.push((i, vec![i])),
         }
     }
-    for (_, g) in open {
-        if g.len() >= MIN_GROUP {
-            done.push(g);
-        } else {
-            done.extend(g.into_iter().map(|i| vec![i]));
-        }
+    let mut out = Vec::new();
+    for (_, same) in keys {
+        let parts = same.len().div_ceil(width).min(2 * threads.max(1));
+        let per = same.len().div_ceil(parts).next_multiple_of(width);
+        out.extend(same.chunks(per).map(<[usize]>::to_vec));
     }
-    done
+    out
 }
 
 #[cfg(test)]
@@ -166,12 +154,12 @@ mod tests {
     }
 
     #[test]
-    fn groups_hold_compatible_flights_and_small_ones_fly_alone() {
+    fn queues_hold_compatible_flights_split_for_the_threads() {
         use ControllerKind::*;
         use ScenarioName::*;
         // Realistic has rotors, the others ideal actuation: two keys for
-        // iasmc, one for smc.
-        let cfgs = [
+        // iasmc, one for smc. Lengths may differ within a queue.
+        let mut cfgs = vec![
             cfg(Nominal, Iasmc, 0),
             cfg(Realistic, Iasmc, 1),
             cfg(Gusty, Iasmc, 2),
@@ -183,21 +171,29 @@ mod tests {
             cfg(Nominal, Iasmc, 8),
             cfg(Gusty, Smc, 9),
         ];
-        let g = groups(&cfgs, Lanes::Four);
+        cfgs[3].duration = 1.0;
+        let q = queues(&cfgs, Lanes::Four, 1);
         assert_eq!(
-            g,
-            vec![vec![0, 2, 3, 5], vec![1, 6, 7], vec![4, 9], vec![8]],
-            "{g:?}"
+            q,
+            vec![vec![0, 2, 3, 5], vec![8], vec![1, 6, 7], vec![4, 9]],
+            "{q:?}"
         );
-        let g = groups(&cfgs, Lanes::One);
-        assert!(g.iter().all(|g| g.len() == 1) && g.len() == cfgs.len());
+        let q = queues(&cfgs, Lanes::One, 1);
+        assert!(q.iter().all(|q| q.len() == 1) && q.len() == cfgs.len());
+        // Twenty of one key on two threads: at most four queues, each a
+        // whole number of lane widths but the last.
+        let many: Vec<SimConfig> = (0..20).map(|i| cfg(Gusty, Iasmc, i)).collect();
+        let q = queues(&many, Lanes::Four, 2);
+        let lengths: Vec<usize> = q.iter().map(Vec::len).collect();
+        assert_eq!(lengths, [8, 8, 4]);
+        assert_eq!(q.concat(), (0..20).collect::<Vec<_>>());
     }
 
     #[test]
     fn results_come_in_order_and_do_not_depend_on_the_lanes() {
         use ControllerKind::*;
         use ScenarioName::*;
-        // Groups of three (iasmc, ideal and with rotors), a pair (smc) and
+        // Queues of three (iasmc, ideal and with rotors), a pair (smc) and
         // one alone (asmc).
         let cfgs: Vec<SimConfig> = [
             Nominal, Realistic, Gusty, Mass, Realistic, Realistic, Gusty, Nominal, Gusty,
@@ -213,8 +209,8 @@ mod tests {
             cfg(s, c, i as u64)
         })
         .collect();
-        let g = groups(&cfgs, Lanes::Four);
-        assert_eq!(g, vec![vec![0, 2, 6], vec![1, 4, 5], vec![3, 7], vec![8]]);
+        let q = queues(&cfgs, Lanes::Four, 1);
+        assert_eq!(q, vec![vec![0, 2, 6], vec![1, 4, 5], vec![3, 7], vec![8]]);
         let one = simulate_all(&cfgs, Lanes::One);
         let four = simulate_all(&cfgs, Lanes::Four);
         for (i, (a, b)) in one.iter().zip(&four).enumerate() {

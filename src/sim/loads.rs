@@ -12,7 +12,7 @@ use std::f64::consts::PI;
 
 use super::phasor::Phasor;
 use super::scenario::{Disturbance, MAX_TORQUE_SINES};
-use crate::lanes::Real;
+use crate::lanes::{Lanewise, Real, put_mask_lane};
 use crate::model::plant::rotate;
 
 /// (force, torque) at one stage time, N and N·m.
@@ -58,6 +58,85 @@ pub struct DisturbanceStages<R: Real = f64> {
     yaw: Option<(R, R)>,
     /// One allocation a run, none a step.
     gusts: Vec<GustSlot<R>>,
+}
+
+impl<R: Real> SineSlot<R> {
+    /// No sinusoid in any lane.
+    fn absent(h: f64) -> Self {
+        let zero = R::splat(0.0);
+        SineSlot {
+            axis: [R::mask_from_lanes(|_| false); 3],
+            amplitude: zero,
+            phasor: Phasor::new(zero, zero, h),
+            half_step: (zero, R::splat(1.0)),
+        }
+    }
+
+    fn put_lane(&mut self, i: usize, one: &SineSlot<f64>) {
+        for (axis, &a) in self.axis.iter_mut().zip(&one.axis) {
+            put_mask_lane::<R>(axis, i, a);
+        }
+        self.amplitude.put_lane(i, &one.amplitude);
+        self.phasor.put_lane(i, &one.phasor);
+        self.half_step.put_lane(i, &one.half_step);
+    }
+}
+
+impl<R: Real> GustSlot<R> {
+    /// No gust in any lane: the values [`DisturbanceStages::new`] gives a
+    /// lane without one.
+    fn absent() -> Self {
+        GustSlot {
+            axis: [R::mask_from_lanes(|_| false); 3],
+            start: R::splat(f64::INFINITY),
+            end: R::splat(f64::INFINITY),
+            scale: R::splat(1.0),
+            half: R::splat(0.0),
+        }
+    }
+
+    fn put_lane(&mut self, i: usize, one: &GustSlot<f64>) {
+        for (axis, &a) in self.axis.iter_mut().zip(&one.axis) {
+            put_mask_lane::<R>(axis, i, a);
+        }
+        self.start.put_lane(i, &one.start);
+        self.end.put_lane(i, &one.end);
+        self.scale.put_lane(i, &one.scale);
+        self.half.put_lane(i, &one.half);
+    }
+}
+
+/// A lane handed to another flight takes that flight's loads slot by slot,
+/// and an absent slot where it has fewer than the other lanes (slots are
+/// added where it has more).
+impl<R: Real> Lanewise for DisturbanceStages<R> {
+    type One = DisturbanceStages;
+    fn put_lane(&mut self, i: usize, one: &DisturbanceStages) {
+        let h = self.h;
+        self.none &= one.none;
+        for (slot, theirs) in self.sines.iter_mut().zip(&one.sines) {
+            match (slot.as_mut(), theirs) {
+                (None, None) => {}
+                (Some(s), Some(t)) => s.put_lane(i, t),
+                (Some(s), None) => s.put_lane(i, &SineSlot::absent(h)),
+                (None, Some(t)) => slot.insert(SineSlot::absent(h)).put_lane(i, t),
+            }
+        }
+        let no_yaw = (f64::INFINITY, 0.0);
+        match (&mut self.yaw, one.yaw) {
+            (None, None) => {}
+            (Some(y), theirs) => y.put_lane(i, &theirs.unwrap_or(no_yaw)),
+            (slot @ None, Some(theirs)) => slot
+                .insert((R::splat(no_yaw.0), R::splat(no_yaw.1)))
+                .put_lane(i, &theirs),
+        }
+        if self.gusts.len() < one.gusts.len() {
+            self.gusts.resize(one.gusts.len(), GustSlot::absent());
+        }
+        for (g, slot) in self.gusts.iter_mut().enumerate() {
+            slot.put_lane(i, one.gusts.get(g).unwrap_or(&GustSlot::absent()));
+        }
+    }
 }
 
 impl<R: Real> DisturbanceStages<R> {
@@ -117,9 +196,10 @@ impl<R: Real> DisturbanceStages<R> {
         }
     }
 
-    /// (force, torque) at the stage times of step `k`.
+    /// (force, torque) at the stage times of step `k`, lane by lane (`k`
+    /// integral).
     #[inline]
-    pub fn stages(&mut self, k: usize) -> [Load<R>; 3] {
+    pub fn stages(&mut self, k: R) -> [Load<R>; 3] {
         let zero = R::splat(0.0);
         if self.none {
             return [([zero; 3], [zero; 3]); 3];
@@ -136,15 +216,14 @@ impl<R: Real> DisturbanceStages<R> {
                 }
             }
         }
-        let t = k as f64 * self.h;
-        let times = [t, t + 0.5 * self.h, t + self.h];
+        let t = k * R::splat(self.h);
+        let times = [t, t + R::splat(0.5 * self.h), t + R::splat(self.h)];
         std::array::from_fn(|i| self.loads(times[i], torques[i]))
     }
 
     /// `(force, torque)` at time `t`, given the torque sinusoids' sum there.
     #[inline]
-    fn loads(&self, t: f64, mut torque: [R; 3]) -> Load<R> {
-        let t = R::splat(t);
+    fn loads(&self, t: R, mut torque: [R; 3]) -> Load<R> {
         let mut force = [R::splat(0.0); 3];
         for g in &self.gusts {
             let active = t.ge(g.start) & t.le(g.end);
@@ -179,7 +258,7 @@ mod tests {
         // The last stage of step 4999 is the yaw step's onset, of step 29999 the y gust's.
         for k in [0, 4999, 15700, 29999, 39999] {
             let t = k as f64 * h;
-            let staged = stages(&d, h).stages(k);
+            let staged = stages(&d, h).stages(k as f64);
             for (i, dt) in [0.0, 0.5 * h, h].into_iter().enumerate() {
                 let tt = t + dt;
                 let direct = (
@@ -200,8 +279,8 @@ mod tests {
         let d = Disturbance::gusty();
         let mut stepped = stages(&d, h);
         for k in 0..40_000 {
-            let fresh = stages(&d, h).stages(k);
-            let next = stepped.stages(k);
+            let fresh = stages(&d, h).stages(k as f64);
+            let next = stepped.stages(k as f64);
             for (a, b) in fresh.iter().zip(&next) {
                 assert_eq!(a.0, b.0, "forces at step {k}");
                 for i in 0..3 {
@@ -273,25 +352,59 @@ mod tests {
             ..gusty.clone()
         };
         let none = Disturbance::default();
-        let kinds = [&three_sines, &none, &shifted, &gusty];
-        let mut lanes = DisturbanceStages::<F64x4>::new(&kinds, h);
-        let mut alone: Vec<DisturbanceStages> = kinds.iter().map(|d| stages(d, h)).collect();
-        let mut active = [false; 2];
-        for k in 0..2500 {
-            let wide = lanes.stages(k);
-            for (i, one) in alone.iter_mut().enumerate() {
-                for (w, o) in wide.iter().zip(one.stages(k)) {
-                    let bits = |v: [f64; 3]| v.map(f64::to_bits);
-                    assert_eq!(bits(w.0.map(|v| v.lane(i))), bits(o.0), "forces {i} {k}");
-                    assert_eq!(bits(w.1.map(|v| v.lane(i))), bits(o.1), "torques {i} {k}");
-                    active[0] |= o.0[2] != 0.0;
-                    active[1] |= o.1[2] != 0.0 && i == 0;
-                }
-            }
-        }
+        // Each lane at its own step; some lanes handed to other loads
+        // (more slots, fewer, none) from their step 0.
+        let handovers = [
+            (1200, 1, &three_sines),
+            (1500, 3, &none),
+            (1900, 0, &shifted),
+        ];
+        let active = fly_lanes([&three_sines, &none, &shifted, &gusty], &handovers, h);
         assert_eq!(
             active, [true; 2],
             "the gusts and the yaw loads were exercised"
         );
+        // A group without loads, given some.
+        fly_lanes([&none; 4], &[(300, 2, &gusty), (400, 0, &three_sines)], h);
+    }
+
+    /// Flies `kinds` in four lanes for 2500 steps, lane `i` starting at
+    /// step `100·i`, with `handovers` of (step, lane, loads), and checks
+    /// every lane's bits against its loads alone; says whether the gusts
+    /// and the yaw loads were met.
+    fn fly_lanes(
+        kinds: [&Disturbance; 4],
+        handovers: &[(usize, usize, &Disturbance)],
+        h: f64,
+    ) -> [bool; 2] {
+        let mut lanes = DisturbanceStages::<F64x4>::new(&kinds, h);
+        let mut alone: Vec<DisturbanceStages> = kinds.iter().map(|d| stages(d, h)).collect();
+        let mut k: [usize; 4] = std::array::from_fn(|i| 100 * i);
+        let mut active = [false; 2];
+        for step in 0..2500 {
+            for &(at, lane, d) in handovers {
+                if at == step {
+                    let fresh = stages(d, h);
+                    lanes.put_lane(lane, &fresh);
+                    alone[lane] = fresh;
+                    k[lane] = 0;
+                }
+            }
+            let wide = lanes.stages(F64x4::new(k.map(|k| k as f64)));
+            for (i, one) in alone.iter_mut().enumerate() {
+                for (w, o) in wide.iter().zip(one.stages(k[i] as f64)) {
+                    let bits = |v: [f64; 3]| v.map(f64::to_bits);
+                    let at = k[i];
+                    assert_eq!(bits(w.0.map(|v| v.lane(i))), bits(o.0), "forces {i} {at}");
+                    assert_eq!(bits(w.1.map(|v| v.lane(i))), bits(o.1), "torques {i} {at}");
+                    active[0] |= o.0[2] != 0.0;
+                    active[1] |= o.1[2] != 0.0;
+                }
+            }
+            for k in &mut k {
+                *k += 1;
+            }
+        }
+        active
     }
 }

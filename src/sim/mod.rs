@@ -11,6 +11,6 @@ pub mod sink;
 
 pub use batch::{Lanes, simulate_all};
 pub use reference::Reference;
-pub use run::{RunResult, SimConfig, lockstep_key, simulate, simulate_x4};
+pub use run::{RunResult, SimConfig, lockstep_key, simulate, simulate_queue_x4, simulate_x4};
 pub use scenario::{Scenario, ScenarioName};
 pub use sink::{NoTrace, Sink, StepRecord, Trace};

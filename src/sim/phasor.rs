@@ -9,7 +9,7 @@
 //! A phasor holds one sinusoid a lane of `R`: the lockstep loop steps the
 //! four flights' sinusoids as one.
 
-use crate::lanes::Real;
+use crate::lanes::{Lanewise, Real};
 use crate::model::plant::rotate;
 
 /// Steps between direct evaluations: the rounding of the rotations grows
@@ -25,6 +25,8 @@ const REANCHOR: usize = 1024;
 /// as `k·dt`, never accumulated.
 ///
 /// The sines are [`Real::sin_cos`], the same bits in every lane width.
+/// Each lane has its own step index (a lane may be handed to a flight
+/// that starts later than the others'), as an integral float.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Phasor<R = f64> {
     omega: R,
@@ -32,7 +34,21 @@ pub struct Phasor<R = f64> {
     dt: f64,
     /// `(sin, cos)` of ω·dt.
     rotation: (R, R),
-    last: Option<(usize, (R, R))>,
+    /// The step last asked for in each lane (NaN: none), and its value.
+    last: Option<(R, (R, R))>,
+}
+
+impl<R: Real> Lanewise for Phasor<R> {
+    type One = Phasor;
+    /// Lane `i` evaluates afresh at its next step.
+    fn put_lane(&mut self, i: usize, one: &Phasor) {
+        self.omega.put_lane(i, &one.omega);
+        self.phase.put_lane(i, &one.phase);
+        self.rotation.put_lane(i, &one.rotation);
+        if let Some((k, _)) = &mut self.last {
+            k.put_lane(i, &f64::NAN);
+        }
+    }
 }
 
 impl<R: Real> Phasor<R> {
@@ -46,13 +62,27 @@ impl<R: Real> Phasor<R> {
         }
     }
 
-    /// `(sin, cos)` of the phase at step `k`.
+    /// `(sin, cos)` of the phase at step `k`, lane by lane (`k` integral).
     #[inline]
-    pub fn at(&mut self, k: usize) -> (R, R) {
+    pub fn at(&mut self, k: R) -> (R, R) {
+        let direct = |k: R| (self.omega * (k * R::splat(self.dt)) + self.phase).sin_cos();
         let value = match self.last {
-            Some((j, v)) if j == k => v,
-            Some((j, v)) if j + 1 == k && !k.is_multiple_of(REANCHOR) => rotate(v, self.rotation),
-            _ => (self.omega * R::splat(k as f64 * self.dt) + self.phase).sin_cos(),
+            None => direct(k),
+            Some((j, v)) => {
+                let anchor =
+                    (k * R::splat(1.0 / REANCHOR as f64)).floor() * R::splat(REANCHOR as f64);
+                let next = (j + R::splat(1.0)).equal(k) & !anchor.equal(k);
+                let rotated = rotate(v, self.rotation);
+                if R::all(next) {
+                    rotated
+                } else {
+                    // Lanes at different points: each as alone.
+                    let same = j.equal(k);
+                    let d = direct(k);
+                    let pick = |r: R, d: R, v: R| R::select(same, v, R::select(next, r, d));
+                    (pick(rotated.0, d.0, v.0), pick(rotated.1, d.1, v.1))
+                }
+            }
         };
         self.last = Some((k, value));
         value
@@ -71,7 +101,7 @@ mod tests {
         let mut p = Phasor::new(w, phase, dt);
         let mut worst: f64 = 0.0;
         for k in 0..100_000 {
-            let (s, c) = p.at(k);
+            let (s, c) = p.at(k as f64);
             let (se, ce) = libm::sincos(w * (k as f64 * dt) + phase);
             worst = worst.max((s - se).abs()).max((c - ce).abs());
         }
@@ -83,11 +113,43 @@ mod tests {
     fn any_order_of_steps_gives_the_same_values() {
         let (w, phase, dt) = (2.0 * PI / 20.0, 0.0, 1e-3);
         let mut forward = Phasor::new(w, phase, dt);
-        let ahead: Vec<_> = (0..3000).map(|k| forward.at(k)).collect();
+        let ahead: Vec<_> = (0..3000).map(|k| forward.at(k as f64)).collect();
         let mut jumping = Phasor::new(w, phase, dt);
         for &k in &[2999, 17, 17, 18, 1024, 0, 2048, 2049] {
-            let (s, c) = jumping.at(k);
+            let (s, c) = jumping.at(k as f64);
             assert!((s - ahead[k].0).abs() < 1e-13 && (c - ahead[k].1).abs() < 1e-13);
+        }
+    }
+
+    /// Lanes at different steps, one of them handed to a new sinusoid
+    /// mid-way, each give the bits of that lane's sinusoid alone.
+    #[test]
+    fn lanes_at_their_own_steps_give_each_lanes_bits() {
+        use crate::lanes::F64x4;
+        let dt = 1e-3;
+        let (w, ph) = ([1.0, 2.5, 0.3, 7.0], [0.0, 0.4, -1.0, 2.0]);
+        let mut alone: Vec<Phasor> = (0..4).map(|i| Phasor::new(w[i], ph[i], dt)).collect();
+        let mut lanes = Phasor::new(F64x4::new(w), F64x4::new(ph), dt);
+        let mut k = [0usize, 1000, 1023, 5];
+        for step in 0..3000 {
+            if step == 700 {
+                // Lane 2 starts another sinusoid from step 0.
+                let other = Phasor::new(4.0, 0.1, dt);
+                lanes.put_lane(2, &other);
+                alone[2] = other;
+                k[2] = 0;
+            }
+            let got = lanes.at(F64x4::new(k.map(|k| k as f64)));
+            for i in 0..4 {
+                let want = alone[i].at(k[i] as f64);
+                assert_eq!(
+                    (got.0.lane(i).to_bits(), got.1.lane(i).to_bits()),
+                    (want.0.to_bits(), want.1.to_bits()),
+                    "lane {i} at step {}",
+                    k[i]
+                );
+                k[i] += 1;
+            }
         }
     }
 }

@@ -4,7 +4,7 @@ use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
 use super::phasor::Phasor;
-use crate::lanes::Real;
+use crate::lanes::{Lanewise, MAX_LANES, Real};
 
 /// The reference at one instant.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -276,34 +276,52 @@ fn next_switch(r: &Reference, t: f64) -> f64 {
 /// step sequence's set point changed when its time comes.
 #[derive(Debug, Clone)]
 pub struct ReferenceSteps<'a, R: Real = f64> {
-    /// Every lane's reference if one is a step sequence (whose set points
-    /// change), else empty: nothing else is read again.
-    steps: Vec<&'a Reference>,
+    /// Each lane's reference (read again only by step sequences, whose set
+    /// points change).
+    refs: [Option<&'a Reference>; MAX_LANES],
     phase: Phasor<R>,
     dt: f64,
     form: Form<R>,
-    /// When the next lane's set point changes.
-    switch: f64,
+    /// When each lane's set point next changes (+∞: never).
+    switch: R,
+}
+
+crate::lanes::lanewise!(Form {
+    offset,
+    psi0,
+    amplitude,
+    psi_amplitude,
+    rate,
+    psi_rate,
+    psi_accel
+});
+
+impl<'a, R: Real> Lanewise for ReferenceSteps<'a, R> {
+    type One = ReferenceSteps<'a, f64>;
+    fn put_lane(&mut self, i: usize, one: &Self::One) {
+        self.refs[i] = one.refs[0];
+        self.phase.put_lane(i, &one.phase);
+        self.form.put_lane(i, &one.form);
+        self.switch.put_lane(i, &one.switch);
+    }
 }
 
 impl<'a, R: Real> ReferenceSteps<'a, R> {
     /// Lane `i` flies `references[i]` (`references.len()` = `R::LANES`).
     pub fn new(references: &[&'a Reference], dt: f64) -> Self {
         assert_eq!(references.len(), R::LANES, "one reference a lane");
+        assert!(R::LANES <= MAX_LANES);
         let omega = R::from_lanes(|i| match references[i] {
             Reference::FigureEight { omega, .. } => *omega,
             Reference::Hover { .. } | Reference::Steps { .. } => 0.0,
         });
-        let any_steps = references
-            .iter()
-            .any(|r| matches!(r, Reference::Steps { .. }));
-        let (form, switch) = Self::form_at(references, 0.0);
+        let mut refs = [None; MAX_LANES];
+        for (slot, r) in refs.iter_mut().zip(references) {
+            *slot = Some(*r);
+        }
+        let (form, switch) = Self::form_at(&refs, R::splat(0.0));
         Self {
-            steps: if any_steps {
-                references.to_vec()
-            } else {
-                Vec::new()
-            },
+            refs,
             phase: Phasor::new(omega, R::splat(0.0), dt),
             dt,
             form,
@@ -311,11 +329,12 @@ impl<'a, R: Real> ReferenceSteps<'a, R> {
         }
     }
 
-    /// The form of every lane at time `t`, and the time of the next switch
-    /// after it.
+    /// The form of every lane at its time `t`, and the time of its next
+    /// switch after it.
     #[cold]
-    fn form_at(refs: &[&Reference], t: f64) -> (Form<R>, f64) {
-        let c = |j: usize| R::from_lanes(|i| form(refs[i], t)[j]);
+    fn form_at(refs: &[Option<&Reference>; MAX_LANES], t: R) -> (Form<R>, R) {
+        let r = |i: usize| refs[i].expect("a reference in every lane");
+        let c = |j: usize| R::from_lanes(|i| form(r(i), t.lane(i))[j]);
         let form = Form {
             offset: [c(0), c(1), c(2)],
             psi0: c(3),
@@ -325,19 +344,16 @@ impl<'a, R: Real> ReferenceSteps<'a, R> {
             psi_rate: c(10),
             psi_accel: c(11),
         };
-        let switch = refs
-            .iter()
-            .map(|r| next_switch(r, t))
-            .fold(f64::INFINITY, f64::min);
+        let switch = R::from_lanes(|i| next_switch(r(i), t.lane(i)));
         (form, switch)
     }
 
-    /// The reference at step `k`.
+    /// The reference at step `k`, lane by lane (`k` integral).
     #[inline]
-    pub fn at(&mut self, k: usize) -> Sample<R> {
-        let t = k as f64 * self.dt;
-        if t >= self.switch {
-            (self.form, self.switch) = Self::form_at(&self.steps, t);
+    pub fn at(&mut self, k: R) -> Sample<R> {
+        let t = k * R::splat(self.dt);
+        if R::any(t.ge(self.switch)) {
+            (self.form, self.switch) = Self::form_at(&self.refs, t);
         }
         let (s1, c1) = self.phase.at(k);
         // Double-angle identities: exact to rounding, and one sin_cos
@@ -406,7 +422,7 @@ mod tests {
         ] {
             let mut stepped = ReferenceSteps::new(&[&r], dt);
             for k in 0..45_000 {
-                let (a, b) = (stepped.at(k), r.eval(k as f64 * dt));
+                let (a, b) = (stepped.at(k as f64), r.eval(k as f64 * dt));
                 let close = |x: f64, y: f64| (x - y).abs() < 1e-12;
                 assert!(
                     (0..3).all(|i| close(a.pos[i], b.pos[i]) && close(a.vel[i], b.vel[i]))
@@ -440,10 +456,19 @@ mod tests {
         let mut lanes = ReferenceSteps::<crate::lanes::F64x4>::new(&refs, dt);
         let mut alone: Vec<ReferenceSteps> =
             refs.iter().map(|r| ReferenceSteps::new(&[r], dt)).collect();
-        for k in 0..5000 {
-            let wide = lanes.at(k);
+        // Each lane at its own step; lane 0 handed to another reference
+        // half-way, from its step 0.
+        let mut k = [0usize, 700, 1024, 3];
+        for step in 0..5000 {
+            if step == 2500 {
+                let other = ReferenceSteps::new(&[&faster], dt);
+                lanes.put_lane(0, &other);
+                alone[0] = other;
+                k[0] = 0;
+            }
+            let wide = lanes.at(crate::lanes::F64x4::new(k.map(|k| k as f64)));
             for (i, one) in alone.iter_mut().enumerate() {
-                let o = one.at(k);
+                let o = one.at(k[i] as f64);
                 let lane = |v: crate::lanes::F64x4| v.lane(i).to_bits();
                 let all = |w: &Sample<crate::lanes::F64x4>| {
                     [w.pos, w.vel]
@@ -459,7 +484,10 @@ mod tests {
                     .chain([o.psi, o.psi_dot, o.psi_ddot])
                     .map(f64::to_bits)
                     .collect();
-                assert_eq!(all(&wide), one, "lane {i}, step {k}");
+                assert_eq!(all(&wide), one, "lane {i}, step {}", k[i]);
+            }
+            for k in &mut k {
+                *k += 1;
             }
         }
     }

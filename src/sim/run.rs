@@ -53,7 +53,7 @@ use crate::control::fpid::{FpidAxisGains, FuzzyPid, convert};
 use crate::control::fuzzy::{It2Fuzzy, TypeReducer};
 use crate::control::smc::{AttitudeCommand, AttitudeController};
 use crate::control::{ControllerKind, Gains};
-use crate::lanes::{F64x4, Real};
+use crate::lanes::{F64x4, Lanewise, Real, put_mask_lane};
 use crate::metrics::{Accumulator, CostWeights, RunMetrics};
 use crate::model::Vehicle;
 use crate::model::mixer::{Mixer, omega_d};
@@ -170,8 +170,10 @@ struct Plant<'a, R: Real, const L: usize> {
     dt: f64,
     body: Body<R>,
     mass0: R,
-    /// Each lane's mass profile; `None` in every lane when no lane has one.
-    mass: Option<[Option<&'a MassProfile>; L]>,
+    /// Each lane's mass profile, if it has one.
+    mass: [Option<&'a MassProfile>; L],
+    /// Some lane has a mass profile.
+    any_mass: bool,
     disturbances: DisturbanceStages<R>,
     mixer: Mixer<R>,
     /// `Some((1/τ_m))` when the rotors are states.
@@ -191,19 +193,35 @@ struct Held<R> {
     omega_cmd: [R; 4],
 }
 
-impl<R: Real, const L: usize> Plant<'_, R, L> {
+impl<'a, R: Real, const L: usize> Plant<'a, R, L> {
+    /// The plant mass at each lane's time `t`.
     #[inline]
-    fn mass(&self, t: f64) -> R {
-        let Some(profiles) = &self.mass else {
+    fn mass(&self, t: R) -> R {
+        if !self.any_mass {
             return self.mass0;
-        };
+        }
         R::from_lanes(|i| {
             let m0 = self.mass0.lane(i);
-            match profiles[i] {
-                Some(p) => m0 * (1.0 + p.delta(t)),
+            match self.mass[i] {
+                Some(p) => m0 * (1.0 + p.delta(t.lane(i))),
                 None => m0,
             }
         })
+    }
+
+    /// Lane `i` becomes the plant of `one`.
+    fn put_lane(&mut self, i: usize, one: &Plant<'a, f64, 1>) {
+        self.body.put_lane(i, &one.body);
+        self.mass0.put_lane(i, &one.mass0);
+        self.mass[i] = one.mass[0];
+        self.any_mass |= one.any_mass;
+        self.disturbances.put_lane(i, &one.disturbances);
+        self.mixer.put_lane(i, &one.mixer);
+        match (&mut self.lag, one.lag) {
+            (Some(lag), Some(theirs)) => lag.put_lane(i, &theirs),
+            (None, None) => {}
+            _ => unreachable!("lanes in lockstep share the actuation"),
+        }
     }
 
     // On the per-step path: see "Inlining" in `sim::run`.
@@ -245,12 +263,12 @@ impl<R: Real, const L: usize> Plant<'_, R, L> {
     /// (exact to rounding; see [`rotate_small`]).
     // On the per-step path: see "Inlining" in `sim::run`.
     #[inline(always)]
-    fn rk4(&mut self, k: usize, y: &PlantState<R>, held: &Held<R>) -> PlantState<R> {
+    fn rk4(&mut self, k: R, y: &PlantState<R>, held: &Held<R>) -> PlantState<R> {
         let h = self.dt;
-        let t = k as f64 * h;
+        let t = k * R::splat(h);
         let loads = self.disturbances.stages(k);
         let [e0, e_mid, e1] = [0, 1, 2].map(|s| Environment {
-            mass: self.mass(t + 0.5 * h * s as f64),
+            mass: self.mass(t + R::splat(0.5 * h * s as f64)),
             force: loads[s].0,
             torque: loads[s].1,
         });
@@ -314,6 +332,8 @@ struct Limits<R> {
     tilt: R,
 }
 
+crate::lanes::lanewise!(Limits { position, tilt });
+
 /// Does the true state at this time count as diverged, lane by lane?
 #[inline]
 fn diverged<R: Real>(y: &PlantState<R>, pos: &[R; 3], limits: &Limits<R>) -> R::Mask {
@@ -332,14 +352,15 @@ fn diverged<R: Real>(y: &PlantState<R>, pos: &[R; 3], limits: &Limits<R>) -> R::
 /// `cfg` must pass [`SimConfig::validate`]. A run that diverges is an
 /// outcome ([`RunMetrics::diverged`]), not an error.
 pub fn simulate<S: Sink>(cfg: &SimConfig, sink: S) -> RunResult {
-    let [result] = run_lockstep::<f64, S, 1>([cfg], sink);
-    result
+    let mut out = None;
+    fly_queue::<f64, S, 1>(&[cfg], sink, |_, r| out = Some(r));
+    out.expect("the one flight ends")
 }
 
-/// Why several flights cannot fly in lockstep, if they cannot.
+/// Why several flights cannot fly in lockstep, if they cannot. Their
+/// lengths may differ: each lane keeps its own step.
 pub fn lockstep_key(cfg: &SimConfig) -> impl PartialEq + use<> {
     (
-        cfg.steps(),
         cfg.dt.to_bits(),
         cfg.controller,
         cfg.reducer,
@@ -347,165 +368,296 @@ pub fn lockstep_key(cfg: &SimConfig) -> impl PartialEq + use<> {
     )
 }
 
-/// Four flights at once, in the lanes of an [`F64x4`]: each result agrees
-/// with [`simulate`] of the same config to rounding (the vector functions
-/// differ from libm's by an ulp or so). The four must share a
-/// [`lockstep_key`] and pass [`SimConfig::validate`].
+/// Four flights at once, in the lanes of an [`F64x4`]: each result is the
+/// one [`simulate`] gives of the same config, to the bit. The four must
+/// share a [`lockstep_key`] and pass [`SimConfig::validate`].
 pub fn simulate_x4(cfgs: [&SimConfig; 4]) -> [RunResult; 4] {
-    run_lockstep::<F64x4, NoTrace, 4>(cfgs, NoTrace)
+    let mut out: [Option<RunResult>; 4] = [const { None }; 4];
+    fly_queue::<F64x4, NoTrace, 4>(&cfgs, NoTrace, |q, r| out[q] = Some(r));
+    out.map(|r| r.expect("every flight ends"))
 }
 
-/// The loop, for `L` flights in the lanes of `R` (`L` = `R::LANES`). Lanes
-/// run in lockstep: one step index, one control period; a lane that
-/// diverges takes its metrics at that step and its numbers are no longer
-/// read. With `f64` this is the scalar loop, and the sink sees its steps.
-fn run_lockstep<R: Real, S: Sink, const L: usize>(
-    cfgs: [&SimConfig; L],
-    mut sink: S,
-) -> [RunResult; L] {
-    assert_eq!(L, R::LANES, "one config a lane");
-    let cfg = cfgs[0];
-    debug_assert!(
-        cfgs.iter().all(|c| lockstep_key(c) == lockstep_key(cfg)),
-        "lanes in lockstep share steps, dt, controller, reducer and actuation"
-    );
-    let lane = |f: &dyn Fn(&SimConfig) -> f64| R::from_lanes(|i| f(cfgs[i]));
-    let dt = cfg.dt;
-    let n = cfg.steps();
+/// Any number of flights (at least one) in the four lanes of an
+/// [`F64x4`], in the queue's order: a lane whose flight ends (diverged or
+/// done) takes the next flight waiting, so lanes idle only once the queue
+/// is empty. The results, in the queue's order, are [`simulate`]'s to the
+/// bit. All must share a [`lockstep_key`] and pass [`SimConfig::validate`].
+pub fn simulate_queue_x4(queue: &[&SimConfig]) -> Vec<RunResult> {
+    let mut out: Vec<Option<RunResult>> = vec![None; queue.len()];
+    fly_queue::<F64x4, NoTrace, 4>(queue, NoTrace, |q, r| out[q] = Some(r));
+    out.into_iter()
+        .map(|r| r.expect("every flight ends"))
+        .collect()
+}
 
-    let hover = lane(&|c| c.vehicle.hover_speed());
-    let mixer = Mixer::from_lanes(&cfgs.map(|c| Mixer::new(&c.vehicle)));
-    let scaled = |j: usize| {
-        lane(&|c| {
-            let v = &c.vehicle;
-            [v.ix, v.iy, v.iz][j] * c.scenario.inertia_scale[j]
-        })
-    };
-    let mut plant = Plant {
-        dt,
-        body: Body::new(
-            scaled(0),
-            scaled(1),
-            scaled(2),
-            lane(&|c| c.vehicle.jr),
-            lane(&|c| c.vehicle.g),
-        ),
-        mass0: lane(&|c| c.vehicle.m),
-        mass: cfgs
-            .iter()
-            .any(|c| c.scenario.mass.is_some())
-            .then(|| cfgs.map(|c| c.scenario.mass.as_ref())),
-        disturbances: DisturbanceStages::new(&cfgs.map(|c| &c.scenario.disturbance), dt),
-        mixer,
-        lag: match cfg.scenario.actuation {
-            Actuation::Ideal => None,
-            Actuation::Rotors { .. } => Some(lane(&|c| match c.scenario.actuation {
-                Actuation::Rotors { tau_m, .. } => 1.0 / tau_m,
-                Actuation::Ideal => unreachable!("lanes share the actuation"),
-            })),
-        },
-    };
-    let omega_max_sq = lane(&|c| match c.scenario.actuation {
-        Actuation::Ideal => f64::INFINITY,
-        Actuation::Rotors {
-            omega_max_ratio, ..
-        } => (omega_max_ratio * c.vehicle.hover_speed()).powi(2),
-    });
+/// Everything of the loop that holds one flight a lane of `R`: the plant as
+/// the scenario makes it, the controllers, the measurement errors, the
+/// reference, the running sums and the true state.
+struct Flights<'a, R: Real, const L: usize> {
+    plant: Plant<'a, R, L>,
+    omega_max_sq: R,
+    fls: It2Fuzzy<R>,
+    fpid: [FuzzyPid<R>; 3],
+    filters: [CommandFilter<R>; 2],
+    attitude: AttitudeController<R>,
+    noise: [NoiseSource<'a>; L],
+    /// Some lane's errors are not all zero.
+    noisy: bool,
+    limits: Limits<R>,
+    nominal_m: R,
+    nominal_g: R,
+    reference: ReferenceSteps<'a, R>,
+    metrics: Accumulator<R>,
+    y: PlantState<R>,
+    /// The Ωd the attitude law uses at the next step.
+    omega_d_ctrl: R,
+}
 
-    // Controllers.
-    let fls = It2Fuzzy::new(
-        std::array::from_fn(|j| lane(&|c| c.gains.fpid.fou[j])),
-        cfg.reducer,
-    );
-    let mut fpid: [FuzzyPid<R>; 3] = std::array::from_fn(|i| {
-        FuzzyPid::new(FpidAxisGains {
-            kp: lane(&|c| c.gains.fpid.kp[i]),
-            ki: lane(&|c| c.gains.fpid.ki[i]),
-            kd: lane(&|c| c.gains.fpid.kd[i]),
-            ku: lane(&|c| c.gains.fpid.ku[i]),
-        })
-    });
-    let mut filters = [CommandFilter::new(lane(&|c| c.gains.filter.omega_f)); 2];
-    let mut attitude = AttitudeController::<R>::from_lanes(
-        &cfgs.map(|c| AttitudeController::new(c.controller, &c.gains.attitude, &c.vehicle)),
-    );
-    let mut noise: [NoiseSource; L] = cfgs.map(|c| {
-        NoiseSource::new(
-            c.scenario.noise.as_ref(),
+impl<'a, R: Real, const L: usize> Flights<'a, R, L> {
+    /// Lane `i` flies `cfgs[i]`, from its initial state: on the reference,
+    /// already flying it, rotors at hover.
+    // Kept out of the loop's body, where it is called to refill a lane:
+    // inlined there it cost the four-lane step 6 %.
+    #[inline(never)]
+    fn new(cfgs: [&'a SimConfig; L]) -> Self {
+        assert_eq!(L, R::LANES, "one config a lane");
+        let lane = |f: &dyn Fn(&SimConfig) -> f64| R::from_lanes(|i| f(cfgs[i]));
+        let dt = cfgs[0].dt;
+        let hover = lane(&|c| c.vehicle.hover_speed());
+        let scaled = |j: usize| {
+            lane(&|c| {
+                let v = &c.vehicle;
+                [v.ix, v.iy, v.iz][j] * c.scenario.inertia_scale[j]
+            })
+        };
+        let plant = Plant {
             dt,
-            c.seed,
-            n,
-            c.recorded_noise.as_ref(),
-        )
-    });
-    let noisy = noise.iter().any(|s| !matches!(s, NoiseSource::Exact));
-    let limits = Limits {
-        position: lane(&|c| c.limits.max_position_error),
-        tilt: lane(&|c| c.limits.max_tilt),
-    };
-    let nominal_m = lane(&|c| c.vehicle.m);
-    let nominal_g = lane(&|c| c.vehicle.g);
+            body: Body::new(
+                scaled(0),
+                scaled(1),
+                scaled(2),
+                lane(&|c| c.vehicle.jr),
+                lane(&|c| c.vehicle.g),
+            ),
+            mass0: lane(&|c| c.vehicle.m),
+            mass: cfgs.map(|c| c.scenario.mass.as_ref()),
+            any_mass: cfgs.iter().any(|c| c.scenario.mass.is_some()),
+            disturbances: DisturbanceStages::new(&cfgs.map(|c| &c.scenario.disturbance), dt),
+            mixer: Mixer::from_lanes(&cfgs.map(|c| Mixer::new(&c.vehicle))),
+            lag: match cfgs[0].scenario.actuation {
+                Actuation::Ideal => None,
+                Actuation::Rotors { .. } => Some(lane(&|c| match c.scenario.actuation {
+                    Actuation::Rotors { tau_m, .. } => 1.0 / tau_m,
+                    Actuation::Ideal => unreachable!("lanes share the actuation"),
+                })),
+            },
+        };
+        let noise: [NoiseSource; L] = cfgs.map(|c| {
+            NoiseSource::new(
+                c.scenario.noise.as_ref(),
+                dt,
+                c.seed,
+                c.steps(),
+                c.recorded_noise.as_ref(),
+            )
+        });
+        let r0 = Sample::<R>::gather(&cfgs.map(|c| c.scenario.reference.eval(0.0)));
+        let mut y: PlantState<R> = [R::splat(0.0); 16];
+        y[0..3].copy_from_slice(&r0.pos);
+        y[5] = r0.psi;
+        y[6..9].copy_from_slice(&r0.vel);
+        y[11] = r0.psi_dot;
+        y[12..16].fill(hover);
+        Self {
+            plant,
+            omega_max_sq: lane(&|c| match c.scenario.actuation {
+                Actuation::Ideal => f64::INFINITY,
+                Actuation::Rotors {
+                    omega_max_ratio, ..
+                } => (omega_max_ratio * c.vehicle.hover_speed()).powi(2),
+            }),
+            fls: It2Fuzzy::new(
+                std::array::from_fn(|j| lane(&|c| c.gains.fpid.fou[j])),
+                cfgs[0].reducer,
+            ),
+            fpid: std::array::from_fn(|i| {
+                FuzzyPid::new(FpidAxisGains {
+                    kp: lane(&|c| c.gains.fpid.kp[i]),
+                    ki: lane(&|c| c.gains.fpid.ki[i]),
+                    kd: lane(&|c| c.gains.fpid.kd[i]),
+                    ku: lane(&|c| c.gains.fpid.ku[i]),
+                })
+            }),
+            filters: [CommandFilter::new(lane(&|c| c.gains.filter.omega_f)); 2],
+            attitude: AttitudeController::<R>::from_lanes(
+                &cfgs.map(|c| AttitudeController::new(c.controller, &c.gains.attitude, &c.vehicle)),
+            ),
+            noisy: noise.iter().any(|s| !matches!(s, NoiseSource::Exact)),
+            noise,
+            limits: Limits {
+                position: lane(&|c| c.limits.max_position_error),
+                tilt: lane(&|c| c.limits.max_tilt),
+            },
+            nominal_m: lane(&|c| c.vehicle.m),
+            nominal_g: lane(&|c| c.vehicle.g),
+            reference: ReferenceSteps::<R>::new(&cfgs.map(|c| &c.scenario.reference), dt),
+            metrics: Accumulator::new(
+                R::splat(dt),
+                [
+                    lane(&|c| c.vehicle.m),
+                    lane(&|c| c.vehicle.ix),
+                    lane(&|c| c.vehicle.iy),
+                    lane(&|c| c.vehicle.iz),
+                ],
+            ),
+            y,
+            omega_d_ctrl: omega_d(&[hover; 4]),
+        }
+    }
 
-    // Initial state: on the reference, already flying it, rotors at hover.
-    let r0 = Sample::<R>::gather(&cfgs.map(|c| c.scenario.reference.eval(0.0)));
-    let mut y: PlantState<R> = [R::splat(0.0); 16];
-    y[0..3].copy_from_slice(&r0.pos);
-    y[5] = r0.psi;
-    y[6..9].copy_from_slice(&r0.vel);
-    y[11] = r0.psi_dot;
-    y[12..16].fill(hover);
+    /// Lane `i` becomes `one`'s flight, at its step 0; nothing of the
+    /// lane's earlier flight is left in it.
+    #[inline(never)]
+    fn refill(&mut self, i: usize, one: Flights<'a, f64, 1>) {
+        self.plant.put_lane(i, &one.plant);
+        self.omega_max_sq.put_lane(i, &one.omega_max_sq);
+        self.fls.put_lane(i, &one.fls);
+        self.fpid.put_lane(i, &one.fpid);
+        self.filters.put_lane(i, &one.filters);
+        self.attitude.put_lane(i, &one.attitude);
+        self.noisy |= one.noisy;
+        let [noise] = one.noise;
+        self.noise[i] = noise;
+        self.limits.put_lane(i, &one.limits);
+        self.nominal_m.put_lane(i, &one.nominal_m);
+        self.nominal_g.put_lane(i, &one.nominal_g);
+        self.reference.put_lane(i, &one.reference);
+        self.metrics.put_lane(i, &one.metrics);
+        self.y.put_lane(i, &one.y);
+        self.omega_d_ctrl.put_lane(i, &one.omega_d_ctrl);
+    }
 
-    let mut reference = ReferenceSteps::<R>::new(&cfgs.map(|c| &c.scenario.reference), dt);
-    let mut metrics = Accumulator::new(
-        R::splat(dt),
-        [
-            nominal_m,
-            lane(&|c| c.vehicle.ix),
-            lane(&|c| c.vehicle.iy),
-            lane(&|c| c.vehicle.iz),
-        ],
+    /// Does lane `i`'s true state count as diverged at the end of `c`'s
+    /// flight, on its reference at `t_f`?
+    #[inline(never)]
+    fn diverged_at_end(&self, i: usize, c: &SimConfig, t_f: f64) -> bool {
+        let y: PlantState = std::array::from_fn(|j| self.y[j].lane(i));
+        let limits = Limits {
+            position: c.limits.max_position_error,
+            tilt: c.limits.max_tilt,
+        };
+        diverged(&y, &c.scenario.reference.eval(t_f).pos, &limits)
+    }
+}
+
+/// The loop, for the flights of `queue` in the `L` lanes of `R` (`L` =
+/// `R::LANES`; with `f64` this is the scalar loop, and the sink sees its
+/// steps). Lanes step together, one control period at a time, each at its
+/// own step index: a lane whose flight ends takes its metrics there and is
+/// handed the next flight of the queue, and once none waits its numbers are
+/// no longer read. `done(q, result)` receives each flight's result.
+fn fly_queue<R: Real, S: Sink, const L: usize>(
+    queue: &[&SimConfig],
+    mut sink: S,
+    mut done: impl FnMut(usize, RunResult),
+) {
+    assert!(!queue.is_empty(), "a flight to fly");
+    let cfg = queue[0];
+    debug_assert!(
+        queue.iter().all(|c| lockstep_key(c) == lockstep_key(cfg)),
+        "lanes in lockstep share dt, controller, reducer and actuation"
     );
-    let mut omega_d_ctrl = omega_d(&[hover; 4]);
-    let mut results: [Option<RunResult>; L] = [const { None }; L];
-    let mut live = L;
-    let result = |i: usize, metrics: RunMetrics| RunResult {
-        scenario: cfgs[i].scenario.name,
-        controller: cfgs[i].controller,
-        seed: cfgs[i].seed,
-        duration: cfgs[i].duration,
-        metrics,
+    let dt = cfg.dt;
+    // Lanes beyond the queue fly its first flights again, unread.
+    let mut fl = Flights::<R, L>::new(std::array::from_fn(|i| queue[i % queue.len()]));
+    // Lane i flies queue[slot[i]] (none once nothing waits for it), begun
+    // at the loop's step start[i], at its own step ks(i) of ns[i]; `k`
+    // holds those steps as numbers.
+    let mut slot: [Option<usize>; L] = std::array::from_fn(|i| (i < queue.len()).then_some(i));
+    let mut live = R::mask_from_lanes(|i| slot[i].is_some());
+    let mut waiting = L.min(queue.len());
+    let mut step = 0usize;
+    let mut start = [0usize; L];
+    let ks = |start: &[usize; L], step: usize, i: usize| step - start[i];
+    let mut ns: [usize; L] = std::array::from_fn(|i| queue[i % queue.len()].steps());
+    let mut k = R::splat(0.0);
+    // Steps until the next live lane reaches its last.
+    let to_end = |slot: &[Option<usize>; L], start: &[usize; L], ns: &[usize; L], step: usize| {
+        (0..L)
+            .filter(|&i| slot[i].is_some())
+            .map(|i| ns[i] - (step - start[i]))
+            .min()
+            .unwrap_or(usize::MAX)
     };
+    let mut next_end = step + to_end(&slot, &start, &ns, step);
 
-    for k in 0..n {
-        let t = k as f64 * dt;
-        let r = reference.at(k);
-        let bad = diverged(&y, &r.pos, &limits);
-        if R::any(bad) {
-            let k1 = attitude.k1();
-            for (i, slot) in results.iter_mut().enumerate() {
-                if slot.is_none() && R::mask_lane(bad, i) {
-                    let c = cfgs[i];
-                    let m = metrics.finish_lane(
-                        i,
-                        c.duration,
-                        t,
-                        true,
-                        k1.map(|v| v.lane(i)),
-                        &c.weights,
-                    );
-                    *slot = Some(result(i, m));
-                    live -= 1;
+    loop {
+        let r = fl.reference.at(k);
+        let bad = diverged(&fl.y, &r.pos, &fl.limits);
+        if step == next_end || R::any(bad & live) {
+            let k1 = fl.attitude.k1();
+            let mut refilled = false;
+            for i in 0..L {
+                let Some(q) = slot[i] else { continue };
+                let c = queue[q];
+                // Step 1 of the step order, or the last check at t_N.
+                let at = ks(&start, step, i);
+                let (t_f, diverged) = if at == ns[i] {
+                    let t_f = ns[i] as f64 * dt;
+                    (t_f, fl.diverged_at_end(i, c, t_f))
+                } else if R::mask_lane(bad, i) {
+                    (at as f64 * dt, true)
+                } else {
+                    continue;
+                };
+                let metrics = fl.metrics.finish_lane(
+                    i,
+                    c.duration,
+                    t_f,
+                    diverged,
+                    k1.map(|v| v.lane(i)),
+                    &c.weights,
+                );
+                done(
+                    q,
+                    RunResult {
+                        scenario: c.scenario.name,
+                        controller: c.controller,
+                        seed: c.seed,
+                        duration: c.duration,
+                        metrics,
+                    },
+                );
+                if let Some(&next) = queue.get(waiting) {
+                    fl.refill(i, Flights::new([next]));
+                    slot[i] = Some(waiting);
+                    waiting += 1;
+                    (start[i], ns[i]) = (step, next.steps());
+                    k.put_lane(i, &0.0);
+                    refilled = true;
+                } else {
+                    slot[i] = None;
+                    put_mask_lane::<R>(&mut live, i, false);
+                    // Its recorded errors end with its flight.
+                    fl.noise[i] = NoiseSource::Exact;
                 }
             }
-            if live == 0 {
-                break;
+            if slot.iter().all(Option::is_none) {
+                return;
+            }
+            next_end = step + to_end(&slot, &start, &ns, step);
+            if refilled {
+                // A new flight's step 0 is checked like any other step.
+                continue;
             }
         }
 
+        let y = &fl.y;
         let mut meas: RigidState<R> = [R::splat(0.0); 12];
         meas.copy_from_slice(&y[..12]);
-        if noisy {
-            let errors: [&[f64; 12]; L] = std::array::from_fn(|i| noise[i].at(k));
+        if fl.noisy {
+            let errors: [&[f64; 12]; L] =
+                std::array::from_fn(|i| fl.noise[i].at(ks(&start, step, i)));
             for (j, m) in meas.iter_mut().enumerate() {
                 *m += R::from_lanes(|i| errors[i][j]);
             }
@@ -513,20 +665,20 @@ fn run_lockstep<R: Real, S: Sink, const L: usize>(
 
         // Position loop and converter.
         let pid_out: [_; 3] = std::array::from_fn(|i| {
-            fpid[i].control(&fls, r.pos[i] - meas[i], r.vel[i] - meas[6 + i])
+            fl.fpid[i].control(&fl.fls, r.pos[i] - meas[i], r.vel[i] - meas[6 + i])
         });
         let virtual_accel = pid_out.map(|o| o.u);
-        let conv = convert(virtual_accel, r.psi, nominal_m, nominal_g);
+        let conv = convert(virtual_accel, r.psi, fl.nominal_m, fl.nominal_g);
 
         // Command filter, then the attitude loop.
-        let f_phi = filters[0].output(conv.phi_r);
-        let f_theta = filters[1].output(conv.theta_r);
+        let f_phi = fl.filters[0].output(conv.phi_r);
+        let f_theta = fl.filters[1].output(conv.theta_r);
         let cmd = AttitudeCommand {
             angle: [f_phi.value, f_theta.value, r.psi],
             rate: [f_phi.rate, f_theta.rate, r.psi_dot],
             accel: [f_phi.accel, f_theta.accel, r.psi_ddot],
         };
-        let att = attitude.control(&meas, &cmd, omega_d_ctrl);
+        let att = fl.attitude.control(&meas, &cmd, fl.omega_d_ctrl);
         let inputs = [conv.u1, att.torque[0], att.torque[1], att.torque[2]];
 
         // Metrics on the true state.
@@ -538,10 +690,11 @@ fn run_lockstep<R: Real, S: Sink, const L: usize>(
             y[4] - cmd.angle[1],
             y[5] - cmd.angle[2],
         ];
-        metrics.record(&errors, &inputs);
-        metrics.record_tilt(y[3], y[4]);
+        fl.metrics.record(&errors, &inputs);
+        fl.metrics.record_tilt(y[3], y[4]);
         if L == 1 {
             let v = |x: R| x.lane(0);
+            let t = ks(&start, step, 0) as f64 * dt;
             sink.record(&StepRecord {
                 t,
                 state: std::array::from_fn(|j| v(y[j])),
@@ -552,70 +705,54 @@ fn run_lockstep<R: Real, S: Sink, const L: usize>(
                 virtual_accel: virtual_accel.map(v),
                 inputs: inputs.map(v),
                 s: att.axes.map(|a| v(a.s)),
-                k1: attitude.k1().map(v),
-                zeta: attitude.zeta().map(v),
-                mass: v(plant.mass(t)),
+                k1: fl.attitude.k1().map(v),
+                zeta: fl.attitude.zeta().map(v),
+                mass: v(fl.plant.mass(R::splat(t))),
             });
         }
 
         // Controller states, from this step's values.
-        let step = R::splat(dt);
-        for (pid, out) in fpid.iter_mut().zip(&pid_out) {
-            pid.advance(out, step);
+        let h = R::splat(dt);
+        for (pid, out) in fl.fpid.iter_mut().zip(&pid_out) {
+            pid.advance(out, h);
         }
-        filters[0].advance(&f_phi, step);
-        filters[1].advance(&f_theta, step);
-        attitude.advance(&att, step);
+        fl.filters[0].advance(&f_phi, h);
+        fl.filters[1].advance(&f_theta, h);
+        fl.attitude.advance(&att, h);
 
         // Actuation and the plant.
-        let held = match plant.lag {
+        let held = match fl.plant.lag {
             None => {
-                let omega = plant.mixer.rotor_speeds(inputs);
-                y[12..16].copy_from_slice(&omega);
+                let omega = fl.plant.mixer.rotor_speeds(inputs);
+                fl.y[12..16].copy_from_slice(&omega);
                 Held {
                     u: inputs,
                     omega_cmd: omega,
                 }
             }
             Some(_) => {
-                let squares = plant.mixer.unmix(inputs);
-                let over = squares.map(|w| w.gt(omega_max_sq));
-                metrics.record_saturated(over[0] | over[1] | over[2] | over[3]);
+                let squares = fl.plant.mixer.unmix(inputs);
+                let over = squares.map(|w| w.gt(fl.omega_max_sq));
+                fl.metrics
+                    .record_saturated(over[0] | over[1] | over[2] | over[3]);
                 let zero = R::splat(0.0);
                 Held {
                     u: inputs,
-                    omega_cmd: squares.map(|w| w.clamp(zero, omega_max_sq).sqrt()),
+                    omega_cmd: squares.map(|w| w.clamp(zero, fl.omega_max_sq).sqrt()),
                 }
             }
         };
-        y = plant.rk4(k, &y, &held);
+        fl.y = fl.plant.rk4(k, &fl.y, &held);
         // Ideal: the speeds applied during step k. Lag: the states at t_k+1.
-        omega_d_ctrl = omega_d(&[y[12], y[13], y[14], y[15]]);
+        let y = &fl.y;
+        fl.omega_d_ctrl = omega_d(&[y[12], y[13], y[14], y[15]]);
 
-        for nz in &mut noise {
+        for nz in &mut fl.noise {
             nz.advance();
         }
+        step += 1;
+        k += R::splat(1.0);
     }
-
-    // The survivors: the true state at t_N is checked once more.
-    let t_f = n as f64 * dt;
-    let end = Sample::<R>::gather(&cfgs.map(|c| c.scenario.reference.eval(t_f)));
-    let bad = diverged(&y, &end.pos, &limits);
-    let k1 = attitude.k1();
-    std::array::from_fn(|i| {
-        results[i].take().unwrap_or_else(|| {
-            let c = cfgs[i];
-            let m = metrics.finish_lane(
-                i,
-                c.duration,
-                t_f,
-                R::mask_lane(bad, i),
-                k1.map(|v| v.lane(i)),
-                &c.weights,
-            );
-            result(i, m)
-        })
-    })
 }
 
 #[cfg(test)]
@@ -634,7 +771,8 @@ mod tests {
             dt: h,
             body: Body::new(v.ix, v.iy, v.iz, v.jr, v.g),
             mass0: v.m,
-            mass: Some([Some(mass)]),
+            mass: [Some(mass)],
+            any_mass: true,
             disturbances: DisturbanceStages::new(&[disturbance], h),
             mixer: Mixer::new(&v),
             lag,
@@ -656,7 +794,7 @@ mod tests {
         };
         let n = (1.0 / h).round() as usize;
         for k in 0..n {
-            y = plant.rk4(k, &y, &held);
+            y = plant.rk4(k as f64, &y, &held);
         }
         y
     }
@@ -771,6 +909,60 @@ mod tests {
             }
         }
         assert!(diverged > 0, "some flights must diverge");
+    }
+
+    /// A queue longer than the lanes: lanes whose flights end (diverged,
+    /// shorter or done) take the next flights, and each flight still gets
+    /// the scalar loop's metrics bit for bit, in the queue's order.
+    #[test]
+    fn a_queue_refills_its_lanes_and_each_flight_is_as_alone() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(31);
+        for (scenarios, controller) in [
+            (
+                &[
+                    ScenarioName::Nominal,
+                    ScenarioName::Gusty,
+                    ScenarioName::Mass,
+                ][..],
+                ControllerKind::Iasmc,
+            ),
+            (&[ScenarioName::Realistic][..], ControllerKind::Asmc),
+        ] {
+            let cfgs: Vec<SimConfig> = (0..11)
+                .map(|i| {
+                    let mut c = SimConfig::new(scenarios[i % scenarios.len()], controller);
+                    c.duration = [1.0, 2.5, 0.6, 2.0][i % 4];
+                    c.seed = i as u64;
+                    c.gains = random_gains(&mut rng);
+                    // Every third flight diverges early, at a random time.
+                    if i % 3 == 1 {
+                        c.duration = 8.0;
+                        c.gains.attitude.lambda = [0.05; 3];
+                        c.gains.fpid.kp = [rng.random_range(40.0..80.0); 3];
+                    }
+                    c
+                })
+                .collect();
+            let queue: Vec<&SimConfig> = cfgs.iter().collect();
+            let lanes = simulate_queue_x4(&queue);
+            assert_eq!(lanes.len(), cfgs.len());
+            let mut diverged = 0;
+            for (cfg, got) in cfgs.iter().zip(&lanes) {
+                let want = simulate(cfg, NoTrace);
+                assert_eq!(got.seed, want.seed);
+                diverged += want.metrics.diverged as usize;
+                let (a, b) = (numbers(&got.metrics), numbers(&want.metrics));
+                assert_eq!(
+                    a.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                    b.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                    "{} seed {}: {a:?} in the queue, {b:?} alone",
+                    cfg.scenario.name,
+                    cfg.seed
+                );
+            }
+            assert!(diverged >= 2, "{diverged} flights diverged");
+        }
     }
 
     #[test]
