@@ -1456,6 +1456,46 @@ fn bad_objective_files_exit_2_naming_the_field() {
         Some(&out),
         &["missing.json"],
     );
+    // A directory is not an objective file.
+    assert_rejected(
+        &["tune", path_str(tmp.path()), "--out", o],
+        Some(&out),
+        &["is a directory", "objective file"],
+    );
+}
+
+/// A directory named like a shipped objective, where the command runs,
+/// does not hide that objective.
+#[test]
+fn a_directory_does_not_hide_a_shipped_objective() {
+    let tmp = tempfile::tempdir().unwrap();
+    std::fs::create_dir(tmp.path().join("paper")).unwrap();
+    let out = Command::new(BIN)
+        .current_dir(tmp.path())
+        .args([
+            "tune",
+            "paper",
+            "--budget",
+            "2",
+            "--quiet",
+            "--no-plots",
+            "--json",
+        ])
+        .args(["--out", "run"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summary: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(summary["evaluations"], 2, "{summary}");
+    let objective: Value = serde_json::from_str(
+        &std::fs::read_to_string(tmp.path().join("run/objective.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(objective["name"], "paper");
 }
 
 /// Runs quadtune, killing it (and failing) if it has not ended in `limit`.

@@ -150,10 +150,16 @@ pub struct PickArgs {
 /// Loads an objective from a path, or by name from the shipped set.
 pub fn load_objective(spec: &str) -> CliResult<Objective> {
     let path = Path::new(spec);
-    let text = if path.exists() {
+    // A directory of the same name (a run's output, say) does not hide a
+    // shipped objective; a file does, so that one can be tried in its place.
+    let text = if path.exists() && !path.is_dir() {
         std::fs::read_to_string(path).map_err(|e| usage(format!("objective {spec}: {e}")))?
     } else if let Some(text) = builtin(spec).filter(|_| is_identifier(spec)) {
         text.to_string()
+    } else if path.is_dir() {
+        return Err(usage(format!(
+            "objective {spec}: is a directory; give an objective file (FILE.json) or a shipped objective's name (paper, realistic, asmc, robust, pareto, pareto-asmc)"
+        )));
     } else {
         return Err(usage(format!(
             "objective '{spec}': no such file, and not a shipped objective (paper, realistic, asmc, robust, pareto, pareto-asmc)"
