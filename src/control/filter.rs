@@ -47,7 +47,8 @@ impl<R: Real> CommandFilter<R> {
 
     /// Output for input `r` at this step, before the update. The first call
     /// starts the filter at rest on its input: `c(0) = r(0)`, `ċ(0) = 0`.
-    #[inline]
+    // On the per-step path: see "Inlining" in `sim::run`.
+    #[inline(always)]
     pub fn output(&mut self, r: R) -> Filtered<R> {
         if !self.started {
             let zero = R::splat(0.0);
@@ -66,7 +67,8 @@ impl<R: Real> CommandFilter<R> {
     }
 
     /// Semi-implicit Euler: the position update uses the new rate.
-    #[inline]
+    // On the per-step path: see "Inlining" in `sim::run`.
+    #[inline(always)]
     pub fn advance(&mut self, out: &Filtered<R>, dt: R) {
         self.c_dot += dt * out.accel;
         self.c += dt * self.c_dot;

@@ -46,7 +46,8 @@ impl<R: Real> FuzzyPid<R> {
 
     /// Control for error `e = ref − meas` and its rate (from the measured
     /// velocity, not differentiated). Does not change the state.
-    #[inline]
+    // On the per-step path: see "Inlining" in `sim::run`.
+    #[inline(always)]
     pub fn control(&self, fls: &It2Fuzzy<R>, e: R, de: R) -> FpidOutput<R> {
         let g = &self.gains;
         let (lo, hi) = (R::splat(-1.0), R::splat(1.0));
@@ -60,7 +61,8 @@ impl<R: Real> FuzzyPid<R> {
     }
 
     /// Forward Euler on the clamped integral, from this step's values.
-    #[inline]
+    // On the per-step path: see "Inlining" in `sim::run`.
+    #[inline(always)]
     pub fn advance(&mut self, out: &FpidOutput<R>, dt: R) {
         self.integral = (self.integral + dt * out.fuzzy)
             .clamp(R::splat(-INTEGRAL_LIMIT), R::splat(INTEGRAL_LIMIT));
@@ -86,7 +88,8 @@ pub struct Conversion<R = f64> {
 
 /// Eqs. 15–17 as corrected in docs/model.md §4.3: they invert eq. 13 exactly. `m` is
 /// the controller's nominal mass, `psi_d` the reference yaw.
-#[inline]
+// On the per-step path: see "Inlining" in `sim::run`.
+#[inline(always)]
 pub fn convert<R: Real>(u: [R; 3], psi_d: R, m: R, g: R) -> Conversion<R> {
     let [ux, uy, uz] = u;
     let uz = uz.max(R::splat(-0.8) * g);

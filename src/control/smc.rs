@@ -22,7 +22,8 @@ pub enum Switching {
 }
 
 impl Switching {
-    #[inline]
+    // On the per-step path: see "Inlining" in `sim::run`.
+    #[inline(always)]
     pub fn eval<R: Real>(self, s: R) -> R {
         match self {
             // f64::signum(0.0) is 1.0; docs/model.md §6 has sgn(0) = 0.
@@ -123,7 +124,8 @@ impl<R: Real> GainLaw<R> {
     /// The next k1 after one forward-Euler step from `k1` at sliding value `s`.
     /// `erf_abs_s` is `erf(|s|)`, passed in because the switching function
     /// often has it already.
-    #[inline]
+    // On the per-step path: see "Inlining" in `sim::run`.
+    #[inline(always)]
     pub fn advance(self, k1: R, s: R, erf_abs_s: R, dt: R) -> R {
         match self {
             GainLaw::Constant => k1,
@@ -239,7 +241,8 @@ crate::lanes::lanewise!(SlidingAxis {
 });
 
 impl<R: Real> SlidingAxis<R> {
-    #[inline]
+    // On the per-step path: see "Inlining" in `sim::run`.
+    #[inline(always)]
     pub fn control(&self, e: R, e_dot: R) -> SlidingOutput<R> {
         let s = e_dot + self.lambda * e;
         let sigma = self.switching.eval(s);
@@ -251,7 +254,8 @@ impl<R: Real> SlidingAxis<R> {
     }
 
     /// Forward Euler on ζ̂ and k1, both from this step's values.
-    #[inline]
+    // On the per-step path: see "Inlining" in `sim::run`.
+    #[inline(always)]
     pub fn advance(&mut self, out: &SlidingOutput<R>, dt: R) {
         let erf_abs = match (self.law, self.switching) {
             (GainLaw::Improved { .. }, Switching::Erf) => out.sigma.abs(),

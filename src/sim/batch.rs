@@ -112,9 +112,13 @@ pub fn simulate_all(cfgs: &[SimConfig], lanes: Lanes) -> Vec<RunResult> {
 }
 
 /// The configs' indices in queues of flights that can share lanes, in order
-/// of first appearance: each key's flights split into at most two queues a
-/// thread (so that rayon can balance them), each a whole number of lane
-/// widths but the last; with one lane, one flight a queue.
+/// of first appearance: each key's flights in whole lane widths, spread
+/// over at most two queues a thread (so that rayon can balance them), and
+/// what is left over in a queue of its own; with one lane, one flight a
+/// queue. A left-over flight then flies alone, as it costs less there than
+/// at the end of a queue if no lane frees up early (1.5 times, see
+/// [`MIN_GROUP`]), and a queue of widths costs what its groups would cost
+/// apart but refills lanes that free up early.
 fn queues(cfgs: &[SimConfig], lanes: Lanes, threads: usize) -> Vec<Vec<usize>> {
     let width = lanes.width();
     if width == 1 {
@@ -133,9 +137,18 @@ fn queues(cfgs: &[SimConfig], lanes: Lanes, threads: usize) -> Vec<Vec<usize>> {
     }
     let mut out = Vec::new();
     for (_, same) in keys {
-        let parts = same.len().div_ceil(width).min(2 * threads.max(1));
-        let per = same.len().div_ceil(parts).next_multiple_of(width);
-        out.extend(same.chunks(per).map(<[usize]>::to_vec));
+        let (widths, left) = (same.len() / width, same.len() % width);
+        let parts = widths.min(2 * threads.max(1));
+        let mut from = 0;
+        for p in 0..parts {
+            // The first `widths % parts` queues take one width more.
+            let len = width * (widths / parts + usize::from(p < widths % parts));
+            out.push(same[from..from + len].to_vec());
+            from += len;
+        }
+        if left > 0 {
+            out.push(same[from..].to_vec());
+        }
     }
     out
 }
@@ -180,13 +193,20 @@ mod tests {
         );
         let q = queues(&cfgs, Lanes::One, 1);
         assert!(q.iter().all(|q| q.len() == 1) && q.len() == cfgs.len());
-        // Twenty of one key on two threads: at most four queues, each a
-        // whole number of lane widths but the last.
-        let many: Vec<SimConfig> = (0..20).map(|i| cfg(Gusty, Iasmc, i)).collect();
-        let q = queues(&many, Lanes::Four, 2);
-        let lengths: Vec<usize> = q.iter().map(Vec::len).collect();
-        assert_eq!(lengths, [8, 8, 4]);
-        assert_eq!(q.concat(), (0..20).collect::<Vec<_>>());
+        // Many of one key: whole widths spread over at most two queues a
+        // thread, the rest apart.
+        for (n, threads, want) in [
+            (45, 2, &[12, 12, 12, 8, 1][..]),
+            (19, 2, &[4, 4, 4, 4, 3]),
+            (13, 1, &[8, 4, 1]),
+            (3, 4, &[3]),
+        ] {
+            let many: Vec<SimConfig> = (0..n).map(|i| cfg(Gusty, Iasmc, i as u64)).collect();
+            let q = queues(&many, Lanes::Four, threads);
+            let lengths: Vec<usize> = q.iter().map(Vec::len).collect();
+            assert_eq!(lengths, want, "{n} flights, {threads} threads");
+            assert_eq!(q.concat(), (0..n).collect::<Vec<_>>());
+        }
     }
 
     #[test]

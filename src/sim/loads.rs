@@ -198,7 +198,8 @@ impl<R: Real> DisturbanceStages<R> {
 
     /// (force, torque) at the stage times of step `k`, lane by lane (`k`
     /// integral).
-    #[inline]
+    // On the per-step path: see "Inlining" in `sim::run`.
+    #[inline(always)]
     pub fn stages(&mut self, k: R) -> [Load<R>; 3] {
         let zero = R::splat(0.0);
         if self.none {
@@ -222,7 +223,8 @@ impl<R: Real> DisturbanceStages<R> {
     }
 
     /// `(force, torque)` at time `t`, given the torque sinusoids' sum there.
-    #[inline]
+    // On the per-step path: see "Inlining" in `sim::run`.
+    #[inline(always)]
     fn loads(&self, t: R, mut torque: [R; 3]) -> Load<R> {
         let mut force = [R::splat(0.0); 3];
         for g in &self.gusts {

@@ -63,7 +63,8 @@ impl<R: Real> Phasor<R> {
     }
 
     /// `(sin, cos)` of the phase at step `k`, lane by lane (`k` integral).
-    #[inline]
+    // On the per-step path: see "Inlining" in `sim::run`.
+    #[inline(always)]
     pub fn at(&mut self, k: R) -> (R, R) {
         let direct = |k: R| (self.omega * (k * R::splat(self.dt)) + self.phase).sin_cos();
         let value = match self.last {

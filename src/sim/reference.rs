@@ -349,7 +349,8 @@ impl<'a, R: Real> ReferenceSteps<'a, R> {
     }
 
     /// The reference at step `k`, lane by lane (`k` integral).
-    #[inline]
+    // On the per-step path: see "Inlining" in `sim::run`.
+    #[inline(always)]
     pub fn at(&mut self, k: R) -> Sample<R> {
         let t = k * R::splat(self.dt);
         if R::any(t.ge(self.switch)) {
