@@ -60,6 +60,13 @@ pub struct DisturbanceStages<R: Real = f64> {
     gusts: Vec<GustSlot<R>>,
 }
 
+/// Lane `i` of a slot's axis masks becomes `one`'s.
+fn put_axis_lane<R: Real>(axis: &mut [R::Mask; 3], i: usize, one: &[bool; 3]) {
+    for (a, &o) in axis.iter_mut().zip(one) {
+        put_mask_lane::<R>(a, i, o);
+    }
+}
+
 impl<R: Real> SineSlot<R> {
     /// No sinusoid in any lane.
     fn absent(h: f64) -> Self {
@@ -73,9 +80,7 @@ impl<R: Real> SineSlot<R> {
     }
 
     fn put_lane(&mut self, i: usize, one: &SineSlot<f64>) {
-        for (axis, &a) in self.axis.iter_mut().zip(&one.axis) {
-            put_mask_lane::<R>(axis, i, a);
-        }
+        put_axis_lane::<R>(&mut self.axis, i, &one.axis);
         self.amplitude.put_lane(i, &one.amplitude);
         self.phasor.put_lane(i, &one.phasor);
         self.half_step.put_lane(i, &one.half_step);
@@ -96,9 +101,7 @@ impl<R: Real> GustSlot<R> {
     }
 
     fn put_lane(&mut self, i: usize, one: &GustSlot<f64>) {
-        for (axis, &a) in self.axis.iter_mut().zip(&one.axis) {
-            put_mask_lane::<R>(axis, i, a);
-        }
+        put_axis_lane::<R>(&mut self.axis, i, &one.axis);
         self.start.put_lane(i, &one.start);
         self.end.put_lane(i, &one.end);
         self.scale.put_lane(i, &one.scale);
