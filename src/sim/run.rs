@@ -401,8 +401,10 @@ struct Flights<'a, R: Real, const L: usize> {
     filters: [CommandFilter<R>; 2],
     attitude: AttitudeController<R>,
     noise: [NoiseSource<'a>; L],
-    /// Some lane's errors are not all zero.
-    noisy: bool,
+    /// The lanes whose errors are not all zero: only they add them, so a
+    /// lane without noise measures its state exactly (a −0 stays −0), as
+    /// alone.
+    noisy: R::Mask,
     limits: Limits<R>,
     nominal_m: R,
     nominal_g: R,
@@ -492,7 +494,7 @@ impl<'a, R: Real, const L: usize> Flights<'a, R, L> {
             attitude: AttitudeController::<R>::from_lanes(
                 &cfgs.map(|c| AttitudeController::new(c.controller, &c.gains.attitude, &c.vehicle)),
             ),
-            noisy: noise.iter().any(|s| !matches!(s, NoiseSource::Exact)),
+            noisy: R::mask_from_lanes(|i| !matches!(noise[i], NoiseSource::Exact)),
             noise,
             limits: Limits {
                 position: lane(&|c| c.limits.max_position_error),
@@ -525,7 +527,7 @@ impl<'a, R: Real, const L: usize> Flights<'a, R, L> {
         self.fpid.put_lane(i, &one.fpid);
         self.filters.put_lane(i, &one.filters);
         self.attitude.put_lane(i, &one.attitude);
-        self.noisy |= one.noisy;
+        put_mask_lane::<R>(&mut self.noisy, i, one.noisy);
         let [noise] = one.noise;
         self.noise[i] = noise;
         self.limits.put_lane(i, &one.limits);
@@ -535,6 +537,13 @@ impl<'a, R: Real, const L: usize> Flights<'a, R, L> {
         self.metrics.put_lane(i, &one.metrics);
         self.y.put_lane(i, &one.y);
         self.omega_d_ctrl.put_lane(i, &one.omega_d_ctrl);
+    }
+
+    /// Lane `i` has no flight left: its numbers are no longer read, and it
+    /// reads no errors (a recording ends with its flight).
+    fn idle(&mut self, i: usize) {
+        self.noise[i] = NoiseSource::Exact;
+        put_mask_lane::<R>(&mut self.noisy, i, false);
     }
 
     /// Does lane `i`'s true state count as diverged at the end of `c`'s
@@ -563,13 +572,16 @@ fn fly_queue<R: Real, S: Sink, const L: usize>(
 ) {
     assert!(!queue.is_empty(), "a flight to fly");
     let cfg = queue[0];
-    debug_assert!(
+    assert!(
         queue.iter().all(|c| lockstep_key(c) == lockstep_key(cfg)),
         "lanes in lockstep share dt, controller, reducer and actuation"
     );
     let dt = cfg.dt;
     // Lanes beyond the queue fly its first flights again, unread.
     let mut fl = Flights::<R, L>::new(std::array::from_fn(|i| queue[i % queue.len()]));
+    for i in queue.len()..L {
+        fl.idle(i);
+    }
     // Lane i flies queue[slot[i]] (none once nothing waits for it), begun
     // at the loop's step start[i], at its own step ks(i) of ns[i]; `k`
     // holds those steps as numbers.
@@ -638,8 +650,7 @@ fn fly_queue<R: Real, S: Sink, const L: usize>(
                 } else {
                     slot[i] = None;
                     put_mask_lane::<R>(&mut live, i, false);
-                    // Its recorded errors end with its flight.
-                    fl.noise[i] = NoiseSource::Exact;
+                    fl.idle(i);
                 }
             }
             if slot.iter().all(Option::is_none) {
@@ -655,11 +666,11 @@ fn fly_queue<R: Real, S: Sink, const L: usize>(
         let y = &fl.y;
         let mut meas: RigidState<R> = [R::splat(0.0); 12];
         meas.copy_from_slice(&y[..12]);
-        if fl.noisy {
+        if R::any(fl.noisy) {
             let errors: [&[f64; 12]; L] =
                 std::array::from_fn(|i| fl.noise[i].at(ks(&start, step, i)));
             for (j, m) in meas.iter_mut().enumerate() {
-                *m += R::from_lanes(|i| errors[i][j]);
+                *m = R::select(fl.noisy, *m + R::from_lanes(|i| errors[i][j]), *m);
             }
         }
 
@@ -962,6 +973,54 @@ mod tests {
                 );
             }
             assert!(diverged >= 2, "{diverged} flights diverged");
+        }
+    }
+
+    /// A queue shorter than the lanes, of flights of different lengths
+    /// replaying recorded errors beside one without noise: the spare lanes
+    /// read nothing past a recording, and each flight is as alone.
+    #[test]
+    fn a_short_queue_of_replayed_and_exact_flights_is_each_as_alone() {
+        let flight = |duration: f64, seed: u64, noise: bool| {
+            let mut c = SimConfig::new(ScenarioName::Realistic, ControllerKind::Iasmc);
+            c.duration = duration;
+            c.seed = seed;
+            if noise {
+                let spec = c.scenario.noise.expect("realistic has noise");
+                c.recorded_noise = Some(RecordedNoise::record(&spec, c.dt, seed, c.steps()));
+            } else {
+                c.scenario.noise = None;
+            }
+            c
+        };
+        for cfgs in [
+            vec![flight(0.5, 1, true), flight(1.5, 2, true)],
+            vec![
+                flight(0.4, 3, true),
+                flight(1.2, 4, false),
+                flight(0.8, 5, true),
+            ],
+        ] {
+            let queue: Vec<&SimConfig> = cfgs.iter().collect();
+            for (cfg, got) in cfgs.iter().zip(simulate_queue_x4(&queue)) {
+                let want = simulate(cfg, NoTrace);
+                if cfg.recorded_noise.is_some() {
+                    let source = NoiseSource::new(
+                        cfg.scenario.noise.as_ref(),
+                        cfg.dt,
+                        cfg.seed,
+                        cfg.steps(),
+                        cfg.recorded_noise.as_ref(),
+                    );
+                    assert!(
+                        matches!(source, NoiseSource::Replay(_)),
+                        "its recording is used"
+                    );
+                }
+                let bits =
+                    |m: &RunMetrics| numbers(m).iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&got.metrics), bits(&want.metrics), "seed {}", cfg.seed);
+            }
         }
     }
 
