@@ -976,9 +976,10 @@ mod tests {
         }
     }
 
-    /// A queue shorter than the lanes, of flights of different lengths
-    /// replaying recorded errors beside one without noise: the spare lanes
-    /// read nothing past a recording, and each flight is as alone.
+    /// Queues of flights of different lengths replaying recorded errors
+    /// beside ones without noise, shorter than the lanes (the spare lanes
+    /// read nothing past a recording) and longer (refilled lanes replay
+    /// from their flight's step 0): each flight is as alone.
     #[test]
     fn a_short_queue_of_replayed_and_exact_flights_is_each_as_alone() {
         let flight = |duration: f64, seed: u64, noise: bool| {
@@ -993,6 +994,11 @@ mod tests {
             }
             c
         };
+        // Two and three flights (spare lanes); seven, so that lanes are
+        // refilled with replays that start at other steps than theirs.
+        let seven = (6..13)
+            .map(|s| flight(0.1 * (s % 5 + 1) as f64, s, s != 9))
+            .collect();
         for cfgs in [
             vec![flight(0.5, 1, true), flight(1.5, 2, true)],
             vec![
@@ -1000,6 +1006,7 @@ mod tests {
                 flight(1.2, 4, false),
                 flight(0.8, 5, true),
             ],
+            seven,
         ] {
             let queue: Vec<&SimConfig> = cfgs.iter().collect();
             for (cfg, got) in cfgs.iter().zip(simulate_queue_x4(&queue)) {
