@@ -36,14 +36,14 @@ unsafe impl GlobalAlloc for Counting {
 static GLOBAL: Counting = Counting;
 
 /// The allocations `fly` makes on this thread; `fly` says whether every
-/// flight it flew kept from diverging.
+/// flight it flew diverged or not as meant to.
 fn allocations(fly: impl FnOnce() -> bool) -> usize {
     let before = ALLOCATIONS.load(Ordering::Relaxed);
     COUNTING.with(|c| c.set(true));
     let flown = fly();
     COUNTING.with(|c| c.set(false));
     let after = ALLOCATIONS.load(Ordering::Relaxed);
-    assert!(flown, "a flight diverged");
+    assert!(flown, "a flight diverged, or one meant to did not");
     after - before
 }
 
@@ -89,7 +89,36 @@ fn metrics_only_runs_allocate_nothing_per_step() {
             "{scenario}, a queue: {short} for 1 s, {long} for 10 s"
         );
         assert!(long <= 1 + 2 * 7, "{scenario}, a queue: {long} allocations");
+        // The same queue with every third flight diverging early: lanes are
+        // refilled at a divergence too, and no longer flight allocates more.
+        let short = allocations_of_diverging_queue(scenario, 3.0);
+        let long = allocations_of_diverging_queue(scenario, 10.0);
+        assert_eq!(
+            short, long,
+            "{scenario}, a queue with divergences: {short} for 3 s, {long} for 10 s"
+        );
     }
+}
+
+fn allocations_of_diverging_queue(scenario: ScenarioName, duration: f64) -> usize {
+    let diverges = |i: u64| i % 3 == 1;
+    let cfgs: Vec<SimConfig> = (0..7)
+        .map(|i| {
+            let mut c = config(scenario, duration * (1.0 + i as f64 / 7.0), i);
+            if diverges(i) {
+                // A position loop far too stiff: it diverges within 2 s.
+                c.gains.fpid.ku = [100.0; 3];
+            }
+            c
+        })
+        .collect();
+    let queue: Vec<&SimConfig> = cfgs.iter().collect();
+    allocations(|| {
+        simulate_queue_x4(&queue)
+            .iter()
+            .enumerate()
+            .all(|(i, r)| r.metrics.diverged == diverges(i as u64))
+    })
 }
 
 fn allocations_of_queue(scenario: ScenarioName, duration: f64) -> usize {

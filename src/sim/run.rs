@@ -1031,6 +1031,57 @@ mod tests {
         }
     }
 
+    /// Step references handed into refilled lanes: a lane takes a flight
+    /// whose set points switch at other times than its last one's (or
+    /// never, the figure-eight and hover beside them), at whatever step the
+    /// lane's previous flight ended; each flight is as alone.
+    #[test]
+    fn a_queue_hands_step_references_into_refilled_lanes() {
+        use crate::sim::reference::{Reference, StepPoint};
+        let steps = |shift: f64, x: f64| Reference::Steps {
+            steps: vec![
+                StepPoint {
+                    time: 0.1 + shift,
+                    position: [x, -x, 1.0],
+                    psi: 0.05,
+                },
+                StepPoint {
+                    time: 0.35 + shift,
+                    position: [-x, 0.5 * x, 1.2],
+                    psi: -0.1,
+                },
+                StepPoint {
+                    time: 0.7 + shift,
+                    position: [0.0, 0.0, 0.8],
+                    psi: 0.0,
+                },
+            ],
+        };
+        let cfgs: Vec<SimConfig> = (0..9)
+            .map(|i| {
+                let mut c = SimConfig::new(ScenarioName::Gusty, ControllerKind::Iasmc);
+                c.duration = [0.9, 0.4, 1.3, 0.6][i % 4];
+                c.seed = i as u64;
+                c.scenario.reference = match i % 3 {
+                    0 => steps(0.03 * i as f64, 0.2 + 0.1 * i as f64),
+                    1 => Reference::default(),
+                    _ => Reference::Hover {
+                        position: [0.3, -0.2, 1.1],
+                        psi: 0.1,
+                    },
+                };
+                c
+            })
+            .collect();
+        let queue: Vec<&SimConfig> = cfgs.iter().collect();
+        let bits = |m: &RunMetrics| numbers(m).iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        for (cfg, got) in cfgs.iter().zip(simulate_queue_x4(&queue)) {
+            let want = simulate(cfg, NoTrace);
+            assert!(!want.metrics.diverged, "seed {} flies", cfg.seed);
+            assert_eq!(bits(&got.metrics), bits(&want.metrics), "seed {}", cfg.seed);
+        }
+    }
+
     #[test]
     fn stopping_rules_follow_the_spec() {
         let d = DivergenceLimits::default();
