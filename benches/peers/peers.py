@@ -250,15 +250,15 @@ def table(results, objectives, budgets, methods, seeds):
             lines.append("|---|--:|--:|---|")
             rows = []
             for m in methods:
-                v = [r.best for r in results if (r.objective, r.method, r.budget) == (obj, m, b)]
-                if not v:
-                    continue
-                v_by_seed = [
+                # Only the seeds asked for: a CSV may hold more.
+                v = [
                     r.best for s in seeds for r in results
                     if (r.objective, r.method, r.budget, r.seed) == (obj, m, b, s)
                 ]
+                if not v:
+                    continue
                 q1, q3 = quartiles(sorted(v))
-                rows.append((statistics.median(v), m, q1, q3, v_by_seed))
+                rows.append((statistics.median(v), m, q1, q3, v))
             for med, m, q1, q3, v in sorted(rows):
                 per = ", ".join(f"{x:.3e}" for x in v)
                 lines.append(f"| {m} | {med:.3e} | {q1:.3e} – {q3:.3e} | {per} |")
