@@ -23,6 +23,7 @@ import csv
 import json
 import math
 import os
+import random
 import statistics
 import subprocess
 import sys
@@ -148,6 +149,12 @@ def run_ngopt(ev, x0, budget, seed):
     # is the whole box).
     param = ng.p.Array(init=np.array(x0)).set_bounds(0.0, 1.0).set_mutation(sigma=SIGMA0)
     param.random_state = np.random.RandomState(seed)
+    # In case any of NGOpt's members draws from numpy's or Python's global
+    # generator. This is not enough: at 2000 evaluations on `asmc` (its
+    # MetaModel over CmaFmin2) one seed still ends differently from run to
+    # run, with PYTHONHASHSEED and BLAS threads fixed too (README.md).
+    np.random.seed(seed)
+    random.seed(seed)
     opt = ng.optimizers.NGOpt(parametrization=param, budget=budget, num_workers=1)
     for _ in range(budget):
         cand = opt.ask()
