@@ -82,8 +82,8 @@ fn metrics_only_runs_allocate_nothing_per_step() {
         assert!(long <= 4, "{scenario}, 4 lanes: {long} allocations");
         // A queue of seven for four lanes, whose lanes are refilled: a few
         // allocations a flight, none a step.
-        let short = allocations_of_queue(scenario, 1.0);
-        let long = allocations_of_queue(scenario, 10.0);
+        let short = allocations_of_queue(scenario, 1.0, false);
+        let long = allocations_of_queue(scenario, 10.0, false);
         assert_eq!(
             short, long,
             "{scenario}, a queue: {short} for 1 s, {long} for 10 s"
@@ -91,8 +91,8 @@ fn metrics_only_runs_allocate_nothing_per_step() {
         assert!(long <= 1 + 2 * 7, "{scenario}, a queue: {long} allocations");
         // The same queue with every third flight diverging early: lanes are
         // refilled at a divergence too, and no longer flight allocates more.
-        let short = allocations_of_diverging_queue(scenario, 3.0);
-        let long = allocations_of_diverging_queue(scenario, 10.0);
+        let short = allocations_of_queue(scenario, 3.0, true);
+        let long = allocations_of_queue(scenario, 10.0, true);
         assert_eq!(
             short, long,
             "{scenario}, a queue with divergences: {short} for 3 s, {long} for 10 s"
@@ -100,13 +100,15 @@ fn metrics_only_runs_allocate_nothing_per_step() {
     }
 }
 
-fn allocations_of_diverging_queue(scenario: ScenarioName, duration: f64) -> usize {
-    let diverges = |i: u64| i % 3 == 1;
+/// Seven flights of different lengths for four lanes; with `diverging`,
+/// every third has a position loop far too stiff, which diverges in its
+/// first seconds (checked), so its lane is refilled early.
+fn allocations_of_queue(scenario: ScenarioName, duration: f64, diverging: bool) -> usize {
+    let diverges = |i: u64| diverging && i % 3 == 1;
     let cfgs: Vec<SimConfig> = (0..7)
         .map(|i| {
             let mut c = config(scenario, duration * (1.0 + i as f64 / 7.0), i);
             if diverges(i) {
-                // A position loop far too stiff: it diverges within 2 s.
                 c.gains.fpid.ku = [100.0; 3];
             }
             c
@@ -118,18 +120,6 @@ fn allocations_of_diverging_queue(scenario: ScenarioName, duration: f64) -> usiz
             .iter()
             .enumerate()
             .all(|(i, r)| r.metrics.diverged == diverges(i as u64))
-    })
-}
-
-fn allocations_of_queue(scenario: ScenarioName, duration: f64) -> usize {
-    let cfgs: Vec<SimConfig> = (0..7)
-        .map(|i| config(scenario, duration * (1.0 + i as f64 / 7.0), i))
-        .collect();
-    let queue: Vec<&SimConfig> = cfgs.iter().collect();
-    allocations(|| {
-        simulate_queue_x4(&queue)
-            .iter()
-            .all(|r| !r.metrics.diverged)
     })
 }
 
