@@ -256,46 +256,14 @@ impl Engine for TuningEngine {
             }
             None
         };
-        // Rows are written with the checkpoint that follows them, so a
-        // checkpoint's history is always whole; rows of a generation whose
-        // checkpoint was skipped or not written wait for the next one.
-        let mut rows: Vec<(u64, String)> = Vec::new();
-        let mut next_due: Option<std::time::Instant> = None;
+        let mut pacer = CheckpointPacer::default();
         let mut save = |c: &TuneCheckpoint, new_rows: &[HistoryRow]| {
             if !checkpoints.enabled() {
                 return;
             }
-            rows.extend(new_rows.iter().map(|r| {
-                let text = serde_json::to_string(r).expect("a history row is plain data");
-                (r.index as u64, text)
-            }));
-            let t = std::time::Instant::now();
-            if next_due.is_some_and(|due| t < due) {
-                return;
-            }
-            let state = c.to_json();
-            let written = checkpoints.save(&NewCheckpoint {
-                format: CHECKPOINT_FORMAT,
-                evaluations: c.evaluations() as u64,
-                state: &state,
-                rows: &rows,
+            pacer.offer(c, new_rows, std::time::Instant::now(), |new| {
+                checkpoints.save(new)
             });
-            tracing::debug!(
-                evaluations = c.evaluations(),
-                rows = rows.len(),
-                bytes = state.len(),
-                written,
-                ms = t.elapsed().as_secs_f64() * 1e3,
-                "checkpoint"
-            );
-            if written {
-                rows.clear();
-            }
-            next_due = Some(
-                t + std::time::Duration::from_secs_f64(
-                    state.len() as f64 / CHECKPOINT_BYTES_PER_SECOND,
-                ),
-            );
         };
         let mut report = |p: &TuneProgress| {
             progress(RunProgress {
@@ -429,6 +397,80 @@ impl Engine for TuningEngine {
     }
 }
 
+/// What became of a checkpoint offered to a [`CheckpointPacer`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Offered {
+    /// Too soon after the last write: only its rows were kept.
+    Paced,
+    /// Written, with every row not yet written.
+    Written,
+    /// The write failed or was refused: its rows wait for the next.
+    NotWritten,
+}
+
+/// Paces a job's checkpoint writes ([`CHECKPOINT_BYTES_PER_SECOND`]) and
+/// keeps its history whole: rows are written with the checkpoint that
+/// follows them, so the rows of a generation whose checkpoint was paced out
+/// or not written go with the next one, and every stored checkpoint has
+/// every row before it.
+#[derive(Debug, Default)]
+struct CheckpointPacer {
+    /// Rows not yet written, `(index, row as JSON)`.
+    rows: Vec<(u64, String)>,
+    /// No write before this; after a write of `b` bytes, `b / rate` later.
+    next_due: Option<std::time::Instant>,
+}
+
+impl CheckpointPacer {
+    /// Offers checkpoint `c` and the rows since the last offer at `now`;
+    /// `write` stores one and says whether it did.
+    fn offer(
+        &mut self,
+        c: &TuneCheckpoint,
+        new_rows: &[HistoryRow],
+        now: std::time::Instant,
+        write: impl FnOnce(&NewCheckpoint<'_>) -> bool,
+    ) -> Offered {
+        self.rows.extend(new_rows.iter().map(|r| {
+            let text = serde_json::to_string(r).expect("a history row is plain data");
+            (r.index as u64, text)
+        }));
+        if self.next_due.is_some_and(|due| now < due) {
+            return Offered::Paced;
+        }
+        let state = c.to_json();
+        let written = write(&NewCheckpoint {
+            format: CHECKPOINT_FORMAT,
+            evaluations: c.evaluations() as u64,
+            state: &state,
+            rows: &self.rows,
+        });
+        tracing::debug!(
+            evaluations = c.evaluations(),
+            rows = self.rows.len(),
+            bytes = state.len(),
+            written,
+            ms = now.elapsed().as_secs_f64() * 1e3,
+            "checkpoint"
+        );
+        if written {
+            self.rows.clear();
+        }
+        // A failed write waits as long as a written one: a failing store is
+        // not retried every generation.
+        self.next_due = Some(
+            now + std::time::Duration::from_secs_f64(
+                state.len() as f64 / CHECKPOINT_BYTES_PER_SECOND,
+            ),
+        );
+        if written {
+            Offered::Written
+        } else {
+            Offered::NotWritten
+        }
+    }
+}
+
 /// The job's last checkpoint as a [`Resume`], or `None` (saying why in the
 /// log when there was one that cannot be used: the job then starts again
 /// from its first evaluation).
@@ -529,5 +571,92 @@ mod tests {
             Some("objective.scenarios[0].draws"),
             "{e:?}"
         );
+    }
+
+    /// A run's checkpoints offered through the pacer, with a clock that
+    /// advances 1 ms a generation and a store that refuses every fifth
+    /// write: the rows of paced-out and refused generations go with the
+    /// next write, so every stored checkpoint has all its rows and resumes;
+    /// and no write follows the last sooner than the pacing allows.
+    #[test]
+    fn paced_and_refused_checkpoint_writes_lose_no_history_row() {
+        use std::collections::BTreeMap;
+        use std::time::{Duration, Instant};
+        let objective = Objective::from_json(
+            r#"{"name": "pacing",
+                "scenarios": [{"name": "nominal", "duration": 1}],
+                "space": [{"path": "fpid.kp", "axes": ["x", "y"], "low": 0.5, "high": 50, "scale": "log"}],
+                "start": {"fpid": {"kp": [0.7, 0.7, 10]}}}"#,
+        )
+        .unwrap();
+        let options = TuneOptions {
+            optimizer: crate::optim::OptimizerKind::Cmaes,
+            budget: 120,
+            seed: 3,
+            warm: None,
+            cmaes_strategy: None,
+        };
+        let t0 = Instant::now();
+        let mut pacer = CheckpointPacer::default();
+        // The store's side: rows by index (a write replaces those at or
+        // after its first), the last state, and the time of each attempt.
+        let mut rows: BTreeMap<u64, String> = BTreeMap::new();
+        let mut attempts: Vec<(Instant, usize)> = Vec::new();
+        let mut offered = Vec::new();
+        let mut resumed = 0;
+        let mut generation = 0u64;
+        tune_from(
+            &objective,
+            &options,
+            &mut |_| {},
+            &AtomicBool::new(false),
+            None,
+            &mut |c, new| {
+                generation += 1;
+                let now = t0 + Duration::from_millis(generation);
+                let mut state = None;
+                let got = pacer.offer(c, new, now, |w| {
+                    attempts.push((now, w.state.len()));
+                    if attempts.len().is_multiple_of(5) {
+                        return false;
+                    }
+                    assert_eq!(w.rows.last().map(|r| r.0 + 1), Some(w.evaluations));
+                    let _ = rows.split_off(&w.rows[0].0);
+                    rows.extend(w.rows.iter().cloned());
+                    state = Some(w.state.to_owned());
+                    true
+                });
+                offered.push(got);
+                if let Some(state) = state {
+                    let history = rows
+                        .values()
+                        .map(|r| serde_json::from_str(r).unwrap())
+                        .collect();
+                    let checkpoint = TuneCheckpoint::from_json(&state).unwrap();
+                    Resume::new(checkpoint, history).expect("a stored checkpoint has all its rows");
+                    resumed += 1;
+                }
+            },
+        )
+        .unwrap();
+        let count = |o: Offered| offered.iter().filter(|&&x| x == o).count();
+        assert!(count(Offered::Paced) > 0 && count(Offered::NotWritten) > 0);
+        assert_eq!(count(Offered::Written), resumed);
+        // A write after a refused one still carries the refused one's rows
+        // (checked by the resume above); here, that one came.
+        let refused = offered
+            .iter()
+            .position(|&o| o == Offered::NotWritten)
+            .unwrap();
+        assert!(offered[refused..].contains(&Offered::Written));
+        for pair in attempts.windows(2) {
+            let ((t, bytes), (next, _)) = (pair[0], pair[1]);
+            let gap = Duration::from_secs_f64(bytes as f64 / CHECKPOINT_BYTES_PER_SECOND);
+            assert!(
+                next >= t + gap,
+                "a write {:?} after one of {bytes} bytes",
+                next - t
+            );
+        }
     }
 }
