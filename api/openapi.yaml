@@ -832,15 +832,17 @@ components:
             job has not succeeded.
         cmaes_strategy:
           type: [string, 'null']
-          enum: [orthogonal, active, tutorial, null]
+          enum: [recall, orthogonal, active, tutorial, null]
           description: |
             CMA-ES's update, sampling and box handling, for the CMA-ES
             optimisers (cmaes, ipop-cmaes, bipop-cmaes, cmaes-no-restart,
-            lq-cmaes): `orthogonal` (active CMA with pycma's box transform,
-            each generation's samples in orthogonal directions; the
-            default), `active` (the same with independent samples) or
-            `tutorial` (Hansen's tutorial, samples projected onto the box;
-            quadtune's CMA-ES before the strategies existed). A 422 naming
+            lq-cmaes): `recall` (`orthogonal`, and the mean goes back to
+            the run's best point once the distribution has left it behind;
+            the default), `orthogonal` (active CMA with pycma's box
+            transform, each generation's samples in orthogonal directions),
+            `active` (the same with independent samples) or `tutorial`
+            (Hansen's tutorial, samples projected onto the box; quadtune's
+            CMA-ES before the strategies existed). A 422 naming
             `cmaes_strategy` for another optimiser
             (`invalid_cmaes_strategy`) or another name
             (`unknown_cmaes_strategy`).
@@ -902,7 +904,7 @@ components:
         optimizer: {type: [string, 'null']}
         cmaes_strategy:
           type: string
-          enum: [orthogonal, active, tutorial]
+          enum: [recall, orthogonal, active, tutorial]
           description: A CMA-ES job's strategy, the default written out; absent for other optimisers.
         budget: {type: [integer, 'null']}
         seed: {type: [integer, 'null']}

@@ -53,11 +53,13 @@ pub struct TuneArgs {
     /// covariance. The search space must be the same.
     #[arg(long, value_name = "RUN_DIR")]
     warm_start: Option<PathBuf>,
-    /// CMA-ES's strategy: orthogonal (active CMA, pycma's box transform,
-    /// each generation's samples in orthogonal directions; the default),
-    /// active (the same with independent samples) or tutorial (Hansen's
-    /// tutorial, samples projected onto the box). active and tutorial
-    /// repeat earlier quadtune runs. Only for the CMA-ES optimisers (cmaes,
+    /// CMA-ES's strategy: recall (orthogonal, and the mean goes back to the
+    /// run's best point once the distribution has left it behind; the
+    /// default), orthogonal (active CMA, pycma's box transform, each
+    /// generation's samples in orthogonal directions), active (the same
+    /// with independent samples) or tutorial (Hansen's tutorial, samples
+    /// projected onto the box). orthogonal, active and tutorial repeat
+    /// earlier quadtune runs. Only for the CMA-ES optimisers (cmaes,
     /// ipop-cmaes, bipop-cmaes, cmaes-no-restart, lq-cmaes).
     #[arg(long, value_parser = named::<CmaesStrategy>())]
     cmaes_strategy: Option<CmaesStrategy>,

@@ -4,22 +4,24 @@
 //! Tutorial*, arXiv:1604.00772, Appendix A ("Algorithm summary"): weighted
 //! recombination of the μ best, cumulative step-size adaptation (CSA),
 //! rank-one update through the evolution path `p_c` (with the `h_σ` stall)
-//! and rank-μ update. Three strategies ([`CmaesStrategy`]) differ in four
+//! and rank-μ update. Four strategies ([`CmaesStrategy`]) differ in five
 //! places:
 //!
-//! | | `active` | `orthogonal` (the default) | `tutorial` |
-//! |---|---|---|---|
-//! | weights | the tutorial's active CMA: the `λ − μ` worst get negative weights (eq. 53), scaled by `n/‖C^{-1/2}y‖²` | as `active` | positive for the μ best only |
-//! | `c_σ`, `c_μ` | pycma 4.6's: `(μ_eff+2)/(n+μ_eff+3)`, rank-μ numerator `+ 0.25` | as `active` | Table 1's: `(μ_eff+2)/(n+μ_eff+5)` |
-//! | the box | pycma's lin-quad transform | as `active` | projection (below) |
-//! | a generation's `z` | independent `N(0, I)` | orthogonal directions (below) | independent |
+//! | | `active` | `orthogonal` | `recall` (the default) | `tutorial` |
+//! |---|---|---|---|---|
+//! | weights | the tutorial's active CMA: the `λ − μ` worst get negative weights (eq. 53), scaled by `n/‖C^{-1/2}y‖²` | as `active` | as `active` | positive for the μ best only |
+//! | `c_σ`, `c_μ` | pycma 4.6's: `(μ_eff+2)/(n+μ_eff+3)`, rank-μ numerator `+ 0.25` | as `active` | as `active` | Table 1's: `(μ_eff+2)/(n+μ_eff+5)` |
+//! | the box | pycma's lin-quad transform | as `active` | as `active` | projection (below) |
+//! | a generation's `z` | independent `N(0, I)` | orthogonal directions (below) | as `orthogonal` | independent |
+//! | the run's best point | kept by the driver only | as `active` | the mean goes back to it once the distribution has left it behind (below) | as `active` |
 //!
-//! `orthogonal` is the default because it had the lower median best cost
-//! than `active` in four of six columns (`paper`, `asmc`, `robust` at 500
-//! and 2000 evaluations, 5 seeds), as `active` had against `tutorial`
-//! (docs/performance.md, "CMA-ES strategy"). `active` and `tutorial` are
-//! quadtune's CMA-ES of before, kept for runs that must repeat earlier
-//! ones; a checkpoint written before strategies existed resumes as
+//! Each became the default by a lower median best cost than the one before
+//! (`paper`, `asmc`, `robust` at 500 and 2000 evaluations, 5 seeds;
+//! docs/performance.md, "CMA-ES strategy" and "Recall"): `active` than
+//! `tutorial` and `orthogonal` than `active` in four of six columns,
+//! `recall` than `orthogonal` in one, with the other five the same. The
+//! others are quadtune's CMA-ES of before, kept for runs that must repeat
+//! earlier ones; a checkpoint written before strategies existed resumes as
 //! `tutorial`.
 //!
 //! # The box: lin-quad transform (`active`)
@@ -43,6 +45,19 @@
 //! `N(0, I)` draw. Each `z` is still `N(0, I)` on its own; together they
 //! cover `λ` directions where independent draws repeat some, which helps
 //! most when a budget allows few generations.
+//!
+//! # Recall (`recall`)
+//!
+//! CMA-ES does not keep its best sample: a lucky one whose neighbours cost
+//! more than the region the mean is drawn to is left behind, and once the
+//! distribution has narrowed elsewhere it is never sampled near again
+//! (one `paper` run found its best at evaluation 314 and improved on it in
+//! none of its next 1686). `recall` keeps its run's best sample (before
+//! the transform) and, after a generation's update, if that point lies
+//! more than [`RECALL_RADIUS`] `E‖N(0, I)‖` from the mean in the
+//! distribution's metric `‖C^{-1/2}(x − m)‖/σ`, moves the mean there,
+//! with σ and `C` as they are and both paths emptied. It does so once per
+//! best point. Until it first does, a run is `orthogonal`'s, bit for bit.
 //!
 //! # The box: projection (`tutorial`)
 //!
@@ -181,6 +196,9 @@ crate::names::named_enum! {
         Active = "active",
         /// `Active` with each generation's samples in orthogonal directions.
         Orthogonal = "orthogonal",
+        /// `Orthogonal`, and a run whose distribution has left its best point
+        /// behind takes its mean back there.
+        Recall = "recall",
         /// Hansen's 2016 tutorial: positive weights only, samples projected
         /// onto the box (the CMA-ES of quadtune runs before strategies existed).
         Tutorial = "tutorial",
@@ -208,7 +226,15 @@ impl CmaesStrategy {
 
     /// Active CMA's weights and rates, and the lin-quad box transform?
     fn is_active(self) -> bool {
-        matches!(self, CmaesStrategy::Active | CmaesStrategy::Orthogonal)
+        matches!(
+            self,
+            CmaesStrategy::Active | CmaesStrategy::Orthogonal | CmaesStrategy::Recall
+        )
+    }
+
+    /// A generation's samples in orthogonal directions?
+    fn is_orthogonal(self) -> bool {
+        matches!(self, CmaesStrategy::Orthogonal | CmaesStrategy::Recall)
     }
 }
 
@@ -324,7 +350,28 @@ struct Es {
     evaluations: usize,
     max_evaluations: Option<usize>,
     stop: Option<CmaesStop>,
+    /// This run's best sample so far (`recall` only).
+    incumbent: Option<Incumbent>,
 }
+
+/// A run's best sample: where it lies in the distribution's space (the
+/// point before the box transform) and what it cost.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Incumbent {
+    x: Vec<f64>,
+    cost: f64,
+    /// The mean was taken back to it once; it is not taken back again.
+    recalled: bool,
+}
+
+/// `recall` takes the mean back to the incumbent once the incumbent lies
+/// more than this many `E‖N(0, I)‖` from it in the distribution's own
+/// metric (`‖C^{-1/2}(x − m)‖/σ`): the distribution then no longer samples
+/// near it (in 24 dimensions a sample that far out is 13 standard
+/// deviations of its length away), so without the recall the run has
+/// forgotten its best point.
+const RECALL_RADIUS: f64 = 3.0;
 
 /// Hansen's recommended tolerances (tutorial Appendix B).
 const TOL_FUN: f64 = 1e-12;
@@ -409,14 +456,51 @@ impl Es {
             evaluations: 0,
             max_evaluations: None,
             stop: None,
+            incumbent: None,
         }
+    }
+
+    /// `recall`: keeps the generation's best sample `x` (before the
+    /// transform) if it beats the incumbent.
+    fn offer_incumbent(&mut self, x: &DVector<f64>, cost: f64) {
+        if self.strategy != CmaesStrategy::Recall
+            || self.incumbent.as_ref().is_some_and(|i| i.cost <= cost)
+        {
+            return;
+        }
+        self.incumbent = Some(Incumbent {
+            x: x.as_slice().to_vec(),
+            cost,
+            recalled: false,
+        });
+    }
+
+    /// `recall`: after the update, takes the mean back to an incumbent the
+    /// distribution has left behind ([`RECALL_RADIUS`]), with σ and `C` as
+    /// they are and the evolution paths emptied (they point where the run
+    /// was going, not from where it restarts). True when it did.
+    fn recall(&mut self) -> bool {
+        let Some(inc) = self.incumbent.as_mut().filter(|i| !i.recalled) else {
+            return false;
+        };
+        let x = DVector::from_column_slice(&inc.x);
+        let y = (&x - &self.mean) / self.sigma;
+        let far = (self.b.transpose() * y).component_div(&self.d).norm();
+        if far <= RECALL_RADIUS * self.chi_n {
+            return false;
+        }
+        inc.recalled = true;
+        self.mean = x;
+        self.p_sigma.fill(0.0);
+        self.p_c.fill(0.0);
+        true
     }
 
     /// A generation's `λ` standard normal vectors, drawn in order.
     fn draw_z(&self, rng: &mut ChaCha8Rng, lambda: usize) -> Vec<DVector<f64>> {
         let n = self.n;
         let mut normal = || DVector::from_fn(n, |_, _| rng.sample::<f64, _>(StandardNormal));
-        if self.strategy != CmaesStrategy::Orthogonal {
+        if !self.strategy.is_orthogonal() {
             return (0..lambda).map(|_| normal()).collect();
         }
         let mut out: Vec<DVector<f64>> = Vec::with_capacity(lambda);
@@ -463,7 +547,9 @@ impl Es {
     /// The point of the box a coordinate of the distribution stands for.
     fn phenotype(&self, v: f64) -> f64 {
         match self.strategy {
-            CmaesStrategy::Active | CmaesStrategy::Orthogonal => lin_quad(v),
+            CmaesStrategy::Active | CmaesStrategy::Orthogonal | CmaesStrategy::Recall => {
+                lin_quad(v)
+            }
             CmaesStrategy::Tutorial => v,
         }
     }
@@ -667,6 +753,9 @@ pub struct EsCheckpoint {
     /// all of the tutorial's.
     #[serde(default = "CmaesStrategy::tutorial")]
     strategy: CmaesStrategy,
+    /// `recall`'s incumbent; absent for the other strategies.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    incumbent: Option<Incumbent>,
 }
 
 /// The CMA-ES solver's state with its restart regime's, exactly.
@@ -731,6 +820,7 @@ impl Es {
             max_evaluations: self.max_evaluations,
             stop: self.stop,
             strategy: self.strategy,
+            incumbent: self.incumbent.clone(),
         }
     }
 
@@ -761,6 +851,10 @@ impl Es {
         es.evaluations = c.evaluations;
         es.max_evaluations = c.max_evaluations;
         es.stop = c.stop;
+        if let Some(inc) = &c.incumbent {
+            vector(&inc.x, n, "incumbent.x")?;
+        }
+        es.incumbent = c.incumbent.clone();
         Ok(es)
     }
 }
@@ -847,11 +941,12 @@ impl Cmaes {
     /// regimes gave the same runs; IPOP, the simpler, is the default.
     pub const DEFAULT_RESTARTS: Restarts = Restarts::Ipop;
 
-    /// The strategy of a run that names none: [`CmaesStrategy::Orthogonal`],
-    /// whose median best cost was below `active`'s on `paper` at 500, `asmc`
-    /// at 500 and 2000 and `robust` at 500 (docs/performance.md, "CMA-ES
-    /// strategy").
-    pub const DEFAULT_STRATEGY: CmaesStrategy = CmaesStrategy::Orthogonal;
+    /// The strategy of a run that names none: [`CmaesStrategy::Recall`].
+    /// It makes `orthogonal`'s run wherever it does not recall, and where
+    /// it did (three of ten `paper` runs, no `asmc` or `robust` run) it
+    /// lowered the five-seed median at 2000 from 6.15e-5 to 5.43e-5
+    /// (docs/performance.md, "Recall").
+    pub const DEFAULT_STRATEGY: CmaesStrategy = CmaesStrategy::Recall;
 
     /// Default population size `λ = 4 + ⌊3 ln n⌋` (Table 1).
     pub fn default_lambda(n: usize) -> usize {
@@ -928,11 +1023,10 @@ impl Cmaes {
         state.check(n, "optimizer state")?;
         // The snapshot holds the point the mean stands for; the
         // distribution's mean is its preimage.
-        let mean = match strategy {
-            CmaesStrategy::Active | CmaesStrategy::Orthogonal => {
-                state.mean.iter().map(|&p| lin_quad_inverse(p)).collect()
-            }
-            CmaesStrategy::Tutorial => state.mean.clone(),
+        let mean = if strategy.is_active() {
+            state.mean.iter().map(|&p| lin_quad_inverse(p)).collect()
+        } else {
+            state.mean.clone()
         };
         let mut s = Self::with_lambda(mean, sigma0, seed, state.lambda)?.with_strategy(strategy);
         let es = &mut s.es;
@@ -1192,6 +1286,18 @@ where
         // of the costs alone.
         let mut order: Vec<usize> = (0..lambda).collect();
         order.sort_by(|&a, &b| costs[a].total_cmp(&costs[b]));
+        // The generation's best true evaluation; with a surrogate the
+        // model's favourite may not have been evaluated.
+        let best = order
+            .iter()
+            .copied()
+            .filter_map(|i| exact[i].map(|c| (i, c)))
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .unwrap_or((order[0], costs[order[0]]));
+        if exact[best.0].is_some() {
+            let x = &self.es.mean + self.es.sigma * &ys[best.0];
+            self.es.offer_incumbent(&x, best.1);
+        }
         let sorted: Vec<&DVector<f64>> = order.iter().map(|&i| &ys[i]).collect();
         self.es.update(&sorted);
         // Flat fitness (tutorial Appendix B): if the best and the
@@ -1203,24 +1309,19 @@ where
         if flat {
             self.es.sigma *= (0.2 + self.es.c_sigma / self.es.d_sigma).exp();
         }
+        let mut recalled = false;
         self.es.stop = if self.es.decompose() {
+            recalled = self.es.recall();
             let sorted_costs: Vec<f64> = order.iter().map(|&i| costs[i]).collect();
             self.es.check_stop(&sorted_costs, flat)
         } else {
             Some(CmaesStop::EigenFailed)
         };
-        // The generation's best true evaluation; with a surrogate the
-        // model's favourite may not have been evaluated.
-        let best = order
-            .iter()
-            .copied()
-            .filter_map(|i| exact[i].map(|c| (i, c)))
-            .min_by(|a, b| a.1.total_cmp(&b.1))
-            .unwrap_or((order[0], costs[order[0]]));
         let mut kv = argmin::kv!(
             "sigma" => self.es.sigma;
             "restart" => self.restart.index as u64;
             "evaluated" => evaluated as u64;
+            "recalled" => recalled;
         );
         if let Some(tau) = tau {
             kv.insert("tau", tau.into());
@@ -1293,6 +1394,40 @@ mod tests {
                 assert!((a - b).abs() < 1e-12, "n {n}, weight {i}: {a} vs {b}");
             }
         }
+    }
+
+    /// `recall` keeps the best sample it is offered, and takes the mean back
+    /// to it, once, when it lies beyond [`RECALL_RADIUS`] in the
+    /// distribution's metric, emptying the paths; nearer, nothing moves.
+    /// Other strategies keep no incumbent.
+    #[test]
+    fn recall_takes_the_mean_back_to_a_far_incumbent_once() {
+        let n = 6;
+        let sigma = 0.1;
+        let mut es = Es::new(vec![0.5; n], sigma, 10, CmaesStrategy::Recall);
+        es.p_sigma.fill(0.3);
+        es.p_c.fill(0.2);
+        let start = es.mean.clone();
+        let chi_n = es.chi_n;
+        // `C = I`: the metric is the distance in units of σ.
+        let along = |k: f64| {
+            let mut x = start.clone();
+            x[0] += k * chi_n * sigma;
+            x
+        };
+        es.offer_incumbent(&along(0.99 * RECALL_RADIUS), 1.0);
+        assert!(!es.recall());
+        assert_eq!(es.mean, start);
+        es.offer_incumbent(&along(1.01 * RECALL_RADIUS), 0.5);
+        es.offer_incumbent(&along(0.5), 0.7);
+        assert!(es.recall());
+        assert_eq!(es.mean, along(1.01 * RECALL_RADIUS));
+        assert!(es.p_sigma.iter().chain(es.p_c.iter()).all(|&v| v == 0.0));
+        es.mean = start.clone();
+        assert!(!es.recall(), "the same incumbent twice");
+        let mut other = Es::new(vec![0.5; n], sigma, 10, CmaesStrategy::Orthogonal);
+        other.offer_incumbent(&along(5.0), 0.5);
+        assert!(other.incumbent.is_none() && !other.recall());
     }
 
     /// `orthogonal`'s draws: within a block of `n`, mutually orthogonal;

@@ -971,6 +971,78 @@ impl BoxCost for SharpRidge {
     }
 }
 
+/// A bowl whose floor (1, at the corner `(0.9, …)`) draws CMA-ES away
+/// from a better, thin slab `x_1 ∈ [0.28, 0.30]` beside the start, where
+/// the cost is `½ + ‖x_{2..n} − 0.3‖²`: a sample that lands in the slab
+/// is the run's best, and the distribution, pulled to the floor, forgets it.
+struct SlabBesideABowl {
+    n: usize,
+}
+
+impl BoxCost for SlabBesideABowl {
+    fn dim(&self) -> usize {
+        self.n
+    }
+    fn cost(&self, x: &[f64]) -> f64 {
+        if (0.28..=0.30).contains(&x[0]) {
+            return 0.5 + x[1..].iter().map(|v| (v - 0.3).powi(2)).sum::<f64>();
+        }
+        1.0 + x.iter().map(|v| (v - 0.9).powi(2)).sum::<f64>()
+    }
+}
+
+/// `recall` makes the same run as `orthogonal` until it takes the mean back
+/// to a forgotten best point. On the slab beside the bowl it does so, and
+/// can then improve on that point, which `orthogonal`, converged on the
+/// bowl's floor, does not. On a sphere it never fires: the runs are the
+/// same, bit for bit.
+#[test]
+fn recall_returns_to_a_forgotten_best_point_and_is_orthogonal_otherwise() {
+    let with = |strategy, obj: &dyn BoxCost, seed| {
+        let mut s = settings(
+            OptimizerKind::CmaesNoRestart,
+            600,
+            seed,
+            vec![0.4; obj.dim()],
+        );
+        s.strategy = Some(strategy);
+        let (seen, out) = run(obj, &s);
+        check_invariants(&s, &seen, &out);
+        (seen, out)
+    };
+    let slab = SlabBesideABowl { n: 4 };
+    let (mut recalled, mut improved) = (Vec::new(), 0);
+    for seed in [1, 2, 3, 4, 5, 7] {
+        let (plain, plain_out) = with(CmaesStrategy::Orthogonal, &slab, seed);
+        let (back, back_out) = with(CmaesStrategy::Recall, &slab, seed);
+        let Some(split) = plain.iter().zip(&back).position(|(a, b)| a.x != b.x) else {
+            assert_eq!(back_out.best_cost, plain_out.best_cost, "seed {seed}");
+            continue;
+        };
+        recalled.push(seed);
+        // Up to the recall, the same samples; the best point then was in
+        // the slab.
+        let best_before = plain[..split]
+            .iter()
+            .map(|t| t.cost)
+            .fold(f64::INFINITY, f64::min);
+        assert!(best_before < 1.0, "seed {seed}: recalled to {best_before}");
+        if back_out.best_cost < best_before && back_out.best_cost < plain_out.best_cost {
+            improved += 1;
+        }
+    }
+    // It fires where it should, and (not always: a recall with a σ still
+    // large may lose the slab again) finds better than both runs had.
+    assert!(recalled.len() >= 4, "recall fired in {recalled:?} only");
+    // a_resumed_run_continues_exactly resumes across this one's recall.
+    assert!(recalled.contains(&7), "seed 7 did not recall");
+    assert!(improved >= 1, "no recall improved on its point");
+    let sphere = ShiftedSphere { c: vec![0.7; 6] };
+    let (plain, _) = with(CmaesStrategy::Orthogonal, &sphere, 3);
+    let (back, _) = with(CmaesStrategy::Recall, &sphere, 3);
+    assert_eq!(bits(&plain), bits(&back));
+}
+
 /// The runs of a sequence: `(restart, reason, evaluations)` in order.
 fn runs_of(seen: &[Trial]) -> Vec<(usize, Option<CmaesStop>, usize)> {
     let mut runs: Vec<(usize, Option<CmaesStop>, usize)> = Vec::new();
@@ -1332,8 +1404,11 @@ fn a_resumed_run_continues_exactly() {
     let staged = Stages::new(4, 3, true);
     let flat = Flat { n: 3 };
     let ridge = SharpRidge { n: 3 };
-    let cases: [(&dyn BoxCost, OptimizerKind, usize); 11] = [
+    // `recall` (the default strategy) recalls in this run (seed 7).
+    let slab = SlabBesideABowl { n: 4 };
+    let cases: [(&dyn BoxCost, OptimizerKind, usize); 12] = [
         (&staged, OptimizerKind::Cmaes, 400),
+        (&slab, OptimizerKind::CmaesNoRestart, 600),
         (&staged, OptimizerKind::LqCmaes, 300),
         (&ridge, OptimizerKind::LqCmaes, 600),
         (&staged, OptimizerKind::De, 400),
