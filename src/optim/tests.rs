@@ -1036,6 +1036,15 @@ fn recall_returns_to_a_forgotten_best_point_and_is_orthogonal_otherwise() {
     assert!(recalled.len() >= 4, "recall fired in {recalled:?} only");
     // a_resumed_run_continues_exactly resumes across this one's recall.
     assert!(recalled.contains(&7), "seed 7 did not recall");
+    // A recalling run does not depend on the thread count either.
+    let in_pool = |threads| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap_or_else(|e| panic!("pool: {e}"))
+            .install(|| bits(&with(CmaesStrategy::Recall, &slab, 7).0))
+    };
+    assert_eq!(in_pool(1), in_pool(2));
     assert!(improved >= 1, "no recall improved on its point");
     let sphere = ShiftedSphere { c: vec![0.7; 6] };
     let (plain, _) = with(CmaesStrategy::Orthogonal, &sphere, 3);
