@@ -41,7 +41,8 @@ SIGMA0 = 1.0 / 6.0  # of the box, as in the issue's table and quadtune's default
 # first B evaluations of that run is their figure at budget B (the same
 # number a run stopped at B would report).
 BUDGET_AWARE = {"ngopt"}
-PEERS = ("optuna-cma", "pycma", "ngopt", "optuna-tpe", "random")
+# pycma-mirrored: pycma with selective mirroring (a screen, docs/performance.md).
+PEERS = ("optuna-cma", "pycma", "ngopt", "optuna-tpe", "random", "pycma-mirrored")
 
 
 @dataclass
@@ -121,14 +122,15 @@ def run_optuna(ev, x0, budget, seed, sampler_name):
         study.tell(trial, ev([trial.params[k] for k in names]))
 
 
-def run_pycma(ev, x0, budget, seed):
+def run_pycma(ev, x0, budget, seed, mirrored=False):
     import cma
 
-    es = cma.CMAEvolutionStrategy(
-        x0,
-        SIGMA0,
-        {"bounds": [0.0, 1.0], "seed": seed, "verbose": -9, "maxfevals": budget},
-    )
+    opts = {"bounds": [0.0, 1.0], "seed": seed, "verbose": -9, "maxfevals": budget}
+    if mirrored:
+        # Selective mirroring with delay (pycma's CMA_mirrormethod 2): about
+        # a sixth of each generation mirrors the last generation's worst.
+        opts["CMA_mirrors"] = True
+    es = cma.CMAEvolutionStrategy(x0, SIGMA0, opts)
     ev(x0)
     used = 1
     while used < budget and not es.stop():
@@ -183,6 +185,8 @@ def run_peer(quadtune, objective, method, seed, budget, x0):
             run_optuna(ev, x0, budget, seed, "tpe")
         elif method == "pycma":
             run_pycma(ev, x0, budget, seed)
+        elif method == "pycma-mirrored":
+            run_pycma(ev, x0, budget, seed, mirrored=True)
         elif method == "ngopt":
             run_ngopt(ev, x0, budget, seed)
         elif method == "random":
