@@ -460,14 +460,16 @@ impl Es {
         }
     }
 
-    /// `recall`: keeps the generation's best sample `x` (before the
-    /// transform) if it beats the incumbent.
-    fn offer_incumbent(&mut self, x: &DVector<f64>, cost: f64) {
+    /// `recall`: keeps the generation's best sample, of step `y` from the
+    /// mean it was drawn around (so: before the update), if it beats the
+    /// incumbent.
+    fn offer_incumbent(&mut self, y: &DVector<f64>, cost: f64) {
         if self.strategy != CmaesStrategy::Recall
             || self.incumbent.as_ref().is_some_and(|i| i.cost <= cost)
         {
             return;
         }
+        let x = &self.mean + self.sigma * y;
         self.incumbent = Some(Incumbent {
             x: x.as_slice().to_vec(),
             cost,
@@ -546,11 +548,10 @@ impl Es {
 
     /// The point of the box a coordinate of the distribution stands for.
     fn phenotype(&self, v: f64) -> f64 {
-        match self.strategy {
-            CmaesStrategy::Active | CmaesStrategy::Orthogonal | CmaesStrategy::Recall => {
-                lin_quad(v)
-            }
-            CmaesStrategy::Tutorial => v,
+        if self.strategy.is_active() {
+            lin_quad(v)
+        } else {
+            v
         }
     }
 
@@ -1295,8 +1296,7 @@ where
             .min_by(|a, b| a.1.total_cmp(&b.1))
             .unwrap_or((order[0], costs[order[0]]));
         if exact[best.0].is_some() {
-            let x = &self.es.mean + self.es.sigma * &ys[best.0];
-            self.es.offer_incumbent(&x, best.1);
+            self.es.offer_incumbent(&ys[best.0], best.1);
         }
         let sorted: Vec<&DVector<f64>> = order.iter().map(|&i| &ys[i]).collect();
         self.es.update(&sorted);
@@ -1409,24 +1409,30 @@ mod tests {
         es.p_c.fill(0.2);
         let start = es.mean.clone();
         let chi_n = es.chi_n;
-        // `C = I`: the metric is the distance in units of σ.
+        // `C = I`: the metric is the distance in units of σ. A step of
+        // `k E‖N(0, I)‖` along the first axis, and the point it reaches.
+        let step = |k: f64| {
+            let mut y = DVector::zeros(n);
+            y[0] = k * chi_n;
+            y
+        };
         let along = |k: f64| {
             let mut x = start.clone();
             x[0] += k * chi_n * sigma;
             x
         };
-        es.offer_incumbent(&along(0.99 * RECALL_RADIUS), 1.0);
+        es.offer_incumbent(&step(0.99 * RECALL_RADIUS), 1.0);
         assert!(!es.recall());
         assert_eq!(es.mean, start);
-        es.offer_incumbent(&along(1.01 * RECALL_RADIUS), 0.5);
-        es.offer_incumbent(&along(0.5), 0.7);
+        es.offer_incumbent(&step(1.01 * RECALL_RADIUS), 0.5);
+        es.offer_incumbent(&step(0.5), 0.7);
         assert!(es.recall());
         assert_eq!(es.mean, along(1.01 * RECALL_RADIUS));
         assert!(es.p_sigma.iter().chain(es.p_c.iter()).all(|&v| v == 0.0));
         es.mean = start.clone();
         assert!(!es.recall(), "the same incumbent twice");
         let mut other = Es::new(vec![0.5; n], sigma, 10, CmaesStrategy::Orthogonal);
-        other.offer_incumbent(&along(5.0), 0.5);
+        other.offer_incumbent(&step(5.0), 0.5);
         assert!(other.incumbent.is_none() && !other.recall());
     }
 
