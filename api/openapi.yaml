@@ -832,13 +832,15 @@ components:
             job has not succeeded.
         cmaes_strategy:
           type: [string, 'null']
-          enum: [recall, orthogonal, active, tutorial, null]
+          enum: [dd, recall, orthogonal, active, tutorial, null]
           description: |
             CMA-ES's update, sampling and box handling, for the CMA-ES
             optimisers (cmaes, ipop-cmaes, bipop-cmaes, cmaes-no-restart,
-            lq-cmaes): `recall` (`orthogonal`, and the mean goes back to
-            the run's best point once the distribution has left it behind;
-            the default), `orthogonal` (active CMA with pycma's box
+            lq-cmaes): `dd` (`recall` with diagonal decoding: the
+            covariance is `D C D`, per-coordinate scales `D` learnt faster
+            than `C`; the default), `recall` (`orthogonal`, and the mean
+            goes back to the run's best point once the distribution has
+            left it behind), `orthogonal` (active CMA with pycma's box
             transform, each generation's samples in orthogonal directions),
             `active` (the same with independent samples) or `tutorial`
             (Hansen's tutorial, samples projected onto the box; quadtune's
@@ -904,7 +906,7 @@ components:
         optimizer: {type: [string, 'null']}
         cmaes_strategy:
           type: string
-          enum: [recall, orthogonal, active, tutorial]
+          enum: [dd, recall, orthogonal, active, tutorial]
           description: A CMA-ES job's strategy, the default written out; absent for other optimisers.
         budget: {type: [integer, 'null']}
         seed: {type: [integer, 'null']}

@@ -4,25 +4,27 @@
 //! Tutorial*, arXiv:1604.00772, Appendix A ("Algorithm summary"): weighted
 //! recombination of the μ best, cumulative step-size adaptation (CSA),
 //! rank-one update through the evolution path `p_c` (with the `h_σ` stall)
-//! and rank-μ update. Four strategies ([`CmaesStrategy`]) differ in five
+//! and rank-μ update. Five strategies ([`CmaesStrategy`]) differ in six
 //! places:
 //!
-//! | | `active` | `orthogonal` | `recall` (the default) | `tutorial` |
-//! |---|---|---|---|---|
-//! | weights | the tutorial's active CMA: the `λ − μ` worst get negative weights (eq. 53), scaled by `n/‖C^{-1/2}y‖²` | as `active` | as `active` | positive for the μ best only |
-//! | `c_σ`, `c_μ` | pycma 4.6's: `(μ_eff+2)/(n+μ_eff+3)`, rank-μ numerator `+ 0.25` | as `active` | as `active` | Table 1's: `(μ_eff+2)/(n+μ_eff+5)` |
-//! | the box | pycma's lin-quad transform | as `active` | as `active` | projection (below) |
-//! | a generation's `z` | independent `N(0, I)` | orthogonal directions (below) | as `orthogonal` | independent |
-//! | the run's best point | kept by the driver only | as `active` | the mean goes back to it once the distribution has left it behind (below) | as `active` |
+//! | | `active` | `orthogonal` | `recall` | `dd` (the default) | `tutorial` |
+//! |---|---|---|---|---|---|
+//! | weights | the tutorial's active CMA: the `λ − μ` worst get negative weights (eq. 53), scaled by `n/‖C^{-1/2}y‖²` | as `active` | as `active` | as `active` | positive for the μ best only |
+//! | `c_σ`, `c_μ` | pycma 4.6's: `(μ_eff+2)/(n+μ_eff+3)`, rank-μ numerator `+ 0.25` | as `active` | as `active` | as `active` | Table 1's: `(μ_eff+2)/(n+μ_eff+5)` |
+//! | the box | pycma's lin-quad transform | as `active` | as `active` | as `active` | projection (below) |
+//! | a generation's `z` | independent `N(0, I)` | orthogonal directions (below) | as `orthogonal` | as `orthogonal` | independent |
+//! | the run's best point | kept by the driver only | as `active` | the mean goes back to it once the distribution has left it behind (below) | as `recall` | as `active` |
+//! | the covariance | `σ² C` | as `active` | as `active` | `σ² D C D`, a diagonal `D` learnt apart (below) | as `active` |
 //!
 //! Each became the default by a lower median best cost than the one before
 //! (`paper`, `asmc`, `robust` at 500 and 2000 evaluations, 5 seeds;
-//! docs/performance.md, "CMA-ES strategy" and "Recall"): `active` than
-//! `tutorial` and `orthogonal` than `active` in four of six columns,
-//! `recall` than `orthogonal` in one, with the other five the same. The
-//! others are quadtune's CMA-ES of before, kept for runs that must repeat
-//! earlier ones; a checkpoint written before strategies existed resumes as
-//! `tutorial`.
+//! docs/performance.md, "CMA-ES strategy", "Recall" and "Diagonal
+//! decoding"): `active` than `tutorial` and `orthogonal` than `active` in
+//! four of six columns, `recall` than `orthogonal` in one, with the other
+//! five the same, and `dd` than `recall` in four of six (and in four of six
+//! over 10 seeds). The others are quadtune's CMA-ES of before, kept for
+//! runs that must repeat earlier ones; a checkpoint written before
+//! strategies existed resumes as `tutorial`.
 //!
 //! # The box: lin-quad transform (`active`)
 //!
@@ -58,6 +60,27 @@
 //! distribution's metric `‖C^{-1/2}(x − m)‖/σ`, moves the mean there,
 //! with σ and `C` as they are and both paths emptied. It does so once per
 //! best point. Until it first does, a run is `orthogonal`'s, bit for bit.
+//!
+//! # Diagonal decoding (`dd`)
+//!
+//! Akimoto and Hansen (2020), *Diagonal Acceleration for Covariance Matrix
+//! Adaptation Evolution Strategies*, Evolutionary Computation 28(3), as
+//! pycma 4.6 runs it with `CMA_diagonal_decoding = 1`. The distribution is
+//! `N(m, σ² D C D)`, `D` diagonal: a sample is `x = m + σ D y` with `y ~
+//! N(0, C)`, and everything above (mean, paths, CSA, `C`'s update, the
+//! recall's metric) works on the decoded steps `y = D^{-1}(x − m)/σ`.
+//! After each generation `D` is updated from the same selected steps,
+//! whitened by `C^{-1/2}`, and from a path of its own, multiplicatively:
+//! `D_i ← D_i exp((Σ_k w_k z_k,i² − Σ_k w_k)/2)`, at learning rates of
+//! order `1/n` where `C`'s are of order `1/n²`, damped by `β = max(1,
+//! √cond(corr C) − 1)` while `C` is far from diagonal. Per-coordinate
+//! scales are what a box of gains on log scales mostly needs (gains that
+//! settle at a bound, gains that matter little), and `D` learns them in a
+//! few generations where `C` needs many. pycma's redistribution of `D`
+//! into σ (when every `D_i` exceeds 10³) and its decorrelation of an
+//! ill-conditioned `C` are not done: the termination criteria stop such a
+//! run first. A warm start from a `dd` run gets `D C D` as its `C` and
+//! begins with `D = I`.
 //!
 //! # The box: projection (`tutorial`)
 //!
@@ -199,6 +222,11 @@ crate::names::named_enum! {
         /// `Orthogonal`, and a run whose distribution has left its best point
         /// behind takes its mean back there.
         Recall = "recall",
+        /// `Recall` with diagonal decoding (dd-CMA, Akimoto and Hansen 2020,
+        /// as pycma 4.6's `CMA_diagonal_decoding`): the covariance is
+        /// `D C D`, whose diagonal `D` learns per-coordinate scales faster
+        /// than `C` can.
+        Dd = "dd",
         /// Hansen's 2016 tutorial: positive weights only, samples projected
         /// onto the box (the CMA-ES of quadtune runs before strategies existed).
         Tutorial = "tutorial",
@@ -228,13 +256,24 @@ impl CmaesStrategy {
     fn is_active(self) -> bool {
         matches!(
             self,
-            CmaesStrategy::Active | CmaesStrategy::Orthogonal | CmaesStrategy::Recall
+            CmaesStrategy::Active
+                | CmaesStrategy::Orthogonal
+                | CmaesStrategy::Recall
+                | CmaesStrategy::Dd
         )
     }
 
     /// A generation's samples in orthogonal directions?
     fn is_orthogonal(self) -> bool {
-        matches!(self, CmaesStrategy::Orthogonal | CmaesStrategy::Recall)
+        matches!(
+            self,
+            CmaesStrategy::Orthogonal | CmaesStrategy::Recall | CmaesStrategy::Dd
+        )
+    }
+
+    /// Takes the mean back to a forgotten best point?
+    fn recalls(self) -> bool {
+        matches!(self, CmaesStrategy::Recall | CmaesStrategy::Dd)
     }
 }
 
@@ -350,8 +389,30 @@ struct Es {
     evaluations: usize,
     max_evaluations: Option<usize>,
     stop: Option<CmaesStop>,
-    /// This run's best sample so far (`recall` only).
+    /// This run's best sample so far (`recall` and `dd`).
     incumbent: Option<Incumbent>,
+    /// `dd`'s diagonal decoding; `None` for the other strategies.
+    dd: Option<Decoding>,
+}
+
+/// dd-CMA's diagonal: the distribution is `N(m, σ² D C D)` with `D =
+/// diag(scale)`, and the steps the rest of the update sees are the
+/// decoded `D^{-1}(x − m)/σ`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Decoding {
+    scale: Vec<f64>,
+    /// `D`'s evolution path, in the box's coordinates (not decoded).
+    p_c: Vec<f64>,
+}
+
+/// dd-CMA's learning rates for `D` (pycma 4.6's
+/// `DiagonalDecoding.parameters`): `(c_1, c_μ, c_c)`.
+fn dd_rates(n: f64, mu_eff: f64) -> (f64, f64, f64) {
+    let denom = 5.0 + 2.0 * n + mu_eff / 2.0;
+    let c_1 = 1.0 / denom;
+    let c_mu = ((mu_eff + 1.0 / mu_eff - 2.0 + 1.0 / 7.0) / denom).min(1.0 - c_1);
+    (c_1, c_mu, (mu_eff * c_1).sqrt() / 2.0)
 }
 
 /// A run's best sample: where it lies in the distribution's space (the
@@ -457,19 +518,43 @@ impl Es {
             max_evaluations: None,
             stop: None,
             incumbent: None,
+            dd: (strategy == CmaesStrategy::Dd).then(|| Decoding {
+                scale: vec![1.0; n],
+                p_c: vec![0.0; n],
+            }),
         }
+    }
+
+    /// `D y`: a decoded step in the box's coordinates.
+    fn encode(&self, y: &DVector<f64>) -> DVector<f64> {
+        match &self.dd {
+            None => y.clone(),
+            Some(dd) => y.component_mul(&DVector::from_column_slice(&dd.scale)),
+        }
+    }
+
+    /// `D^{-1} v`.
+    fn decode(&self, v: DVector<f64>) -> DVector<f64> {
+        match &self.dd {
+            None => v,
+            Some(dd) => v.component_div(&DVector::from_column_slice(&dd.scale)),
+        }
+    }
+
+    /// The standard deviation of coordinate `i` of the distribution, over σ.
+    fn coordinate_sd(&self, i: usize) -> f64 {
+        let sd = self.cov[(i, i)].sqrt();
+        self.dd.as_ref().map_or(sd, |dd| dd.scale[i] * sd)
     }
 
     /// `recall`: keeps the generation's best sample, of step `y` from the
     /// mean it was drawn around (so: before the update), if it beats the
     /// incumbent.
     fn offer_incumbent(&mut self, y: &DVector<f64>, cost: f64) {
-        if self.strategy != CmaesStrategy::Recall
-            || self.incumbent.as_ref().is_some_and(|i| i.cost <= cost)
-        {
+        if !self.strategy.recalls() || self.incumbent.as_ref().is_some_and(|i| i.cost <= cost) {
             return;
         }
-        let x = &self.mean + self.sigma * y;
+        let x = &self.mean + self.sigma * self.encode(y);
         self.incumbent = Some(Incumbent {
             x: x.as_slice().to_vec(),
             cost,
@@ -482,19 +567,23 @@ impl Es {
     /// they are and the evolution paths emptied (they point where the run
     /// was going, not from where it restarts). True when it did.
     fn recall(&mut self) -> bool {
-        let Some(inc) = self.incumbent.as_mut().filter(|i| !i.recalled) else {
+        let Some(inc) = self.incumbent.as_ref().filter(|i| !i.recalled) else {
             return false;
         };
         let x = DVector::from_column_slice(&inc.x);
-        let y = (&x - &self.mean) / self.sigma;
-        let far = (self.b.transpose() * y).component_div(&self.d).norm();
-        if far <= RECALL_RADIUS * self.chi_n {
+        let y = self.decode((&x - &self.mean) / self.sigma);
+        if self.mahalanobis(&y) <= RECALL_RADIUS * self.chi_n {
             return false;
         }
-        inc.recalled = true;
+        if let Some(inc) = self.incumbent.as_mut() {
+            inc.recalled = true;
+        }
         self.mean = x;
         self.p_sigma.fill(0.0);
         self.p_c.fill(0.0);
+        if let Some(dd) = self.dd.as_mut() {
+            dd.p_c.fill(0.0);
+        }
         true
     }
 
@@ -528,7 +617,7 @@ impl Es {
     /// and its step `y`.
     fn sample(&self, z: DVector<f64>, clip: f64) -> (Vec<f64>, DVector<f64>) {
         let y = &self.b * z.component_mul(&self.d);
-        let x = &self.mean + self.sigma * &y;
+        let x = &self.mean + self.sigma * self.encode(&y);
         if self.strategy.is_active() {
             // The step stays the sampled one: the transform is the cost's,
             // not the distribution's.
@@ -553,6 +642,11 @@ impl Es {
         } else {
             v
         }
+    }
+
+    /// `C^{-1/2} y = B D^{-1} Bᵀ y` (here `D` is `C`'s eigenvalues' roots).
+    fn whiten(&self, y: &DVector<f64>) -> DVector<f64> {
+        &self.b * (self.b.transpose() * y).component_div(&self.d)
     }
 
     /// `‖C^{-1/2} y‖ = ‖D^{-1} Bᵀ y‖`.
@@ -585,9 +679,9 @@ impl Es {
             y_w += *w * *y;
         }
         // Mean (c_m = 1).
-        self.mean += self.sigma * &y_w;
+        self.mean += self.sigma * self.encode(&y_w);
         // CSA: p_σ ← (1−c_σ) p_σ + √(c_σ(2−c_σ)μ_eff) C^{-1/2} y_w.
-        let c_inv_sqrt_yw = &self.b * (self.b.transpose() * &y_w).component_div(&self.d);
+        let c_inv_sqrt_yw = self.whiten(&y_w);
         self.p_sigma = (1.0 - self.c_sigma) * &self.p_sigma
             + (self.c_sigma * (2.0 - self.c_sigma) * self.mu_eff).sqrt() * c_inv_sqrt_yw;
         let ps_norm = self.p_sigma.norm();
@@ -599,6 +693,9 @@ impl Es {
         let h = if h_sigma { 1.0 } else { 0.0 };
         self.p_c = (1.0 - self.c_c) * &self.p_c
             + h * (self.c_c * (2.0 - self.c_c) * self.mu_eff).sqrt() * &y_w;
+        if self.dd.is_some() {
+            self.update_decoding(&y_w, h, sorted_steps);
+        }
         // C ← (1 + c1 δ(h_σ) − c1 − cμ Σw) C + c1 p_c p_cᵀ + cμ Σ w_i y_i y_iᵀ,
         // Σw = 1 with positive weights.
         let delta_h = (1.0 - h) * self.c_c * (2.0 - self.c_c);
@@ -618,6 +715,64 @@ impl Es {
         // σ ← σ exp((c_σ/d_σ)(‖p_σ‖/E‖N(0,I)‖ − 1)).
         self.sigma *= ((self.c_sigma / self.d_sigma) * (ps_norm / self.chi_n - 1.0)).exp();
         self.generation += 1;
+    }
+
+    /// dd-CMA's update of `D` (pycma 4.6, `CMA_diagonal_decoding = 1`),
+    /// from the state before `C`'s update: each coordinate's scale grows
+    /// by `exp((Σ w_k z_k,i² − Σ w_k)/2)`, where the `z_k` are the whitened
+    /// path and steps and the weights are `C`'s, at `D`'s learning rates
+    /// and damped by `β = max(1, √cond(corr C) − 1)`.
+    fn update_decoding(&mut self, y_w: &DVector<f64>, h: f64, sorted_steps: &[&DVector<f64>]) {
+        let n = self.n as f64;
+        let (c_1, c_mu, c_c) = dd_rates(n, self.mu_eff);
+        let beta = self.correlation_condition().sqrt().max(2.0) - 1.0;
+        let shift = self.encode(y_w);
+        let Some(dd) = self.dd.as_ref() else {
+            return;
+        };
+        let mut p_c = DVector::from_column_slice(&dd.p_c) * (1.0 - c_c);
+        if h > 0.0 {
+            p_c += (c_c * (2.0 - c_c) * self.mu_eff).sqrt() * shift;
+        }
+        let mu = self.weights.len();
+        let weights = std::iter::once(c_1)
+            .chain(self.weights.iter().map(|w| c_mu * w))
+            .chain(self.neg_weights.iter().map(|w| c_mu * w))
+            .map(|w| w / beta);
+        let vectors = std::iter::once(self.whiten(&self.decode(p_c.clone()))).chain(
+            sorted_steps[..mu + self.neg_weights.len()]
+                .iter()
+                .map(|y| self.whiten(y)),
+        );
+        let mut exponent = DVector::zeros(self.n);
+        let mut sum_w = 0.0;
+        for (w, z) in weights.zip(vectors) {
+            exponent += w * z.component_mul(&z);
+            sum_w += w;
+        }
+        let scale: Vec<f64> = dd
+            .scale
+            .iter()
+            .zip(exponent.iter())
+            .map(|(s, e)| s * ((e - sum_w) / 2.0).exp())
+            .collect();
+        self.dd = Some(Decoding {
+            scale,
+            p_c: p_c.as_slice().to_vec(),
+        });
+    }
+
+    /// The condition number of `C`'s correlation matrix.
+    fn correlation_condition(&self) -> f64 {
+        let inv_sd = self.cov.diagonal().map(|c| 1.0 / c.sqrt());
+        let corr = DMatrix::from_fn(self.n, self.n, |i, j| {
+            self.cov[(i, j)] * inv_sd[i] * inv_sd[j]
+        });
+        let ev = SymmetricEigen::new(corr).eigenvalues;
+        let (lo, hi) = ev.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &v| {
+            (lo.min(v), hi.max(v))
+        });
+        if lo > 0.0 { hi / lo } else { f64::INFINITY }
     }
 
     /// The termination criteria, checked after each generation; `sorted` is
@@ -648,13 +803,9 @@ impl Es {
         if self.flat >= FLAT_GENERATIONS {
             return Some(CmaesStop::FlatFitness);
         }
-        let max_sd = self
-            .cov
-            .diagonal()
-            .iter()
-            .fold(0.0f64, |a, &c| a.max(c.sqrt()));
+        let max_sd = (0..self.n).fold(0.0f64, |a, i| a.max(self.coordinate_sd(i)));
         let tol_x = TOL_X * self.sigma0;
-        if self.sigma * max_sd < tol_x && self.sigma * self.p_c.amax() < tol_x {
+        if self.sigma * max_sd < tol_x && self.sigma * self.encode(&self.p_c).amax() < tol_x {
             return Some(CmaesStop::TolX);
         }
         let (dmin, dmax) = self.d.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &v| {
@@ -667,13 +818,13 @@ impl Es {
             return Some(CmaesStop::ConditionCov);
         }
         let axis = (self.generation as usize) % self.n;
-        let step = 0.1 * self.sigma * self.d[axis];
-        if (0..self.n).all(|i| self.mean[i] + step * self.b[(i, axis)] == self.mean[i]) {
+        let step = self.encode(&(0.1 * self.sigma * self.d[axis] * self.b.column(axis)));
+        if (0..self.n).all(|i| self.mean[i] + step[i] == self.mean[i]) {
             return Some(CmaesStop::NoEffectAxis);
         }
         if (0..self.n).any(|i| {
             let m = self.mean[i];
-            m + 0.2 * self.sigma * self.cov[(i, i)].sqrt() == m
+            m + 0.2 * self.sigma * self.coordinate_sd(i) == m
         }) {
             return Some(CmaesStop::NoEffectCoord);
         }
@@ -713,13 +864,21 @@ impl Es {
             // a warm start gets the point it stands for.
             mean: self.mean.iter().map(|&m| self.phenotype(m)).collect(),
             sigma: self.sigma,
-            cov: self
-                .cov
-                .row_iter()
-                .map(|r| r.iter().copied().collect())
+            // `dd`'s whole covariance, `D C D`: a warm start begins with
+            // `D = I`.
+            cov: (0..self.n)
+                .map(|i| {
+                    (0..self.n)
+                        .map(|j| match &self.dd {
+                            None => self.cov[(i, j)],
+                            // Symmetric to the bit, as `C` is.
+                            Some(dd) => (dd.scale[i] * dd.scale[j]) * self.cov[(i, j)],
+                        })
+                        .collect()
+                })
                 .collect(),
             p_sigma: self.p_sigma.as_slice().to_vec(),
-            p_c: self.p_c.as_slice().to_vec(),
+            p_c: self.encode(&self.p_c).as_slice().to_vec(),
             generation: self.generation,
             lambda: self.lambda,
         }
@@ -757,6 +916,9 @@ pub struct EsCheckpoint {
     /// `recall`'s incumbent; absent for the other strategies.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     incumbent: Option<Incumbent>,
+    /// `dd`'s diagonal; absent for the other strategies.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    dd: Option<Decoding>,
 }
 
 /// The CMA-ES solver's state with its restart regime's, exactly.
@@ -822,6 +984,7 @@ impl Es {
             stop: self.stop,
             strategy: self.strategy,
             incumbent: self.incumbent.clone(),
+            dd: self.dd.clone(),
         }
     }
 
@@ -856,6 +1019,21 @@ impl Es {
             vector(&inc.x, n, "incumbent.x")?;
         }
         es.incumbent = c.incumbent.clone();
+        if es.dd.is_some() {
+            let Some(dd) = &c.dd else {
+                return Err(super::checkpoint::bad(
+                    "a dd run's checkpoint must hold its diagonal (dd)".into(),
+                ));
+            };
+            let scale = vector(&dd.scale, n, "dd.scale")?;
+            vector(&dd.p_c, n, "dd.p_c")?;
+            if scale.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
+                return Err(super::checkpoint::bad(
+                    "dd.scale must be positive and finite".into(),
+                ));
+            }
+            es.dd = Some(dd.clone());
+        }
         Ok(es)
     }
 }
@@ -942,12 +1120,12 @@ impl Cmaes {
     /// regimes gave the same runs; IPOP, the simpler, is the default.
     pub const DEFAULT_RESTARTS: Restarts = Restarts::Ipop;
 
-    /// The strategy of a run that names none: [`CmaesStrategy::Recall`].
+    /// The strategy of a run that names none: [`CmaesStrategy::Dd`].
     /// It makes `orthogonal`'s run wherever it does not recall, and where
     /// it did (three of ten `paper` runs, no `asmc` or `robust` run) it
     /// lowered the five-seed median at 2000 from 6.15e-5 to 5.43e-5
     /// (docs/performance.md, "Recall").
-    pub const DEFAULT_STRATEGY: CmaesStrategy = CmaesStrategy::Recall;
+    pub const DEFAULT_STRATEGY: CmaesStrategy = CmaesStrategy::Dd;
 
     /// Default population size `λ = 4 + ⌊3 ln n⌋` (Table 1).
     pub fn default_lambda(n: usize) -> usize {
@@ -1400,6 +1578,114 @@ mod tests {
     /// to it, once, when it lies beyond [`RECALL_RADIUS`] in the
     /// distribution's metric, emptying the paths; nearer, nothing moves.
     /// Other strategies keep no incumbent.
+    /// Eight generations of `dd` from the same steps as pycma 4.6 with
+    /// `CMA_diagonal_decoding=1` (`popsize` 8, no bounds, mirrors off; its
+    /// sampler replaced by one that returns these steps, decomposing `C`
+    /// first as a real `ask` does). The last two have `β > 1`. pycma's
+    /// state after them, printed by it, is the reference; `D`'s rates are
+    /// its `sigma_vec.parameters(mueff)`, which must agree to 1e-12.
+    ///
+    /// The state agrees to 1e-3, not to rounding: with diagonal decoding
+    /// off, pycma's σ and `C` after the first generation already differ
+    /// from quadtune's by 1.4e-4 and 7e-5 (relative) on these steps, for a
+    /// reason not traced (the constants and weights agree to 1e-12,
+    /// `active_constants_and_weights_are_pycmas`), and the gap grows to
+    /// 1.7e-4 in `D` after eight generations. A wrong `D` update misses by
+    /// far more: without `β` by 12 % in generation 7, without the
+    /// whitening by a factor of 6 (measured on a port of it beside pycma).
+    #[test]
+    fn dd_generations_agree_with_pycmas() {
+        let (n, lambda) = (4, 8);
+        let mut es = Es::new(vec![0.5; n], 0.2, lambda, CmaesStrategy::Dd);
+        let (c_1, c_mu, c_c) = dd_rates(n as f64, es.mu_eff);
+        close(es.mu_eff, 2.60017882611318, "mu_eff");
+        close(c_1, 0.06992963268376193, "dd c_1");
+        close(c_mu, 0.07885439519059452, "dd c_mu");
+        close(c_c, 0.2132073815690899, "dd c_c");
+        let cost = |x: &DVector<f64>| -> f64 {
+            x.iter()
+                .enumerate()
+                .map(|(i, v)| ((i + 1) as f64).powi(2) * (v - 0.3).powi(2))
+                .sum()
+        };
+        for g in 0..8 {
+            let ys: Vec<DVector<f64>> = (0..lambda)
+                .map(|k| {
+                    DVector::from_fn(n, |i, _| {
+                        1.5 * (1.0 + k as f64 + 3.0 * i as f64 + 7.0 * g as f64).sin()
+                    })
+                })
+                .collect();
+            let costs: Vec<f64> = ys
+                .iter()
+                .map(|y| cost(&(&es.mean + es.sigma * es.encode(y))))
+                .collect();
+            let mut order: Vec<usize> = (0..lambda).collect();
+            order.sort_by(|&a, &b| costs[a].total_cmp(&costs[b]));
+            let sorted: Vec<&DVector<f64>> = order.iter().map(|&i| &ys[i]).collect();
+            es.update(&sorted);
+            assert!(es.decompose());
+        }
+        let scale = &es.dd.as_ref().expect("dd").scale;
+        let want_scale = [
+            0.2015757197011364,
+            0.10228904285935454,
+            0.05441275456590175,
+            0.039110292532931676,
+        ];
+        let want_mean = [
+            0.42651905676747387,
+            0.5072460850562854,
+            0.5469323162848069,
+            0.40521927303027966,
+        ];
+        #[rustfmt::skip]
+        let want_c = [
+            [1.1098741130897491, 0.026448518525203475, -0.1622417828620435, 0.2947877768118049],
+            [0.026448518525203468, 0.8857223238849576, 0.19986906548403047, -0.28143507383592425],
+            [-0.1622417828620435, 0.19986906548403047, 0.7665540338485978, 0.2624494459437119],
+            [0.2947877768118049, -0.28143507383592425, 0.2624494459437119, 0.7618641122060583],
+        ];
+        let near = |a: f64, b: f64, what: &str| {
+            assert!(
+                (a - b).abs() <= 1e-3 * b.abs().max(1e-2),
+                "{what}: {a} vs pycma's {b}"
+            );
+        };
+        for i in 0..n {
+            near(scale[i], want_scale[i], "D");
+            near(es.mean[i], want_mean[i], "mean");
+            for (j, &c) in want_c[i].iter().enumerate() {
+                near(es.cov[(i, j)], c, "C");
+            }
+        }
+        near(es.sigma, 0.0800894681646832, "sigma");
+        // A warm start gets the whole covariance, `D C D`.
+        let snap = es.snapshot();
+        for (i, row) in want_c.iter().enumerate() {
+            for (j, &c) in row.iter().enumerate() {
+                near(snap.cov[i][j], want_scale[i] * c * want_scale[j], "D C D");
+            }
+        }
+    }
+
+    /// A `dd` checkpoint carries `D`; one without it is refused rather than
+    /// resumed with `D = I`.
+    #[test]
+    fn a_dd_checkpoint_without_its_diagonal_is_refused() {
+        let mut es = Es::new(vec![0.5; 3], 0.2, 6, CmaesStrategy::Dd);
+        if let Some(dd) = es.dd.as_mut() {
+            dd.scale = vec![0.5, 2.0, 1.5];
+        }
+        let c = es.checkpoint();
+        let back = Es::from_checkpoint(&c, 3).expect("resumes");
+        assert_eq!(back.dd, es.dd);
+        let mut lost = c.clone();
+        lost.dd = None;
+        let err = Es::from_checkpoint(&lost, 3).expect_err("no diagonal");
+        assert!(err.to_string().contains("dd"), "{err}");
+    }
+
     #[test]
     fn recall_takes_the_mean_back_to_a_far_incumbent_once() {
         let n = 6;

@@ -1052,6 +1052,42 @@ fn recall_returns_to_a_forgotten_best_point_and_is_orthogonal_otherwise() {
     assert_eq!(bits(&plain), bits(&back));
 }
 
+/// `dd` learns per-coordinate scales in a few generations where `C`
+/// needs many: on an axis-parallel ellipsoid it gets far lower than
+/// `recall` (the same strategy without `D`) at the same budget, and its
+/// run does not depend on the thread count.
+#[test]
+fn diagonal_decoding_learns_an_ellipsoids_scales_faster() {
+    let obj = Ellipsoid {
+        inner: ShiftedSphere::new(10),
+    };
+    let with = |strategy, seed| {
+        let mut s = settings(OptimizerKind::CmaesNoRestart, 1500, seed, vec![0.6; 10]);
+        s.strategy = Some(strategy);
+        let (seen, out) = run(&obj, &s);
+        check_invariants(&s, &seen, &out);
+        (seen, out)
+    };
+    for seed in [1, 2, 3] {
+        let (_, recall) = with(CmaesStrategy::Recall, seed);
+        let (_, dd) = with(CmaesStrategy::Dd, seed);
+        assert!(
+            dd.best_cost * 100.0 < recall.best_cost,
+            "seed {seed}: dd {} against recall {}",
+            dd.best_cost,
+            recall.best_cost
+        );
+    }
+    let in_pool = |threads| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap_or_else(|e| panic!("pool: {e}"))
+            .install(|| bits(&with(CmaesStrategy::Dd, 4).0))
+    };
+    assert_eq!(in_pool(1), in_pool(2));
+}
+
 /// The runs of a sequence: `(restart, reason, evaluations)` in order.
 fn runs_of(seen: &[Trial]) -> Vec<(usize, Option<CmaesStop>, usize)> {
     let mut runs: Vec<(usize, Option<CmaesStop>, usize)> = Vec::new();
@@ -1413,24 +1449,34 @@ fn a_resumed_run_continues_exactly() {
     let staged = Stages::new(4, 3, true);
     let flat = Flat { n: 3 };
     let ridge = SharpRidge { n: 3 };
-    // `recall` (the default strategy) recalls in this run (seed 7).
+    // `recall` recalls in this run (seed 7); `dd`, the default strategy,
+    // recalls too and has its diagonal to restore.
     let slab = SlabBesideABowl { n: 4 };
-    let cases: [(&dyn BoxCost, OptimizerKind, usize); 12] = [
-        (&staged, OptimizerKind::Cmaes, 400),
-        (&slab, OptimizerKind::CmaesNoRestart, 600),
-        (&staged, OptimizerKind::LqCmaes, 300),
-        (&ridge, OptimizerKind::LqCmaes, 600),
-        (&staged, OptimizerKind::De, 400),
-        (&staged, OptimizerKind::Random, 200),
-        (&staged, OptimizerKind::CmaesNoRestart, 300),
-        (&flat, OptimizerKind::IpopCmaes, 1500),
-        (&flat, OptimizerKind::BipopCmaes, 1500),
-        (&ridge, OptimizerKind::BipopCmaes, 4000),
-        (&ridge, OptimizerKind::De, 600),
-        (&flat, OptimizerKind::CmaesNoRestart, 1000),
+    let cases: [(&dyn BoxCost, OptimizerKind, usize, Option<CmaesStrategy>); 13] = [
+        (&staged, OptimizerKind::Cmaes, 400, None),
+        (&slab, OptimizerKind::CmaesNoRestart, 600, None),
+        (
+            &slab,
+            OptimizerKind::CmaesNoRestart,
+            600,
+            Some(CmaesStrategy::Recall),
+        ),
+        (&staged, OptimizerKind::LqCmaes, 300, None),
+        (&ridge, OptimizerKind::LqCmaes, 600, None),
+        (&staged, OptimizerKind::De, 400, None),
+        (&staged, OptimizerKind::Random, 200, None),
+        (&staged, OptimizerKind::CmaesNoRestart, 300, None),
+        (&flat, OptimizerKind::IpopCmaes, 1500, None),
+        (&flat, OptimizerKind::BipopCmaes, 1500, None),
+        (&ridge, OptimizerKind::BipopCmaes, 4000, None),
+        (&ridge, OptimizerKind::De, 600, None),
+        (&flat, OptimizerKind::CmaesNoRestart, 1000, None),
     ];
-    for (obj, kind, budget) in cases {
-        let s = settings(kind, budget, 7, vec![0.4; obj.dim()]);
+    for (obj, kind, budget, strategy) in cases {
+        let mut s = settings(kind, budget, 7, vec![0.4; obj.dim()]);
+        if strategy.is_some() {
+            s.strategy = strategy;
+        }
         let (full, checkpoints, out) = run_from(obj, &s, None, None);
         check_invariants(&s, &full, &out);
         assert!(
