@@ -41,8 +41,23 @@ SIGMA0 = 1.0 / 6.0  # of the box, as in the issue's table and quadtune's default
 # first B evaluations of that run is their figure at budget B (the same
 # number a run stopped at B would report).
 BUDGET_AWARE = {"ngopt"}
-# pycma-mirrored: pycma with selective mirroring (a screen, docs/performance.md).
-PEERS = ("optuna-cma", "pycma", "ngopt", "optuna-tpe", "random", "pycma-mirrored")
+# pycma's variants, screens of a change before quadtune builds it
+# (docs/performance.md): its options beside those every pycma run has.
+PYCMA_VARIANTS = {
+    "pycma": {},
+    # Selective mirroring with delay (pycma's CMA_mirrormethod 2): about a
+    # sixth of each generation mirrors the last generation's worst.
+    "pycma-mirrored": {"CMA_mirrors": True},
+    # Samples clipped into the box and a quadratic penalty, with adaptive
+    # weights, on the distance clipped (Hansen et al. 2009), in place of
+    # the lin-quad transform.
+    "pycma-penalty": {"BoundaryHandler": "BoundPenalty"},
+    "pycma-dd": {"CMA_diagonal_decoding": 1},
+    "pycma-fastc": {"CMA_rankmu": 2.0, "CMA_rankone": 2.0},
+    "pycma-damp": {"CSA_dampfac": 0.5},
+    "pycma-tpa": {"AdaptSigma": "CMAAdaptSigmaTPA"},
+}
+PEERS = ("optuna-cma", "ngopt", "optuna-tpe", "random", *PYCMA_VARIANTS)
 
 
 @dataclass
@@ -122,14 +137,12 @@ def run_optuna(ev, x0, budget, seed, sampler_name):
         study.tell(trial, ev([trial.params[k] for k in names]))
 
 
-def run_pycma(ev, x0, budget, seed, mirrored=False):
+def run_pycma(ev, x0, budget, seed, variant):
     import cma
 
     opts = {"bounds": [0.0, 1.0], "seed": seed, "verbose": -9, "maxfevals": budget}
-    if mirrored:
-        # Selective mirroring with delay (pycma's CMA_mirrormethod 2): about
-        # a sixth of each generation mirrors the last generation's worst.
-        opts["CMA_mirrors"] = True
+    # A boundary handler is named by its class in `cma`.
+    opts.update({k: getattr(cma, v) if k == "BoundaryHandler" else getattr(cma.sigma_adaptation, v) if k == "AdaptSigma" else v for k, v in variant.items()})
     es = cma.CMAEvolutionStrategy(x0, SIGMA0, opts)
     ev(x0)
     used = 1
@@ -183,10 +196,8 @@ def run_peer(quadtune, objective, method, seed, budget, x0):
             run_optuna(ev, x0, budget, seed, "cma")
         elif method == "optuna-tpe":
             run_optuna(ev, x0, budget, seed, "tpe")
-        elif method == "pycma":
-            run_pycma(ev, x0, budget, seed)
-        elif method == "pycma-mirrored":
-            run_pycma(ev, x0, budget, seed, mirrored=True)
+        elif method in PYCMA_VARIANTS:
+            run_pycma(ev, x0, budget, seed, PYCMA_VARIANTS[method])
         elif method == "ngopt":
             run_ngopt(ev, x0, budget, seed)
         elif method == "random":
