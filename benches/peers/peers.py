@@ -52,11 +52,24 @@ PYCMA_VARIANTS = {
     # weights, on the distance clipped (Hansen et al. 2009), in place of
     # the lin-quad transform.
     "pycma-penalty": {"BoundaryHandler": "BoundPenalty"},
+    # Diagonal decoding (dd-CMA, Akimoto and Hansen 2020).
     "pycma-dd": {"CMA_diagonal_decoding": 1},
+    # The rank-one and rank-mu learning rates of C doubled.
     "pycma-fastc": {"CMA_rankmu": 2.0, "CMA_rankone": 2.0},
+    # CSA's damping halved.
     "pycma-damp": {"CSA_dampfac": 0.5},
+    # Two-point step-size adaptation in place of CSA.
     "pycma-tpa": {"AdaptSigma": "CMAAdaptSigmaTPA"},
 }
+
+
+def pycma_option(cma, key, value):
+    """An option's value for pycma: a class is named here, looked up in `cma`."""
+    if key == "BoundaryHandler":
+        return getattr(cma, value)
+    if key == "AdaptSigma":
+        return getattr(cma.sigma_adaptation, value)
+    return value
 PEERS = ("optuna-cma", "ngopt", "optuna-tpe", "random", *PYCMA_VARIANTS)
 
 
@@ -141,8 +154,7 @@ def run_pycma(ev, x0, budget, seed, variant):
     import cma
 
     opts = {"bounds": [0.0, 1.0], "seed": seed, "verbose": -9, "maxfevals": budget}
-    # A boundary handler is named by its class in `cma`.
-    opts.update({k: getattr(cma, v) if k == "BoundaryHandler" else getattr(cma.sigma_adaptation, v) if k == "AdaptSigma" else v for k, v in variant.items()})
+    opts.update({k: pycma_option(cma, k, v) for k, v in variant.items()})
     es = cma.CMAEvolutionStrategy(x0, SIGMA0, opts)
     ev(x0)
     used = 1
