@@ -49,7 +49,9 @@ info:
     `constraints`, tied space entries (`tie`), `validation`. Errors name the
     field inside the objective (`objective.scenarios[0].draws`). A finished
     job's result holds `validation` (`passed`, `start`, `tuned` with `mean`,
-    `p90`, `worst`, `diverged`; `flights`, `set`).
+    `p90`, `worst`, `diverged`; `flights`, `set`; and `rejected`, each with
+    `evaluation`, `cost`, `tuned`, when the optimiser's best failed and the
+    run validated its earlier incumbents, offering the first that passed).
 
     **Slow clients.** A request's line and headers must arrive within 10 s
     of the connection (or of the previous answer on a keep-alive

@@ -9,7 +9,14 @@
 //! cargo bench --bench tuning                 # all four
 //! cargo bench --bench tuning -- sigma paper asmc   # CMA-ES σ0 × restart regime, 5 seeds (not in "all")
 //! cargo bench --bench tuning -- surrogate paper asmc   # lq-cmaes vs cmaes, 5 seeds (not in "all")
+//! cargo bench --bench tuning -- fallback     # validation with fallbacks vs the best alone, paper and robust (not in "all")
 //! ```
+//!
+//! `fallback` runs `tune` at a budget of 600 (seeds 1–3) on `paper` and
+//! `robust`, then times, alternately and three times each, the held-out
+//! validation of the optimiser's best alone and the validation with its
+//! fallbacks (the earlier incumbents, tried until one passes), and reports
+//! the medians, their ratio and the fallbacks' share of the whole run.
 //!
 //! `surrogate` runs `lq-cmaes` and `cmaes` (σ0 = 1/6, IPOP) at a budget of
 //! 2000 per seed, one after the other in the same process, and reports the
@@ -190,12 +197,12 @@ fn run_quality() {
             baseline = out.baseline_cost;
             println!(
                 "{kind} seed {seed}: best {:.4e} (baseline {:.4e}, {:+.1} %), {} evaluations, {secs:.1} s",
-                out.best_cost,
+                out.optimiser_best_cost(),
                 out.baseline_cost,
-                -100.0 * (1.0 - out.best_cost / out.baseline_cost),
+                -100.0 * (1.0 - out.optimiser_best_cost() / out.baseline_cost),
                 out.evaluations
             );
-            costs.push(out.best_cost);
+            costs.push(out.optimiser_best_cost());
             times.push(secs);
         }
         rows.push((kind, median(&mut costs), baseline, median(&mut times)));
@@ -622,6 +629,61 @@ fn run_sigma(names: &[String]) {
     }
 }
 
+/// What validating the fallbacks costs beside validating the best alone.
+fn run_fallback() {
+    use quadtune::tune::engine::fallback_candidates;
+    use quadtune::tune::validation::{validate, validate_first};
+    println!(
+        "| objective | seed | run | best alone | with fallbacks | ratio | candidates flown | offered | share of the run |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|"
+    );
+    for name in ["paper", "robust"] {
+        let objective = shipped(name);
+        for seed in [1u64, 2, 3] {
+            let options = TuneOptions {
+                optimizer: OptimizerKind::Cmaes,
+                budget: 600,
+                seed,
+                warm: None,
+                cmaes_strategy: None,
+            };
+            let t = Instant::now();
+            let out = tune(&objective, &options, &mut |_| {}, &AtomicBool::new(false))
+                .expect("tuning run");
+            let run = t.elapsed().as_secs_f64();
+            let optimum = objective.gains_at(&out.best_x);
+            let candidates = fallback_candidates(&objective, &out.history, optimum);
+            let (mut alone, mut with) = (Vec::new(), Vec::new());
+            let mut offered = 0;
+            for _ in 0..3 {
+                let t = Instant::now();
+                std::hint::black_box(validate(&objective, &objective.start, &optimum));
+                alone.push(t.elapsed().as_secs_f64());
+                let t = Instant::now();
+                let (at, v) = validate_first(&objective, &objective.start, &candidates);
+                with.push(t.elapsed().as_secs_f64());
+                assert_eq!(v, out.validation, "the run's own verdict");
+                offered = at;
+            }
+            let flown = if out.validation.passed {
+                offered + 1
+            } else {
+                candidates.len()
+            };
+            let (a, w) = (median(&mut alone), median(&mut with));
+            println!(
+                "| {name} | {seed} | {run:.1} s | {a:.2} s | {w:.2} s | {:.2}× | {flown} | {} | {:.1} % |",
+                w / a,
+                if offered == 0 {
+                    "the best".to_string()
+                } else {
+                    format!("incumbent {offered} back")
+                },
+                100.0 * (w - a) / run
+            );
+        }
+    }
+}
+
 fn main() {
     let args: Vec<String> = std::env::args()
         .skip(1)
@@ -648,6 +710,9 @@ fn main() {
             names
         };
         run_sigma(&names);
+    }
+    if args.iter().any(|a| a == "fallback") {
+        run_fallback();
     }
     if let Some(at) = args.iter().position(|a| a == "surrogate") {
         let names: Vec<String> = args[at + 1..].to_vec();

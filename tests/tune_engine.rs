@@ -91,6 +91,7 @@ fn run(
 fn outcome_agrees_with_history_progress_and_full_evaluations() {
     let obj = objective(false);
     let budget = 30;
+    let mut fallbacks = 0;
     for kind in OptimizerKind::ALL {
         let (o, seen) = run(&obj, &options(kind, budget, 2), None);
         let n = o.evaluations;
@@ -113,7 +114,33 @@ fn outcome_agrees_with_history_progress_and_full_evaluations() {
                 );
             }
         }
-        assert_eq!(o.best_cost, best, "{kind}: best_cost vs history");
+        assert_eq!(o.optimiser_best_cost(), best, "{kind}: best vs history");
+        let v = &o.validation;
+        if v.passed && !v.rejected.is_empty() {
+            // An earlier incumbent offered: its row's cost, and every better
+            // incumbent that came after it rejected.
+            fallbacks += 1;
+            let row = o
+                .history
+                .iter()
+                .find(|r| r.cost == o.best_cost)
+                .expect("the offered cost is a row's");
+            let mut later: Vec<usize> = Vec::new();
+            let mut lowest = f64::INFINITY;
+            for r in &o.history {
+                if r.cost < lowest {
+                    lowest = r.cost;
+                    if r.index > row.index {
+                        later.push(r.index);
+                    }
+                }
+            }
+            later.reverse();
+            let rejected: Vec<usize> = v.rejected.iter().map(|r| r.evaluation).collect();
+            assert_eq!(rejected, later, "{kind}: rejected incumbents");
+        } else {
+            assert_eq!(o.best_cost, best, "{kind}: best_cost vs history");
+        }
         assert_eq!(
             o.best,
             obj.evaluate(&o.best_gains, None),
@@ -131,6 +158,9 @@ fn outcome_agrees_with_history_progress_and_full_evaluations() {
         );
         assert_eq!(o.options, options(kind, budget, 2));
     }
+    // The stress set rejects some of these 30-evaluation runs' best gains
+    // and passes an earlier incumbent, so the fallback is exercised here.
+    assert!(fallbacks > 0, "no run offered an earlier incumbent");
 }
 
 #[test]
@@ -163,8 +193,9 @@ fn cancel_from_progress_stops_at_the_same_evaluation_with_one_or_two_threads() {
             "{kind}: history depends on threads"
         );
         assert_eq!(one.best_gains, two.best_gains, "{kind}");
+        assert_eq!(one.validation, two.validation, "{kind}");
         assert_eq!(
-            one.best_cost,
+            one.optimiser_best_cost(),
             one.history
                 .iter()
                 .map(|r| r.cost)

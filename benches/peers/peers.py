@@ -222,7 +222,7 @@ def run_peer(quadtune, objective, method, seed, budget, x0):
 
 
 def run_quadtune(quadtune, objective, optimizer, seed, budget):
-    """A `quadtune tune` run: its best cost, from summary.json."""
+    """A `quadtune tune` run: its optimiser's best cost, from summary.json."""
     with tempfile.TemporaryDirectory(prefix="quadtune-peers-") as out:
         cmd = [
             quadtune, "tune", objective, "--budget", str(budget), "--seed", str(seed),
@@ -241,7 +241,12 @@ def run_quadtune(quadtune, objective, optimizer, seed, budget):
         if done.returncode not in (0, 1) or not done.stdout.strip():
             raise RuntimeError(f"{' '.join(cmd)} failed: {done.stderr.strip()}")
         summary = json.loads(done.stdout)
-        return float(summary["best_cost"]), int(summary["evaluations"]), secs
+        # The optimiser's best, as the peers' curves measure theirs: when it
+        # failed validation and an earlier incumbent was offered instead, it is
+        # the first rejected candidate.
+        v = summary["validation"]
+        best = v["rejected"][0]["cost"] if v["passed"] and v.get("rejected") else summary["best_cost"]
+        return float(best), int(summary["evaluations"]), secs
 
 
 def task(args):

@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use super::objective::{Evaluation, Heat, Objective, REFERENCE_FACTOR, Raced};
 use super::pareto::{Pareto, ParetoPoint, knee};
+use super::validation::{Candidate, FALLBACK_CANDIDATES, validate_first};
 use super::warm::WarmStart;
 use crate::control::Gains;
 use crate::optim::pareto::{Costs, front::Archive};
@@ -261,6 +262,19 @@ pub struct TuneOutcome {
     pub cmaes: Option<CmaesSnapshot>,
 }
 
+impl TuneOutcome {
+    /// The optimiser's best cost: `best_cost`, unless the best failed
+    /// validation and an earlier incumbent is offered instead. What a
+    /// comparison of optimisers measures.
+    pub fn optimiser_best_cost(&self) -> f64 {
+        let v = &self.validation;
+        v.rejected
+            .first()
+            .filter(|_| v.passed)
+            .map_or(self.best_cost, |r| r.cost)
+    }
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum TuneError {
     #[error(transparent)]
@@ -490,12 +504,7 @@ impl crate::optim::pareto::BoxCosts for Problem<'_> {
 
 impl Problem<'_> {
     fn values_of(&self, gains: &Gains) -> Vec<f64> {
-        self.objective
-            .space
-            .dims
-            .iter()
-            .map(|d| gains.get(d.path.section, d.path.name).expect("schema path")[d.axis])
-            .collect()
+        self.objective.space.values_of(gains)
     }
 }
 
@@ -636,6 +645,50 @@ fn tune_multi(
     })
 }
 
+/// What a single-objective run may offer, in order: the optimiser's best,
+/// then up to [`FALLBACK_CANDIDATES`] of the run's earlier incumbents (the
+/// complete evaluations, every flight flown, that each lowered the best cost
+/// so far), latest first. Not the next-best evaluations by cost: at the end
+/// of a run those are the converged population around the best, and they
+/// fail where it fails (in `robust` seed 4 at 2000 the seven next-best all
+/// diverged on the best's flight, while the fifth-last incumbent, 0.1 %
+/// behind, held on every flight). Never the start: it passes against
+/// itself, and offering it would hide that the run found nothing better
+/// that holds.
+pub fn fallback_candidates(
+    objective: &Objective,
+    history: &[HistoryRow],
+    optimum: Gains,
+) -> Vec<Candidate> {
+    let optimum_values = &objective.space.values_of(&optimum)[..];
+    let start_values = &objective.space.values_of(&objective.start)[..];
+    let same = |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
+    let mut incumbents: Vec<&HistoryRow> = Vec::new();
+    for r in history {
+        let complete = r.parts.iter().all(|p| !p.is_nan());
+        if complete && incumbents.last().is_none_or(|b| r.cost < b.cost) {
+            incumbents.push(r);
+        }
+    }
+    let own = incumbents.iter().find(|r| same(&r.values, optimum_values));
+    let first = Candidate {
+        evaluation: own.map(|r| r.index),
+        cost: own.map_or(f64::NAN, |r| r.cost),
+        gains: optimum,
+    };
+    let earlier = incumbents
+        .iter()
+        .rev()
+        .filter(|r| !same(&r.values, optimum_values) && !same(&r.values, start_values))
+        .take(FALLBACK_CANDIDATES)
+        .map(|r| Candidate {
+            evaluation: Some(r.index),
+            cost: r.cost,
+            gains: objective.space.with_values(&objective.start, &r.values),
+        });
+    std::iter::once(first).chain(earlier).collect()
+}
+
 /// Runs the optimiser on the objective. `progress` is called after every
 /// evaluation, in order; `cancel` stops the run cleanly with the best so far.
 pub fn tune(
@@ -764,13 +817,15 @@ pub fn tune_from(
         checkpoint.as_ref().map(|c| &c.optim),
     )?;
     let history = recorder.history;
-    let best_gains = problem.gains_of(&outcome.best_x);
+    let optimum = problem.gains_of(&outcome.best_x);
+    let candidates = fallback_candidates(objective, &history, optimum);
+    let (offered, validation) = validate_first(objective, &objective.start, &candidates);
+    let best_gains = candidates[offered].gains;
     // Full evaluations for the report; these are not part of the budget.
     let (baseline, best) = rayon::join(
         || objective.evaluate(&objective.start, None),
         || objective.evaluate(&best_gains, None),
     );
-    let validation = super::validation::validate(objective, &objective.start, &best_gains);
     Ok(TuneOutcome {
         options: options.clone(),
         best_gains,
@@ -786,4 +841,80 @@ pub fn tune_from(
         best_x: outcome.best_x,
         cmaes: outcome.cmaes,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(index: usize, cost: f64, complete: bool, values: Vec<f64>) -> HistoryRow {
+        HistoryRow {
+            index,
+            cost,
+            parts: vec![if complete { cost } else { f64::NAN }],
+            values,
+            objectives: Vec::new(),
+            hypervolume: None,
+            restart: Restart::default(),
+        }
+    }
+
+    fn evaluations(c: &[Candidate]) -> Vec<Option<usize>> {
+        c.iter().map(|c| c.evaluation).collect()
+    }
+
+    #[test]
+    fn the_fallbacks_are_the_earlier_incumbents_latest_first() {
+        let o = Objective::from_json(
+            r#"{"name": "c", "scenarios": [{"name": "nominal", "duration": 1}],
+                "space": [{"path": "fpid.kp", "low": 0.5, "high": 50}]}"#,
+        )
+        .unwrap();
+        let start = o.space.values_of(&o.start);
+        // Gains apart from the start's, by `k`.
+        let at = |k: f64| start.iter().map(|v| v * 1.01 + k).collect::<Vec<_>>();
+        let history = vec![
+            row(0, 5.0, true, at(1.0)),
+            row(1, 6.0, true, at(2.0)),
+            // A raced candidate's partial cost is a bound, not an incumbent.
+            row(2, 4.0, false, at(3.0)),
+            row(3, 3.0, true, at(4.0)),
+            row(4, 3.5, true, at(5.0)),
+            row(5, 2.0, true, at(6.0)),
+            row(6, 2.5, true, at(7.0)),
+        ];
+        let gains = |r: &HistoryRow| o.space.with_values(&o.start, &r.values);
+        let c = fallback_candidates(&o, &history, gains(&history[5]));
+        assert_eq!(evaluations(&c), [Some(5), Some(3), Some(0)]);
+        assert_eq!(
+            c.iter().map(|c| c.cost).collect::<Vec<_>>(),
+            [2.0, 3.0, 5.0]
+        );
+        assert_eq!(c[1].gains, gains(&history[3]));
+        assert_eq!(o.space.values_of(&c[2].gains), history[0].values);
+
+        // Seventeen incumbents: the optimiser's best and the seven latest.
+        let descending: Vec<HistoryRow> = (0..17)
+            .map(|i| row(i, 20.0 - i as f64, true, at(i as f64)))
+            .collect();
+        let c = fallback_candidates(&o, &descending, gains(&descending[16]));
+        assert_eq!(
+            evaluations(&c),
+            [16, 15, 14, 13, 12, 11, 10, 9].map(Some),
+            "{FALLBACK_CANDIDATES} fallbacks"
+        );
+
+        // An optimum that is not a complete evaluation of the run is offered
+        // without one.
+        let elsewhere = o.space.with_values(&o.start, &at(-0.25));
+        let c = fallback_candidates(&o, &history[..2], elsewhere);
+        assert_eq!((c[0].evaluation, c[0].gains), (None, elsewhere));
+        assert_eq!(evaluations(&c[1..]), [Some(0)]);
+
+        // The start is never a fallback.
+        let mut from_start = history.clone();
+        from_start[0].values = start.clone();
+        let c = fallback_candidates(&o, &from_start, gains(&history[5]));
+        assert_eq!(evaluations(&c), [Some(5), Some(3)]);
+    }
 }

@@ -826,6 +826,25 @@ pub fn report_markdown(objective: &Objective, outcome: &TuneOutcome) -> String {
         },
     )
     .ok();
+    if let Some(r) = v.rejected.first().filter(|_| v.passed) {
+        writeln!(
+            s,
+            "The optimiser's best (evaluation {}, cost {:.6e}) failed. The run's earlier \
+             incumbents (the evaluations that each lowered the best cost so far) were then \
+             validated, latest first: the tuned gains are the first that passed, and the rows \
+             marked rejected are those that failed.\n",
+            r.evaluation, r.cost,
+        )
+        .ok();
+    } else if !v.rejected.is_empty() {
+        writeln!(
+            s,
+            "The run's {} latest earlier incumbents (the evaluations that each lowered the best \
+             cost so far) were validated too, and failed (the rows marked rejected).\n",
+            v.rejected.len(),
+        )
+        .ok();
+    }
     s.push_str(&v.markdown());
     if !v.passed {
         writeln!(

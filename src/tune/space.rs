@@ -333,6 +333,30 @@ impl SearchSpace {
         g
     }
 
+    /// `base` with the searched gains set to `values` (in search-space
+    /// order, as a history row holds them): the gains that row flew, bit for
+    /// bit, which the unit-box round trip of a log scale is not.
+    pub fn with_values(&self, base: &Gains, values: &[f64]) -> Gains {
+        let mut g = *base;
+        for (d, &v) in self.dims.iter().zip(values) {
+            let at = g.get_mut(d.path.section, d.path.name).expect("schema path");
+            at[d.axis] = v;
+            for &t in &d.tied {
+                at[t] = v;
+            }
+        }
+        g
+    }
+
+    /// The searched gains' values of `g`, in search-space order (a history
+    /// row's `values`).
+    pub fn values_of(&self, g: &Gains) -> Vec<f64> {
+        self.dims
+            .iter()
+            .map(|d| g.get(d.path.section, d.path.name).expect("schema path")[d.axis])
+            .collect()
+    }
+
     /// Unit coordinates of the searched gains of `g`.
     pub fn unit_of(&self, g: &Gains) -> Vec<f64> {
         self.dims

@@ -408,6 +408,7 @@ impl Engine for FakeEngine {
             tuned: stats(best),
             flights: 1,
             set: "stress".to_owned(),
+            rejected: Vec::new(),
         };
         let result = ResultFile {
             summary: Summary {
