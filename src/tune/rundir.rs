@@ -348,7 +348,9 @@ pub fn write_run_dir_with(
             &objective.space,
             outcome.options.optimizer,
             outcome.best_x.clone(),
-            outcome.best_cost,
+            // The search's state: its best, even when validation offered an
+            // earlier incumbent in best.json.
+            outcome.optimiser_best_cost(),
             outcome.cmaes.clone(),
         );
         let json = serde_json::to_string(&state).expect("json");
