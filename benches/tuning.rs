@@ -57,6 +57,17 @@ fn paper() -> Objective {
     shipped("paper")
 }
 
+/// A run's options: the optimiser's defaults beside budget and seed.
+fn options(optimizer: OptimizerKind, budget: usize, seed: u64) -> TuneOptions {
+    TuneOptions {
+        optimizer,
+        budget,
+        seed,
+        warm: None,
+        cmaes_strategy: None,
+    }
+}
+
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
     let n = v.len();
@@ -183,13 +194,7 @@ fn run_quality() {
         let mut times = Vec::new();
         let mut baseline = f64::NAN;
         for &seed in &seeds {
-            let options = TuneOptions {
-                optimizer: kind,
-                budget: 2000,
-                seed,
-                warm: None,
-                cmaes_strategy: None,
-            };
+            let options = options(kind, 2000, seed);
             let t = Instant::now();
             let out = tune(&objective, &options, &mut |_| {}, &AtomicBool::new(false))
                 .expect("tuning run");
@@ -241,13 +246,7 @@ struct Timed {
 }
 
 fn timed_run(objective: &Objective, seed: u64) -> Timed {
-    let options = TuneOptions {
-        optimizer: OptimizerKind::Cmaes,
-        budget: 600,
-        seed,
-        warm: None,
-        cmaes_strategy: None,
-    };
+    let options = options(OptimizerKind::Cmaes, 600, seed);
     let (t, c) = (Instant::now(), cpu_secs());
     let out = tune(objective, &options, &mut |_| {}, &AtomicBool::new(false)).expect("tuning run");
     let (secs, cpu) = (t.elapsed().as_secs_f64(), cpu_secs() - c);
@@ -338,13 +337,7 @@ struct Front {
 }
 
 fn front_run(objective: &Objective, optimizer: OptimizerKind, seed: u64) -> Front {
-    let options = TuneOptions {
-        optimizer,
-        budget: 2000,
-        seed,
-        warm: None,
-        cmaes_strategy: None,
-    };
+    let options = options(optimizer, 2000, seed);
     let t = Instant::now();
     let out = tune(objective, &options, &mut |_| {}, &AtomicBool::new(false)).expect("tuning run");
     let secs = t.elapsed().as_secs_f64();
@@ -639,13 +632,7 @@ fn run_fallback() {
     for name in ["paper", "robust"] {
         let objective = shipped(name);
         for seed in [1u64, 2, 3] {
-            let options = TuneOptions {
-                optimizer: OptimizerKind::Cmaes,
-                budget: 600,
-                seed,
-                warm: None,
-                cmaes_strategy: None,
-            };
+            let options = options(OptimizerKind::Cmaes, 600, seed);
             let t = Instant::now();
             let out = tune(&objective, &options, &mut |_| {}, &AtomicBool::new(false))
                 .expect("tuning run");
