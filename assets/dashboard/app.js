@@ -882,6 +882,28 @@ function validationSection(v) {
       h('tbody', {}, rows.filter((r) => r in start || r in tuned).map((r) => h('tr', {},
         h('th', { scope: 'row' }, r), h('td', { class: 'num' }, cell(start[r])), h('td', { class: 'num' }, cell(tuned[r])),
         h('td', { class: 'num' }, typeof tuned[r] === 'number' && r !== 'diverged' ? change(tuned[r], start[r]) : '')))))),
+    ...rejectedSection(v),
+  ];
+}
+
+/** The candidates validated before the offered gains, all failed: when the
+ * optimiser's best failed, the run tried its earlier incumbents. */
+function rejectedSection(v) {
+  const rejected = Array.isArray(v.rejected) ? v.rejected : [];
+  if (!rejected.length) return [];
+  const first = rejected[0];
+  const note = v.passed === true
+    ? "These are not the optimiser's best: the candidates below failed, the optimiser's best (evaluation " +
+      first.evaluation + ', cost ' + num(first.cost) + ') first; the tuned gains are the run\'s latest earlier incumbent that passed.'
+    : "The run's " + rejected.length + ' latest earlier incumbents failed too.';
+  const cols = ['Evaluation', 'Training cost', 'mean', 'p90', 'worst', 'diverged'];
+  return [
+    h('p', { id: 'validation-rejected' }, note),
+    h('div', { class: 'scroll' }, h('table', { id: 'validation-rejected-table' },
+      h('thead', {}, h('tr', {}, cols.map((t) => h('th', { scope: 'col', class: 'num' }, t)))),
+      h('tbody', {}, rejected.map((r) => h('tr', { 'data-evaluation': String(r.evaluation) },
+        [r.evaluation, num(r.cost), ...['mean', 'p90', 'worst', 'diverged'].map((m) => num((r.tuned || {})[m]))]
+          .map((x) => h('td', { class: 'num' }, String(x)))))))),
   ];
 }
 

@@ -315,6 +315,14 @@ test('a finished job: its tuned tables show the numbers of GET /v1/jobs/{id}/res
   assert.deepEqual(scen, result.scenarios.map((s) => s.name || s.after.scenario));
   assert.match(await page.textContent('#reproduce'), /^quadtune tune paper --optimizer cmaes --budget 100 --seed 3$/);
   assert.match(await page.textContent('#result-best'), /e-|\d/);
+  // This run's best (paper, 100 evaluations, seed 3) fails validation and an
+  // earlier incumbent is offered: the page names every rejected candidate.
+  const rejected = result.validation.rejected || [];
+  assert.ok(rejected.length > 0 && result.validation.passed, 'this job offers an earlier incumbent');
+  assert.match(await page.textContent('#validation-rejected'),
+    new RegExp("not the optimiser's best: .*the optimiser's best \\(evaluation " + rejected[0].evaluation + ','));
+  const shownRejected = await page.$$eval('#validation-rejected-table tbody tr', (rows) => rows.map((r) => Number(r.dataset.evaluation)));
+  assert.deepEqual(shownRejected, rejected.map((r) => r.evaluation));
   await shot(page, '05-finished-job');
   // The README's picture: the top of the page at a laptop's width.
   await page.setViewportSize({ width: 1100, height: 1500 });
