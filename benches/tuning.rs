@@ -57,17 +57,6 @@ fn paper() -> Objective {
     shipped("paper")
 }
 
-/// A run's options: the optimiser's defaults beside budget and seed.
-fn options(optimizer: OptimizerKind, budget: usize, seed: u64) -> TuneOptions {
-    TuneOptions {
-        optimizer,
-        budget,
-        seed,
-        warm: None,
-        cmaes_strategy: None,
-    }
-}
-
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
     let n = v.len();
@@ -194,7 +183,7 @@ fn run_quality() {
         let mut times = Vec::new();
         let mut baseline = f64::NAN;
         for &seed in &seeds {
-            let options = options(kind, 2000, seed);
+            let options = TuneOptions::new(kind, 2000, seed);
             let t = Instant::now();
             let out = tune(&objective, &options, &mut |_| {}, &AtomicBool::new(false))
                 .expect("tuning run");
@@ -246,7 +235,7 @@ struct Timed {
 }
 
 fn timed_run(objective: &Objective, seed: u64) -> Timed {
-    let options = options(OptimizerKind::Cmaes, 600, seed);
+    let options = TuneOptions::new(OptimizerKind::Cmaes, 600, seed);
     let (t, c) = (Instant::now(), cpu_secs());
     let out = tune(objective, &options, &mut |_| {}, &AtomicBool::new(false)).expect("tuning run");
     let (secs, cpu) = (t.elapsed().as_secs_f64(), cpu_secs() - c);
@@ -337,7 +326,7 @@ struct Front {
 }
 
 fn front_run(objective: &Objective, optimizer: OptimizerKind, seed: u64) -> Front {
-    let options = options(optimizer, 2000, seed);
+    let options = TuneOptions::new(optimizer, 2000, seed);
     let t = Instant::now();
     let out = tune(objective, &options, &mut |_| {}, &AtomicBool::new(false)).expect("tuning run");
     let secs = t.elapsed().as_secs_f64();
@@ -632,7 +621,7 @@ fn run_fallback() {
     for name in ["paper", "robust"] {
         let objective = shipped(name);
         for seed in [1u64, 2, 3] {
-            let options = options(OptimizerKind::Cmaes, 600, seed);
+            let options = TuneOptions::new(OptimizerKind::Cmaes, 600, seed);
             let t = Instant::now();
             let out = tune(&objective, &options, &mut |_| {}, &AtomicBool::new(false))
                 .expect("tuning run");

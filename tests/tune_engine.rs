@@ -53,16 +53,6 @@ fn history_bits(o: &TuneOutcome) -> Vec<(usize, u64, Vec<u64>, Vec<u64>)> {
         .collect()
 }
 
-fn options(optimizer: OptimizerKind, budget: usize, seed: u64) -> TuneOptions {
-    TuneOptions {
-        optimizer,
-        budget,
-        seed,
-        warm: None,
-        cmaes_strategy: None,
-    }
-}
-
 /// Runs with a progress callback that sets `cancel` once `cancel_at`
 /// evaluations are reported; returns the outcome and the progress seen.
 fn run(
@@ -93,7 +83,7 @@ fn outcome_agrees_with_history_progress_and_full_evaluations() {
     let budget = 30;
     let mut fallbacks = 0;
     for kind in OptimizerKind::ALL {
-        let (o, seen) = run(&obj, &options(kind, budget, 2), None);
+        let (o, seen) = run(&obj, &TuneOptions::new(kind, budget, 2), None);
         let n = o.evaluations;
         assert!(n >= 2 && n <= budget, "{kind}: {n} evaluations");
         assert_eq!(o.history.len(), n, "{kind}");
@@ -156,7 +146,7 @@ fn outcome_agrees_with_history_progress_and_full_evaluations() {
             o.best_cost < o.baseline_cost,
             "{kind}: no improvement in {n} evaluations"
         );
-        assert_eq!(o.options, options(kind, budget, 2));
+        assert_eq!(o.options, TuneOptions::new(kind, budget, 2));
     }
     // The stress set rejects some of these 30-evaluation runs' best gains
     // and passes an earlier incumbent, so the fallback is exercised here.
@@ -169,7 +159,7 @@ fn cancel_from_progress_stops_at_the_same_evaluation_with_one_or_two_threads() {
     let budget = 500;
     let at = 15;
     for kind in OptimizerKind::ALL {
-        let opts = options(kind, budget, 8);
+        let opts = TuneOptions::new(kind, budget, 8);
         let (one, _) = in_pool(1, || run(&obj, &opts, Some(at)));
         let (two, _) = in_pool(2, || run(&obj, &opts, Some(at)));
         assert_eq!(one.stop, Stop::Cancelled, "{kind}");
@@ -208,7 +198,7 @@ fn cancel_from_progress_stops_at_the_same_evaluation_with_one_or_two_threads() {
 fn early_stop_runs_do_not_depend_on_the_thread_count() {
     let obj = objective(true);
     for kind in OptimizerKind::ALL {
-        let opts = options(kind, 40, 3);
+        let opts = TuneOptions::new(kind, 40, 3);
         let (one, _) = in_pool(1, || run(&obj, &opts, None));
         let (two, _) = in_pool(2, || run(&obj, &opts, None));
         assert!(
@@ -230,7 +220,7 @@ fn early_stop_runs_do_not_depend_on_the_thread_count() {
     for strategy in [CmaesStrategy::Active, CmaesStrategy::Tutorial] {
         let cut: Vec<usize> = (1..=4)
             .map(|seed| {
-                let mut opts = options(OptimizerKind::Cmaes, 60, seed);
+                let mut opts = TuneOptions::new(OptimizerKind::Cmaes, 60, seed);
                 opts.cmaes_strategy = Some(strategy);
                 let (o, _) = run(&obj, &opts, None);
                 o.history
@@ -259,7 +249,7 @@ fn racing_on_and_off_make_the_same_run() {
         OptimizerKind::De,
         OptimizerKind::Random,
     ] {
-        let mut opts = options(kind, 60, 4);
+        let mut opts = TuneOptions::new(kind, 60, 4);
         // Active CMA weighs the losers too, in their raced order: only the
         // tutorial's CMA-ES is bound to make the same run.
         opts.cmaes_strategy = Some(CmaesStrategy::Tutorial);
@@ -301,7 +291,7 @@ fn a_run_resumed_from_its_stored_checkpoint_ends_as_the_uninterrupted_one() {
         (true, OptimizerKind::Random, 40),
     ] {
         let obj = objective(early_stop);
-        let opts = options(kind, budget, 4);
+        let opts = TuneOptions::new(kind, budget, 4);
         let (full, _) = run(&obj, &opts, None);
         // Stop after the third checkpoint, keeping what the store keeps.
         let cancel = AtomicBool::new(false);
@@ -366,7 +356,7 @@ fn a_checkpoint_of_another_format_is_refused() {
     let mut state = None;
     quadtune::tune::tune_from(
         &obj,
-        &options(OptimizerKind::Cmaes, 20, 1),
+        &TuneOptions::new(OptimizerKind::Cmaes, 20, 1),
         &mut |_| {},
         &AtomicBool::new(false),
         None,

@@ -36,6 +36,17 @@ pub struct TuneOptions {
 }
 
 impl TuneOptions {
+    /// A cold run of `optimizer` with its default strategy.
+    pub fn new(optimizer: OptimizerKind, budget: usize, seed: u64) -> Self {
+        Self {
+            optimizer,
+            budget,
+            seed,
+            warm: None,
+            cmaes_strategy: None,
+        }
+    }
+
     /// The objective's own defaults.
     pub fn defaults_of(objective: &Objective) -> Self {
         let d = &objective.file.optimizer;
