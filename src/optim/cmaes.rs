@@ -1578,30 +1578,33 @@ mod tests {
     /// to it, once, when it lies beyond [`RECALL_RADIUS`] in the
     /// distribution's metric, emptying the paths; nearer, nothing moves.
     /// Other strategies keep no incumbent.
-    /// Eight generations of `dd` from the same steps as pycma 4.6 with
-    /// `CMA_diagonal_decoding=1` (`popsize` 8, no bounds, mirrors off; its
-    /// sampler replaced by one that returns these steps, decomposing `C`
-    /// first as a real `ask` does). The last two have `β > 1`. pycma's
-    /// state after them, printed by it, is the reference; `D`'s rates are
-    /// its `sigma_vec.parameters(mueff)`, which must agree to 1e-12.
+    /// pycma 4.6's `E‖N(0, I)‖` for `n = 4`: it tabulates the exact value
+    /// (`√2 Γ(5/2)/Γ(2)`), where quadtune has the tutorial's approximation
+    /// (1.880952…, 5e-4 higher).
+    const PYCMA_CHI_4: f64 = 1.8799712059732505;
+
+    /// Eight generations of `strategy` in `n = 4`, `λ = 8`, from mean 0.5
+    /// and σ 0.2, on fixed steps, in the state pycma 4.6 starts from: its
+    /// initial `C` is `diag(exp(1e-4 i/n))` ("prevent equal eigenvals, a
+    /// hack for np.linalg", `GaussFullSampler`) and its `E‖N(0, I)‖` is
+    /// [`PYCMA_CHI_4`]. Those two are all that separate quadtune's runs
+    /// from pycma's: without them σ and `C` differ by 1.4e-4 and 7e-5
+    /// (relative) after the first generation; with them the state after
+    /// eight agrees to about 1e-9. quadtune keeps `C = I` and the tutorial's
+    /// `E‖N(0, I)‖`, so that earlier runs repeat.
     ///
-    /// The state agrees to 1e-3, not to rounding: with diagonal decoding
-    /// off, pycma's σ and `C` after the first generation already differ
-    /// from quadtune's by 1.4e-4 and 7e-5 (relative) on these steps, for a
-    /// reason not traced (the constants and weights agree to 1e-12,
-    /// `active_constants_and_weights_are_pycmas`), and the gap grows to
-    /// 1.7e-4 in `D` after eight generations. A wrong `D` update misses by
-    /// far more: without `β` by 12 % in generation 7, without the
-    /// whitening by a factor of 6 (measured on a port of it beside pycma).
-    #[test]
-    fn dd_generations_agree_with_pycmas() {
+    /// The reference is pycma itself (`popsize` 8, no bounds, mirrors off),
+    /// its sampler replaced by one that returns these steps after the
+    /// `update_now` a real `ask` does; its state after the eighth `tell`,
+    /// printed by `benches/peers/pycma_steps.py`.
+    fn eight_generations_from_pycmas_start(strategy: CmaesStrategy) -> Es {
         let (n, lambda) = (4, 8);
-        let mut es = Es::new(vec![0.5; n], 0.2, lambda, CmaesStrategy::Dd);
-        let (c_1, c_mu, c_c) = dd_rates(n as f64, es.mu_eff);
-        close(es.mu_eff, 2.60017882611318, "mu_eff");
-        close(c_1, 0.06992963268376193, "dd c_1");
-        close(c_mu, 0.07885439519059452, "dd c_mu");
-        close(c_c, 0.2132073815690899, "dd c_c");
+        let mut es = Es::new(vec![0.5; n], 0.2, lambda, strategy);
+        es.cov = DMatrix::from_diagonal(&DVector::from_fn(n, |i, _| {
+            (1e-4 / n as f64 * i as f64).exp()
+        }));
+        assert!(es.decompose());
+        es.chi_n = PYCMA_CHI_4;
         let cost = |x: &DVector<f64>| -> f64 {
             x.iter()
                 .enumerate()
@@ -1626,6 +1629,76 @@ mod tests {
             es.update(&sorted);
             assert!(es.decompose());
         }
+        es
+    }
+
+    /// Agreement to rounding: pycma adds 1e-9 to the Mahalanobis norm by
+    /// which it divides the negative weights, and that is the largest
+    /// difference left (about 1e-9 relative).
+    fn near_pycma(a: f64, b: f64, what: &str) {
+        assert!(
+            (a - b).abs() <= 1e-8 * b.abs().max(1e-2),
+            "{what}: {a} vs pycma's {b}"
+        );
+    }
+
+    /// Active CMA's update (the `active`, `orthogonal` and `recall`
+    /// strategies; they differ only in how samples are drawn and where
+    /// the mean goes) against pycma 4.6 with `CMA_diagonal_decoding=0`.
+    #[test]
+    fn active_generations_agree_with_pycmas() {
+        let es = eight_generations_from_pycmas_start(CmaesStrategy::Active);
+        let want_mean = [
+            0.4741945598661002,
+            0.4846553834297715,
+            0.5561875506693724,
+            0.404094109440155,
+        ];
+        let want_p_sigma = [
+            0.7732603648170163,
+            -0.6795346654473597,
+            0.5722094852953024,
+            -0.4534333223831817,
+        ];
+        let want_p_c = [
+            0.6892785035634078,
+            -0.5111455538035846,
+            0.32278202230904274,
+            -0.12795800644336036,
+        ];
+        #[rustfmt::skip]
+        let want_c = [
+            [1.0584116612357222, 0.04418916496138429, -0.14590554472134137, 0.2447016240116734],
+            [0.04418916496138429, 0.883563273239743, 0.18640330692493712, -0.252614023321636],
+            [-0.14590554472134137, 0.18640330692493712, 0.7768797955769671, 0.25547035123726575],
+            [0.2447016240116734, -0.252614023321636, 0.25547035123726575, 0.7468615644766593],
+        ];
+        for i in 0..4 {
+            near_pycma(es.mean[i], want_mean[i], "mean");
+            near_pycma(es.p_sigma[i], want_p_sigma[i], "p_sigma");
+            near_pycma(es.p_c[i], want_p_c[i], "p_c");
+            for (j, &c) in want_c[i].iter().enumerate() {
+                near_pycma(es.cov[(i, j)], c, "C");
+            }
+        }
+        near_pycma(es.sigma, 0.10278376157144359, "sigma");
+    }
+
+    /// `dd` against pycma 4.6 with `CMA_diagonal_decoding=1`, from the same
+    /// start and steps. The last two generations have `β > 1`; `D`'s rates
+    /// are pycma's `sigma_vec.parameters(mueff)`, which must agree to
+    /// 1e-12. A wrong `D` update misses by far more than rounding: without
+    /// `β` by 12 % in generation 7, without the whitening by a factor of 6
+    /// (measured on a port of it beside pycma).
+    #[test]
+    fn dd_generations_agree_with_pycmas() {
+        let es = eight_generations_from_pycmas_start(CmaesStrategy::Dd);
+        let (c_1, c_mu, c_c) = dd_rates(4.0, es.mu_eff);
+        close(es.mu_eff, 2.60017882611318, "mu_eff");
+        close(c_1, 0.06992963268376193, "dd c_1");
+        close(c_mu, 0.07885439519059452, "dd c_mu");
+        close(c_c, 0.2132073815690899, "dd c_c");
+        let n = 4;
         let scale = &es.dd.as_ref().expect("dd").scale;
         let want_scale = [
             0.2015757197011364,
@@ -1646,15 +1719,24 @@ mod tests {
             [-0.1622417828620435, 0.19986906548403047, 0.7665540338485978, 0.2624494459437119],
             [0.2947877768118049, -0.28143507383592425, 0.2624494459437119, 0.7618641122060583],
         ];
-        let near = |a: f64, b: f64, what: &str| {
-            assert!(
-                (a - b).abs() <= 1e-3 * b.abs().max(1e-2),
-                "{what}: {a} vs pycma's {b}"
-            );
-        };
+        let want_p_sigma = [
+            -0.5044983703764437,
+            0.20515625771822715,
+            0.0982846703519406,
+            -0.3997510176176034,
+        ];
+        let want_p_c = [
+            -0.5241670346245753,
+            0.2163371064842787,
+            0.09582281031314588,
+            -0.4060648329106977,
+        ];
+        let near = near_pycma;
         for i in 0..n {
             near(scale[i], want_scale[i], "D");
             near(es.mean[i], want_mean[i], "mean");
+            near(es.p_sigma[i], want_p_sigma[i], "p_sigma");
+            near(es.p_c[i], want_p_c[i], "p_c");
             for (j, &c) in want_c[i].iter().enumerate() {
                 near(es.cov[(i, j)], c, "C");
             }
