@@ -137,18 +137,14 @@ impl Validation {
             })
             .collect::<Vec<_>>()
             .join(", ");
+        let (k, s) = match self.rejected.len() {
+            1 => (1, ""),
+            k => (k, "s"),
+        };
         if self.passed {
-            format!(
-                "; these are not the optimiser's best: {} better candidate{} failed: {each}",
-                self.rejected.len(),
-                if self.rejected.len() == 1 { "" } else { "s" },
-            )
+            format!("; these are not the optimiser's best: {k} better candidate{s} failed: {each}")
         } else {
-            format!(
-                "; the next {} candidate{} failed too: {each}",
-                self.rejected.len(),
-                if self.rejected.len() == 1 { "" } else { "s" },
-            )
+            format!("; the next {k} candidate{s} failed too: {each}")
         }
     }
 
