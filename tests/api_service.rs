@@ -45,7 +45,7 @@ struct Server {
     base: String,
     client: reqwest::Client,
     stop: Option<oneshot::Sender<()>>,
-    task: Option<tokio::task::JoinHandle<anyhow::Result<()>>>,
+    task: Option<tokio::task::JoinHandle<Result<(), quadtune::api::NodeError>>>,
     token: Option<String>,
 }
 

@@ -102,7 +102,6 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
-use anyhow::Context as _;
 use tokio::net::TcpListener;
 use tokio::sync::{Semaphore, watch};
 
@@ -392,6 +391,47 @@ pub(crate) async fn wait_shutdown(rx: &mut watch::Receiver<bool>) {
     let _ = rx.wait_for(|stop| *stop).await;
 }
 
+/// Why a node ([`serve`], [`serve_with_store`], [`work`]) did not start.
+/// A cause is the error's `source`, not part of its message.
+#[derive(Debug, thiserror::Error)]
+pub enum NodeError {
+    #[error("--jobs must be at least 1")]
+    NoJobs,
+    #[error("--max-queue must be at least 1")]
+    NoQueue,
+    #[error("--max-attempts must be at least 1")]
+    NoAttempts,
+    #[error(transparent)]
+    Lease(#[from] LeaseError),
+    #[error(transparent)]
+    Bind(#[from] BindError),
+    #[error("reading the listener's address")]
+    Listener(#[source] std::io::Error),
+    #[error("opening the job store {store}")]
+    Store {
+        store: String,
+        #[source]
+        source: crate::store::StoreError,
+    },
+    #[error("creating {}", path.display())]
+    DataDir {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("recovering jobs")]
+    Recovery(#[source] crate::store::StoreError),
+    #[error("starting the change feed")]
+    ChangeFeed(#[source] std::io::Error),
+    /// A blocking task of the start-up panicked or was cancelled.
+    #[error("{what}")]
+    Task {
+        what: &'static str,
+        #[source]
+        source: tokio::task::JoinError,
+    },
+}
+
 /// Runs the service on `listener` until `shutdown` resolves, with the store
 /// [`ServeConfig::store`] names (by default SQLite at `<data_dir>/quadtune.db`).
 ///
@@ -402,7 +442,7 @@ pub async fn serve(
     engine: Arc<dyn Engine>,
     listener: TcpListener,
     shutdown: impl Future<Output = ()> + Send + 'static,
-) -> anyhow::Result<()> {
+) -> Result<(), NodeError> {
     let store = open_store(config.store.clone(), &config.data_dir).await?;
     serve_with_store(config, engine, store, listener, shutdown).await
 }
@@ -412,13 +452,16 @@ pub async fn serve(
 async fn open_store(
     spec: Option<StoreSpec>,
     data_dir: &std::path::Path,
-) -> anyhow::Result<Arc<dyn JobStore>> {
+) -> Result<Arc<dyn JobStore>, NodeError> {
     let spec = spec.unwrap_or_else(|| StoreSpec::Sqlite(data_dir.join("quadtune.db")));
-    let shown = spec.to_string();
+    let store = spec.to_string();
     tokio::task::spawn_blocking(move || spec.open())
         .await
-        .context("opening the job store")?
-        .with_context(|| format!("opening the job store {shown}"))
+        .map_err(|source| NodeError::Task {
+            what: "opening the job store",
+            source,
+        })?
+        .map_err(|source| NodeError::Store { store, source })
 }
 
 /// [`serve`] with any [`JobStore`] already open (a test double, say).
@@ -428,8 +471,11 @@ pub async fn serve_with_store(
     store: Arc<dyn JobStore>,
     listener: TcpListener,
     shutdown: impl Future<Output = ()> + Send + 'static,
-) -> anyhow::Result<()> {
-    check_bind(listener.local_addr()?, config.token.as_deref())?;
+) -> Result<(), NodeError> {
+    check_bind(
+        listener.local_addr().map_err(NodeError::Listener)?,
+        config.token.as_deref(),
+    )?;
     run_node(config, engine, store, Some(listener), shutdown).await
 }
 
@@ -455,8 +501,10 @@ pub async fn work(
     config: WorkerConfig,
     engine: Arc<dyn Engine>,
     shutdown: impl Future<Output = ()> + Send + 'static,
-) -> anyhow::Result<()> {
-    anyhow::ensure!(config.jobs >= 1, "--jobs must be at least 1");
+) -> Result<(), NodeError> {
+    if config.jobs < 1 {
+        return Err(NodeError::NoJobs);
+    }
     let store = open_store(config.store.clone(), &config.data_dir).await?;
     let node = ServeConfig {
         data_dir: config.data_dir,
@@ -476,12 +524,13 @@ async fn run_node(
     store: Arc<dyn JobStore>,
     listener: Option<TcpListener>,
     shutdown: impl Future<Output = ()> + Send + 'static,
-) -> anyhow::Result<()> {
-    anyhow::ensure!(config.queue_limit >= 1, "--max-queue must be at least 1");
-    anyhow::ensure!(
-        config.max_attempts >= 1,
-        "--max-attempts must be at least 1"
-    );
+) -> Result<(), NodeError> {
+    if config.queue_limit < 1 {
+        return Err(NodeError::NoQueue);
+    }
+    if config.max_attempts < 1 {
+        return Err(NodeError::NoAttempts);
+    }
     check_lease(config.lease, config.heartbeat)?;
     // The data directory and `jobs/` are private (0700), also when they
     // were made by an older version or the store lives elsewhere.
@@ -490,8 +539,11 @@ async fn run_node(
         let d = dir.clone();
         tokio::task::spawn_blocking(move || crate::store::private_dir(&d))
             .await
-            .context("creating the data directory")?
-            .with_context(|| format!("creating {}", dir.display()))?;
+            .map_err(|source| NodeError::Task {
+                what: "creating the data directory",
+                source,
+            })?
+            .map_err(|source| NodeError::DataDir { path: dir, source })?;
     }
 
     let node = worker::Node::new(config.lease, config.heartbeat, config.max_attempts);
@@ -505,7 +557,11 @@ async fn run_node(
         Ok::<_, crate::store::StoreError>(recovery)
     })
     .await
-    .context("recovering jobs")??;
+    .map_err(|source| NodeError::Task {
+        what: "recovering jobs",
+        source,
+    })?
+    .map_err(NodeError::Recovery)?;
     worker::log_recovery(&recovery, config.max_attempts);
     if runs_jobs {
         tracing::info!(worker = %node.info.id, jobs = config.jobs, "running jobs");
@@ -560,7 +616,7 @@ async fn run_node(
     // Event streams (API nodes) and the dispatcher (nodes that run jobs)
     // use the feed.
     let follower = if listener.is_some() || runs_jobs {
-        Some(changes::follow(state.clone()).context("starting the change feed")?)
+        Some(changes::follow(state.clone()).map_err(NodeError::ChangeFeed)?)
     } else {
         None
     };

@@ -197,7 +197,7 @@ pub fn run_serve(args: ServeArgs) -> CliResult {
         }
         serve(config, engine, listener, shutdown_signal())
             .await
-            .map_err(super::CliError::Failed)
+            .map_err(|e| super::CliError::Failed(e.into()))
     })
 }
 

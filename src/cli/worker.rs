@@ -79,5 +79,5 @@ pub fn run_worker(args: WorkerArgs) -> CliResult {
         .build()?;
     runtime
         .block_on(work(config, engine, shutdown_signal()))
-        .map_err(CliError::Failed)
+        .map_err(|e| CliError::Failed(e.into()))
 }
