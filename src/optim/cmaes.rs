@@ -1525,11 +1525,16 @@ where
 mod tests {
     use super::*;
 
-    fn close(a: f64, b: f64, what: &str) {
+    /// `a` within `rel` of `b`, relative to `|b|` or to `floor` if larger.
+    fn within(a: f64, b: f64, rel: f64, floor: f64, what: &str) {
         assert!(
-            (a - b).abs() <= 1e-12 * b.abs().max(1e-300),
-            "{what}: {a} vs {b}"
+            (a - b).abs() <= rel * b.abs().max(floor),
+            "{what}: {a} vs the reference's {b}"
         );
+    }
+
+    fn close(a: f64, b: f64, what: &str) {
+        within(a, b, 1e-12, 1e-300, what);
     }
 
     /// pycma 4.6.0's strategy parameters (`es.sp`, `es.adapt_sigma`) for
@@ -1636,10 +1641,7 @@ mod tests {
     /// which it divides the negative weights, and that is the largest
     /// difference left (about 1e-9 relative).
     fn near_pycma(a: f64, b: f64, what: &str) {
-        assert!(
-            (a - b).abs() <= 1e-8 * b.abs().max(1e-2),
-            "{what}: {a} vs pycma's {b}"
-        );
+        within(a, b, 1e-8, 1e-2, what);
     }
 
     /// Active CMA's update (the `active`, `orthogonal` and `recall`
