@@ -1644,46 +1644,47 @@ mod tests {
         within(a, b, 1e-8, 1e-2, what);
     }
 
+    /// pycma's state after the eighth generation, as `pycma_steps.py`
+    /// prints it.
+    struct PycmaState {
+        sigma: f64,
+        mean: [f64; 4],
+        p_sigma: [f64; 4],
+        p_c: [f64; 4],
+        c: [[f64; 4]; 4],
+    }
+
+    fn assert_pycmas(es: &Es, want: &PycmaState) {
+        for i in 0..4 {
+            near_pycma(es.mean[i], want.mean[i], "mean");
+            near_pycma(es.p_sigma[i], want.p_sigma[i], "p_sigma");
+            near_pycma(es.p_c[i], want.p_c[i], "p_c");
+            for (j, &c) in want.c[i].iter().enumerate() {
+                near_pycma(es.cov[(i, j)], c, "C");
+            }
+        }
+        near_pycma(es.sigma, want.sigma, "sigma");
+    }
+
     /// Active CMA's update (the `active`, `orthogonal` and `recall`
     /// strategies; they differ only in how samples are drawn and where
     /// the mean goes) against pycma 4.6 with `CMA_diagonal_decoding=0`.
     #[test]
     fn active_generations_agree_with_pycmas() {
         let es = eight_generations_from_pycmas_start(CmaesStrategy::Active);
-        let want_mean = [
-            0.4741945598661002,
-            0.4846553834297715,
-            0.5561875506693724,
-            0.404094109440155,
-        ];
-        let want_p_sigma = [
-            0.7732603648170163,
-            -0.6795346654473597,
-            0.5722094852953024,
-            -0.4534333223831817,
-        ];
-        let want_p_c = [
-            0.6892785035634078,
-            -0.5111455538035846,
-            0.32278202230904274,
-            -0.12795800644336036,
-        ];
         #[rustfmt::skip]
-        let want_c = [
-            [1.0584116612357222, 0.04418916496138429, -0.14590554472134137, 0.2447016240116734],
-            [0.04418916496138429, 0.883563273239743, 0.18640330692493712, -0.252614023321636],
-            [-0.14590554472134137, 0.18640330692493712, 0.7768797955769671, 0.25547035123726575],
-            [0.2447016240116734, -0.252614023321636, 0.25547035123726575, 0.7468615644766593],
-        ];
-        for i in 0..4 {
-            near_pycma(es.mean[i], want_mean[i], "mean");
-            near_pycma(es.p_sigma[i], want_p_sigma[i], "p_sigma");
-            near_pycma(es.p_c[i], want_p_c[i], "p_c");
-            for (j, &c) in want_c[i].iter().enumerate() {
-                near_pycma(es.cov[(i, j)], c, "C");
-            }
-        }
-        near_pycma(es.sigma, 0.10278376157144359, "sigma");
+        assert_pycmas(&es, &PycmaState {
+            sigma: 0.10278376157144359,
+            mean: [0.4741945598661002, 0.4846553834297715, 0.5561875506693724, 0.404094109440155],
+            p_sigma: [0.7732603648170163, -0.6795346654473597, 0.5722094852953024, -0.4534333223831817],
+            p_c: [0.6892785035634078, -0.5111455538035846, 0.32278202230904274, -0.12795800644336036],
+            c: [
+                [1.0584116612357222, 0.04418916496138429, -0.14590554472134137, 0.2447016240116734],
+                [0.04418916496138429, 0.883563273239743, 0.18640330692493712, -0.252614023321636],
+                [-0.14590554472134137, 0.18640330692493712, 0.7768797955769671, 0.25547035123726575],
+                [0.2447016240116734, -0.252614023321636, 0.25547035123726575, 0.7468615644766593],
+            ],
+        });
     }
 
     /// `dd` against pycma 4.6 with `CMA_diagonal_decoding=1`, from the same
@@ -1700,55 +1701,35 @@ mod tests {
         close(c_1, 0.06992963268376193, "dd c_1");
         close(c_mu, 0.07885439519059452, "dd c_mu");
         close(c_c, 0.2132073815690899, "dd c_c");
-        let n = 4;
-        let scale = &es.dd.as_ref().expect("dd").scale;
+        #[rustfmt::skip]
+        let want = PycmaState {
+            sigma: 0.0800894681646832,
+            mean: [0.42651905676747387, 0.5072460850562854, 0.5469323162848069, 0.40521927303027966],
+            p_sigma: [-0.5044983703764437, 0.20515625771822715, 0.0982846703519406, -0.3997510176176034],
+            p_c: [-0.5241670346245753, 0.2163371064842787, 0.09582281031314588, -0.4060648329106977],
+            c: [
+                [1.1098741130897491, 0.026448518525203475, -0.1622417828620435, 0.2947877768118049],
+                [0.026448518525203468, 0.8857223238849576, 0.19986906548403047, -0.28143507383592425],
+                [-0.1622417828620435, 0.19986906548403047, 0.7665540338485978, 0.2624494459437119],
+                [0.2947877768118049, -0.28143507383592425, 0.2624494459437119, 0.7618641122060583],
+            ],
+        };
+        assert_pycmas(&es, &want);
         let want_scale = [
             0.2015757197011364,
             0.10228904285935454,
             0.05441275456590175,
             0.039110292532931676,
         ];
-        let want_mean = [
-            0.42651905676747387,
-            0.5072460850562854,
-            0.5469323162848069,
-            0.40521927303027966,
-        ];
-        #[rustfmt::skip]
-        let want_c = [
-            [1.1098741130897491, 0.026448518525203475, -0.1622417828620435, 0.2947877768118049],
-            [0.026448518525203468, 0.8857223238849576, 0.19986906548403047, -0.28143507383592425],
-            [-0.1622417828620435, 0.19986906548403047, 0.7665540338485978, 0.2624494459437119],
-            [0.2947877768118049, -0.28143507383592425, 0.2624494459437119, 0.7618641122060583],
-        ];
-        let want_p_sigma = [
-            -0.5044983703764437,
-            0.20515625771822715,
-            0.0982846703519406,
-            -0.3997510176176034,
-        ];
-        let want_p_c = [
-            -0.5241670346245753,
-            0.2163371064842787,
-            0.09582281031314588,
-            -0.4060648329106977,
-        ];
-        let near = near_pycma;
-        for i in 0..n {
-            near(scale[i], want_scale[i], "D");
-            near(es.mean[i], want_mean[i], "mean");
-            near(es.p_sigma[i], want_p_sigma[i], "p_sigma");
-            near(es.p_c[i], want_p_c[i], "p_c");
-            for (j, &c) in want_c[i].iter().enumerate() {
-                near(es.cov[(i, j)], c, "C");
-            }
+        let scale = &es.dd.as_ref().expect("dd").scale;
+        for (s, w) in scale.iter().zip(want_scale) {
+            near_pycma(*s, w, "D");
         }
-        near(es.sigma, 0.0800894681646832, "sigma");
         // A warm start gets the whole covariance, `D C D`.
         let snap = es.snapshot();
-        for (i, row) in want_c.iter().enumerate() {
+        for (i, row) in want.c.iter().enumerate() {
             for (j, &c) in row.iter().enumerate() {
-                near(snap.cov[i][j], want_scale[i] * c * want_scale[j], "D C D");
+                near_pycma(snap.cov[i][j], want_scale[i] * c * want_scale[j], "D C D");
             }
         }
     }
