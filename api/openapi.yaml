@@ -834,13 +834,15 @@ components:
             job has not succeeded.
         cmaes_strategy:
           type: [string, 'null']
-          enum: [dd, recall, orthogonal, active, tutorial, null]
+          enum: [model, dd, recall, orthogonal, active, tutorial, null]
           description: |
             CMA-ES's update, sampling and box handling, for the CMA-ES
             optimisers (cmaes, ipop-cmaes, bipop-cmaes, cmaes-no-restart,
-            lq-cmaes): `dd` (`recall` with diagonal decoding: the
-            covariance is `D C D`, per-coordinate scales `D` learnt faster
-            than `C`; the default), `recall` (`orthogonal`, and the mean
+            lq-cmaes): `model` (`dd`, and once the run's exact costs
+            support a full quadratic model, one sample a generation is the
+            step toward its minimum; the default), `dd` (`recall` with
+            diagonal decoding: the covariance is `D C D`, per-coordinate
+            scales `D` learnt faster than `C`), `recall` (`orthogonal`, and the mean
             goes back to the run's best point once the distribution has
             left it behind), `orthogonal` (active CMA with pycma's box
             transform, each generation's samples in orthogonal directions),
@@ -908,7 +910,7 @@ components:
         optimizer: {type: [string, 'null']}
         cmaes_strategy:
           type: string
-          enum: [dd, recall, orthogonal, active, tutorial]
+          enum: [model, dd, recall, orthogonal, active, tutorial]
           description: A CMA-ES job's strategy, the default written out; absent for other optimisers.
         budget: {type: [integer, 'null']}
         seed: {type: [integer, 'null']}

@@ -53,15 +53,17 @@ pub struct TuneArgs {
     /// covariance. The search space must be the same.
     #[arg(long, value_name = "RUN_DIR")]
     warm_start: Option<PathBuf>,
-    /// CMA-ES's strategy: dd (recall with diagonal decoding: the
+    /// CMA-ES's strategy: model (dd, and once the run's exact costs support
+    /// a full quadratic model, one sample a generation is the step toward
+    /// its minimum; the default), dd (recall with diagonal decoding: the
     /// covariance is D·C·D, with per-coordinate scales D learnt faster than
-    /// C; the default), recall (orthogonal, and the mean goes back to the
+    /// C), recall (orthogonal, and the mean goes back to the
     /// run's best point once the distribution has left it behind),
     /// orthogonal (active CMA, pycma's box transform, each generation's
     /// samples in orthogonal directions), active (the same with independent
     /// samples) or tutorial (Hansen's tutorial, samples projected onto the
-    /// box). recall, orthogonal, active and tutorial repeat earlier quadtune
-    /// runs. Only for the CMA-ES optimisers (cmaes,
+    /// box). dd, recall, orthogonal, active and tutorial repeat earlier
+    /// quadtune runs. Only for the CMA-ES optimisers (cmaes,
     /// ipop-cmaes, bipop-cmaes, cmaes-no-restart, lq-cmaes).
     #[arg(long, value_parser = named::<CmaesStrategy>())]
     cmaes_strategy: Option<CmaesStrategy>,

@@ -4,25 +4,28 @@
 //! Tutorial*, arXiv:1604.00772, Appendix A ("Algorithm summary"): weighted
 //! recombination of the μ best, cumulative step-size adaptation (CSA),
 //! rank-one update through the evolution path `p_c` (with the `h_σ` stall)
-//! and rank-μ update. Five strategies ([`CmaesStrategy`]) differ in six
+//! and rank-μ update. Six strategies ([`CmaesStrategy`]) differ in seven
 //! places:
 //!
-//! | | `active` | `orthogonal` | `recall` | `dd` (the default) | `tutorial` |
-//! |---|---|---|---|---|---|
-//! | weights | the tutorial's active CMA: the `λ − μ` worst get negative weights (eq. 53), scaled by `n/‖C^{-1/2}y‖²` | as `active` | as `active` | as `active` | positive for the μ best only |
-//! | `c_σ`, `c_μ` | pycma 4.6's: `(μ_eff+2)/(n+μ_eff+3)`, rank-μ numerator `+ 0.25` | as `active` | as `active` | as `active` | Table 1's: `(μ_eff+2)/(n+μ_eff+5)` |
-//! | the box | pycma's lin-quad transform | as `active` | as `active` | as `active` | projection (below) |
-//! | a generation's `z` | independent `N(0, I)` | orthogonal directions (below) | as `orthogonal` | as `orthogonal` | independent |
-//! | the run's best point | kept by the driver only | as `active` | the mean goes back to it once the distribution has left it behind (below) | as `recall` | as `active` |
-//! | the covariance | `σ² C` | as `active` | as `active` | `σ² D C D`, a diagonal `D` learnt apart (below) | as `active` |
+//! | | `active` | `orthogonal` | `recall` | `dd` | `model` (the default) | `tutorial` |
+//! |---|---|---|---|---|---|---|
+//! | weights | the tutorial's active CMA: the `λ − μ` worst get negative weights (eq. 53), scaled by `n/‖C^{-1/2}y‖²` | as `active` | as `active` | as `active` | as `active`, none negative for the model's proposal | positive for the μ best only |
+//! | `c_σ`, `c_μ` | pycma 4.6's: `(μ_eff+2)/(n+μ_eff+3)`, rank-μ numerator `+ 0.25` | as `active` | as `active` | as `active` | as `active` | Table 1's: `(μ_eff+2)/(n+μ_eff+5)` |
+//! | the box | pycma's lin-quad transform | as `active` | as `active` | as `active` | as `active` | projection (below) |
+//! | a generation's `z` | independent `N(0, I)` | orthogonal directions (below) | as `orthogonal` | as `orthogonal` | as `orthogonal` | independent |
+//! | the run's best point | kept by the driver only | as `active` | the mean goes back to it once the distribution has left it behind (below) | as `recall` | as `recall` | as `active` |
+//! | the covariance | `σ² C` | as `active` | as `active` | `σ² D C D`, a diagonal `D` learnt apart (below) | as `dd` | as `active` |
+//! | a generation's last sample | drawn | as `active` | as `active` | as `active` | the step toward a quadratic model's minimum, once the model is full (below) | as `active` |
 //!
 //! Each became the default by a lower median best cost than the one before
 //! (`paper`, `asmc`, `robust` at 500 and 2000 evaluations, 5 seeds;
 //! docs/performance.md, "CMA-ES strategy", "Recall" and "Diagonal
 //! decoding"): `active` than `tutorial` and `orthogonal` than `active` in
 //! four of six columns, `recall` than `orthogonal` in one, with the other
-//! five the same, and `dd` than `recall` in four of six (and in four of six
-//! over 10 seeds). The others are quadtune's CMA-ES of before, kept for
+//! five the same, `dd` than `recall` in four of six (and in four of six
+//! over 10 seeds), and `model` than `dd` in four of six, with the other
+//! two the same (over 10 seeds two lower, two higher: "Model
+//! proposals"). The others are quadtune's CMA-ES of before, kept for
 //! runs that must repeat earlier ones; a checkpoint written before
 //! strategies existed resumes as `tutorial`.
 //!
@@ -82,6 +85,26 @@
 //! run first. A warm start from a `dd` run gets `D C D` as its `C` and
 //! begins with `D = I`.
 //!
+//! # Model proposals (`model`)
+//!
+//! `dd`, with one sample of each generation proposed by a model instead of
+//! drawn (pycma's `inject`, a lighter use of a surrogate than lq-CMA-ES's
+//! ranking). The run keeps an archive of the μ best samples of every
+//! generation, the only costs racing leaves exact, and the start point,
+//! with the linear-quadratic model of [`super::surrogate::LqModel`] fitted
+//! to it. Once the archive supports the full quadratic (`(n+1)(n+2)/2`
+//! coefficients: about 80 generations in 24 dimensions, 34 in 15), the
+//! generation's last sample is replaced by the saddle-free Newton step of
+//! the model from the mean, `−|H|⁻¹ g` (`|H|` the Hessian with its
+//! eigenvalues by their magnitude, floored at [`PROPOSAL_EIGEN_FLOOR`] of
+//! the largest: a quadratic fitted to the best points is seldom convex),
+//! clipped to the Mahalanobis length `√n + 2n/(n+2)` of a repaired sample.
+//! It is ranked with the drawn samples and, as pycma's
+//! `CMA_active_injected = 0`, gets no negative weight among the worst. The
+//! last sample is drawn all the same, so the others are the ones `dd`
+//! would draw. The archive is part of the checkpoint; a restart and a
+//! warm start begin with an empty one.
+//!
 //! # The box: projection (`tutorial`)
 //!
 //! A sample that leaves `[0, 1]^n` is projected onto the box
@@ -127,7 +150,7 @@
 //! basin again; the incumbent itself is never lost (the ledger keeps the
 //! best evaluation of the whole run).
 
-use super::surrogate::{Surrogate, SurrogateCheckpoint};
+use super::surrogate::{Complexity, LqModel, Surrogate, SurrogateCheckpoint};
 use super::{OptimError, Race, RacingCost};
 use argmin::core::{
     Error, KV, PopulationState, Problem, Solver, State, SyncAlias, TerminationReason,
@@ -227,6 +250,10 @@ crate::names::named_enum! {
         /// `D C D`, whose diagonal `D` learns per-coordinate scales faster
         /// than `C` can.
         Dd = "dd",
+        /// `Dd`, and once the run's archive of exact costs supports a full
+        /// quadratic model, one sample of each generation is the step
+        /// toward that model's minimum (below).
+        Model = "model",
         /// Hansen's 2016 tutorial: positive weights only, samples projected
         /// onto the box (the CMA-ES of quadtune runs before strategies existed).
         Tutorial = "tutorial",
@@ -260,6 +287,7 @@ impl CmaesStrategy {
                 | CmaesStrategy::Orthogonal
                 | CmaesStrategy::Recall
                 | CmaesStrategy::Dd
+                | CmaesStrategy::Model
         )
     }
 
@@ -267,13 +295,29 @@ impl CmaesStrategy {
     fn is_orthogonal(self) -> bool {
         matches!(
             self,
-            CmaesStrategy::Orthogonal | CmaesStrategy::Recall | CmaesStrategy::Dd
+            CmaesStrategy::Orthogonal
+                | CmaesStrategy::Recall
+                | CmaesStrategy::Dd
+                | CmaesStrategy::Model
         )
     }
 
     /// Takes the mean back to a forgotten best point?
     fn recalls(self) -> bool {
-        matches!(self, CmaesStrategy::Recall | CmaesStrategy::Dd)
+        matches!(
+            self,
+            CmaesStrategy::Recall | CmaesStrategy::Dd | CmaesStrategy::Model
+        )
+    }
+
+    /// Learns a diagonal `D` beside `C`?
+    fn decodes(self) -> bool {
+        matches!(self, CmaesStrategy::Dd | CmaesStrategy::Model)
+    }
+
+    /// Injects a model's proposal into each generation?
+    fn injects(self) -> bool {
+        self == CmaesStrategy::Model
     }
 }
 
@@ -434,6 +478,11 @@ struct Incumbent {
 /// forgotten its best point.
 const RECALL_RADIUS: f64 = 3.0;
 
+/// `model`'s floor on the magnitude of the model's Hessian eigenvalues,
+/// relative to the largest: directions of (near) zero curvature get a
+/// bounded step, which the clip to the sampling radius then limits.
+const PROPOSAL_EIGEN_FLOOR: f64 = 1e-3;
+
 /// Hansen's recommended tolerances (tutorial Appendix B).
 const TOL_FUN: f64 = 1e-12;
 const TOL_X: f64 = 1e-12;
@@ -518,11 +567,44 @@ impl Es {
             max_evaluations: None,
             stop: None,
             incumbent: None,
-            dd: (strategy == CmaesStrategy::Dd).then(|| Decoding {
+            dd: strategy.decodes().then(|| Decoding {
                 scale: vec![1.0; n],
                 p_c: vec![0.0; n],
             }),
         }
+    }
+
+    /// `model`'s proposal: the step from the mean toward the minimum of
+    /// the full quadratic model, taken as a saddle-free Newton step (the
+    /// Hessian's eigenvalues by their magnitude, floored at
+    /// [`PROPOSAL_EIGEN_FLOOR`] of the largest: a model fitted to the best
+    /// points is rarely convex), clipped to Mahalanobis length `clip` like
+    /// any repaired sample. `None` while the archive supports only a
+    /// simpler model, or when the model is degenerate.
+    fn proposal(&self, model: &LqModel, clip: f64) -> Option<DVector<f64>> {
+        if model.complexity() < Complexity::Full {
+            return None;
+        }
+        let (g, h) = model.derivatives(self.mean.as_slice())?;
+        let eig = SymmetricEigen::new(h);
+        let top = eig.eigenvalues.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        if !(top > 0.0 && top.is_finite()) {
+            return None;
+        }
+        let along = eig.eigenvectors.transpose() * &g;
+        let scaled = DVector::from_fn(self.n, |i, _| {
+            along[i] / eig.eigenvalues[i].abs().max(PROPOSAL_EIGEN_FLOOR * top)
+        });
+        let step = -(&eig.eigenvectors * scaled);
+        if !step.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        let mut y = self.decode(step / self.sigma);
+        let len = self.mahalanobis(&y);
+        if len > clip {
+            y *= clip / len;
+        }
+        Some(y)
     }
 
     /// `D y`: a decoded step in the box's coordinates.
@@ -672,7 +754,9 @@ impl Es {
 
     /// The update of Appendix A from the steps of the generation, sorted best
     /// first.
-    fn update(&mut self, sorted_steps: &[&DVector<f64>]) {
+    /// `skip`: the position in `sorted_steps` of a step that gets no
+    /// negative weight (`model`'s proposal).
+    fn update(&mut self, sorted_steps: &[&DVector<f64>], skip: Option<usize>) {
         let n = self.n as f64;
         let mut y_w = DVector::zeros(self.n);
         for (w, y) in self.weights.iter().zip(sorted_steps) {
@@ -694,7 +778,7 @@ impl Es {
         self.p_c = (1.0 - self.c_c) * &self.p_c
             + h * (self.c_c * (2.0 - self.c_c) * self.mu_eff).sqrt() * &y_w;
         if self.dd.is_some() {
-            self.update_decoding(&y_w, h, sorted_steps);
+            self.update_decoding(&y_w, h, sorted_steps, skip);
         }
         // C ← (1 + c1 δ(h_σ) − c1 − cμ Σw) C + c1 p_c p_cᵀ + cμ Σ w_i y_i y_iᵀ,
         // Σw = 1 with positive weights.
@@ -706,7 +790,10 @@ impl Es {
             cov += (self.c_mu * w) * *y * y.transpose();
         }
         let mu = self.weights.len();
-        for (w, y) in self.neg_weights.iter().zip(&sorted_steps[mu..]) {
+        for (k, (w, y)) in self.neg_weights.iter().zip(&sorted_steps[mu..]).enumerate() {
+            if skip == Some(mu + k) {
+                continue;
+            }
             let len2 = self.mahalanobis(y).powi(2);
             let w = w * n / len2.max(f64::MIN_POSITIVE);
             cov += (self.c_mu * w) * *y * y.transpose();
@@ -722,7 +809,13 @@ impl Es {
     /// by `exp((Σ w_k z_k,i² − Σ w_k)/2)`, where the `z_k` are the whitened
     /// path and steps and the weights are `C`'s, at `D`'s learning rates
     /// and damped by `β = max(1, √cond(corr C) − 1)`.
-    fn update_decoding(&mut self, y_w: &DVector<f64>, h: f64, sorted_steps: &[&DVector<f64>]) {
+    fn update_decoding(
+        &mut self,
+        y_w: &DVector<f64>,
+        h: f64,
+        sorted_steps: &[&DVector<f64>],
+        skip: Option<usize>,
+    ) {
         let n = self.n as f64;
         let (c_1, c_mu, c_c) = dd_rates(n, self.mu_eff);
         let beta = self.correlation_condition().sqrt().max(2.0) - 1.0;
@@ -737,7 +830,12 @@ impl Es {
         let mu = self.weights.len();
         let weights = std::iter::once(c_1)
             .chain(self.weights.iter().map(|w| c_mu * w))
-            .chain(self.neg_weights.iter().map(|w| c_mu * w))
+            .chain(
+                self.neg_weights
+                    .iter()
+                    .enumerate()
+                    .map(|(k, w)| if skip == Some(mu + k) { 0.0 } else { c_mu * w }),
+            )
             .map(|w| w / beta);
         let vectors = std::iter::once(self.whiten(&self.decode(p_c.clone()))).chain(
             sorted_steps[..mu + self.neg_weights.len()]
@@ -940,6 +1038,9 @@ pub struct CmaesCheckpoint {
     /// as they were before lq-CMA-ES resumed.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     surrogate: Option<SurrogateCheckpoint>,
+    /// `model`'s archive; absent for the other strategies.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    model: Option<SurrogateCheckpoint>,
 }
 
 fn rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
@@ -1106,6 +1207,9 @@ pub struct Cmaes {
     small: bool,
     /// lq-CMA-ES's model, when the generations are ranked through it.
     surrogate: Option<Surrogate>,
+    /// `model`'s archive and quadratic model, whose proposal each
+    /// generation samples (not lq-CMA-ES's ranking: see `surrogate`).
+    model: Option<Surrogate>,
 }
 
 impl Cmaes {
@@ -1120,12 +1224,14 @@ impl Cmaes {
     /// regimes gave the same runs; IPOP, the simpler, is the default.
     pub const DEFAULT_RESTARTS: Restarts = Restarts::Ipop;
 
-    /// The strategy of a run that names none: [`CmaesStrategy::Dd`].
-    /// It makes `orthogonal`'s run wherever it does not recall, and where
-    /// it did (three of ten `paper` runs, no `asmc` or `robust` run) it
-    /// lowered the five-seed median at 2000 from 6.15e-5 to 5.43e-5
-    /// (docs/performance.md, "Recall").
-    pub const DEFAULT_STRATEGY: CmaesStrategy = CmaesStrategy::Dd;
+    /// The strategy of a run that names none: [`CmaesStrategy::Model`].
+    /// It makes `dd`'s run until its archive supports a full quadratic
+    /// model (from about evaluation 1050 on `paper`, 640 on `robust`, 420
+    /// on `asmc`), so at budgets below that it is `dd`. Its five-seed
+    /// medians were `dd`'s or lower in all six columns of the benchmark,
+    /// and on `robust` at 2000 nine of ten seeds ended lower
+    /// (docs/performance.md, "Model proposals").
+    pub const DEFAULT_STRATEGY: CmaesStrategy = CmaesStrategy::Model;
 
     /// Default population size `λ = 4 + ⌊3 ln n⌋` (Table 1).
     pub fn default_lambda(n: usize) -> usize {
@@ -1181,6 +1287,7 @@ impl Cmaes {
             large_run_evaluations: 0,
             small: false,
             surrogate: None,
+            model: Self::DEFAULT_STRATEGY.injects().then(|| Surrogate::new(n)),
         })
     }
 
@@ -1240,6 +1347,7 @@ impl Cmaes {
         es.p_c = old.p_c.clone();
         es.generation = old.generation;
         self.es = es;
+        self.model = strategy.injects().then(|| Surrogate::new(self.es.n));
         self
     }
 
@@ -1312,6 +1420,7 @@ impl Cmaes {
             large_run_evaluations: self.large_run_evaluations,
             small: self.small,
             surrogate: self.surrogate.as_ref().map(Surrogate::checkpoint),
+            model: self.model.as_ref().map(Surrogate::checkpoint),
         }
     }
 
@@ -1339,6 +1448,21 @@ impl Cmaes {
                 .as_ref()
                 .map(|s| Surrogate::from_checkpoint(s, n))
                 .transpose()?,
+            model: match (&c.model, c.es.strategy.injects()) {
+                (Some(m), true) => Some(Surrogate::from_checkpoint(m, n)?),
+                (None, false) => None,
+                (None, true) => {
+                    return Err(super::checkpoint::bad(
+                        "a model checkpoint must hold its model's archive".into(),
+                    ));
+                }
+                (Some(_), false) => {
+                    return Err(super::checkpoint::bad(format!(
+                        "a {} checkpoint holds no model's archive",
+                        c.es.strategy
+                    )));
+                }
+            },
         })
     }
 
@@ -1369,7 +1493,7 @@ impl Cmaes {
         self.es = Es::new(mean, sigma, lambda, self.es.strategy);
         self.es.max_evaluations = cap;
         self.small = small;
-        if let Some(s) = &mut self.surrogate {
+        for s in [&mut self.surrogate, &mut self.model].into_iter().flatten() {
             s.reset();
         }
         self.restart = Restart {
@@ -1402,6 +1526,9 @@ where
         if let Some(s) = &mut self.surrogate {
             s.record(&x0, cost);
         }
+        if let Some(m) = &mut self.model {
+            m.record(&x0, cost);
+        }
         Ok((state.individual(x0).cost(cost), None))
     }
 
@@ -1422,12 +1549,23 @@ where
         let n = self.es.n as f64;
         let clip = n.sqrt() + 2.0 * n / (n + 2.0);
         let lambda = self.es.lambda;
-        let (xs, ys): (Vec<Vec<f64>>, Vec<DVector<f64>>) = self
+        let (mut xs, mut ys): (Vec<Vec<f64>>, Vec<DVector<f64>>) = self
             .es
             .draw_z(&mut self.rng, lambda)
             .into_iter()
             .map(|z| self.es.sample(z, clip))
             .unzip();
+        // `model`: the generation's last sample gives way to the model's
+        // proposal (drawn all the same, so the others are as without it).
+        let mut injected = None;
+        if let Some(y) = (self.model.as_ref()).and_then(|m| self.es.proposal(m.model(), clip)) {
+            let x = &self.es.mean + self.es.sigma * self.es.encode(&y);
+            xs[lambda - 1] = x.iter().map(|&v| self.es.phenotype(v)).collect();
+            ys[lambda - 1] = y;
+            injected = Some(lambda - 1);
+        }
+        let mean_before = self.es.mean.clone();
+        let sigma_before = self.es.sigma;
         let (costs, exact, evaluated, tau) = match &mut self.surrogate {
             None => {
                 // The μ parents' costs are exact. The others are what
@@ -1477,7 +1615,27 @@ where
             self.es.offer_incumbent(&ys[best.0], best.1);
         }
         let sorted: Vec<&DVector<f64>> = order.iter().map(|&i| &ys[i]).collect();
-        self.es.update(&sorted);
+        if let Some(model) = &mut self.model {
+            // The μ best, the only exact costs under racing (the others
+            // may be lower bounds), where the distribution drew them.
+            // Best last: the newest in the archive.
+            let es = &self.es;
+            model.record_all(
+                order
+                    .iter()
+                    .take(es.weights.len())
+                    .rev()
+                    .filter_map(|&i| exact[i].map(|c| (i, c)))
+                    .map(|(i, c)| {
+                        let x = &mean_before + sigma_before * es.encode(&ys[i]);
+                        (x.as_slice().to_vec(), c)
+                    }),
+            );
+        }
+        // pycma's `CMA_active_injected = 0`: a proposal among the worst
+        // gets no negative weight, since it was not drawn from `C`.
+        let skip = injected.and_then(|j| order.iter().position(|&i| i == j));
+        self.es.update(&sorted, skip);
         // Flat fitness (tutorial Appendix B): if the best and the
         // ⌈0.1 + λ/4⌉-th best cost are equal, selection carries no
         // information and CSA would shrink σ; widen the search instead. For us
@@ -1631,7 +1789,7 @@ mod tests {
             let mut order: Vec<usize> = (0..lambda).collect();
             order.sort_by(|&a, &b| costs[a].total_cmp(&costs[b]));
             let sorted: Vec<&DVector<f64>> = order.iter().map(|&i| &ys[i]).collect();
-            es.update(&sorted);
+            es.update(&sorted, None);
             assert!(es.decompose());
         }
         es
@@ -1749,6 +1907,87 @@ mod tests {
         lost.dd = None;
         let err = Es::from_checkpoint(&lost, 3).expect_err("no diagonal");
         assert!(err.to_string().contains("dd"), "{err}");
+    }
+
+    /// `model`'s archive travels with its checkpoint; one without it, or a
+    /// checkpoint of another strategy with one, is refused.
+    #[test]
+    fn a_model_checkpoint_carries_its_archive() {
+        let mut cmaes = Cmaes::new(vec![0.5; 3], 0.2, 1)
+            .expect("cmaes")
+            .with_strategy(CmaesStrategy::Model);
+        if let Some(m) = cmaes.model.as_mut() {
+            m.record_all([(vec![0.1, 0.2, 0.3], 1.0), (vec![0.4, 0.5, 0.6], 2.0)]);
+        }
+        let c = cmaes.checkpoint();
+        assert!(c.model.is_some());
+        let back = Cmaes::from_checkpoint(&c, 3).expect("resumes");
+        assert_eq!(back.checkpoint(), c);
+        let mut lost = c.clone();
+        lost.model = None;
+        let err = Cmaes::from_checkpoint(&lost, 3).expect_err("no archive");
+        assert!(err.to_string().contains("model"), "{err}");
+        let mut other = Cmaes::new(vec![0.5; 3], 0.2, 1)
+            .expect("cmaes")
+            .with_strategy(CmaesStrategy::Dd)
+            .checkpoint();
+        assert!(other.model.is_none());
+        other.model = c.model.clone();
+        let err = Cmaes::from_checkpoint(&other, 3).expect_err("dd with an archive");
+        assert!(err.to_string().contains("dd"), "{err}");
+    }
+
+    /// The proposal on a convex quadratic the archive fits exactly: the
+    /// step to its minimum when that lies within the sampling radius, the
+    /// same direction clipped to the radius when it does not, and none
+    /// while the archive supports only a simpler model.
+    #[test]
+    fn a_model_proposal_steps_to_the_quadratics_minimum() {
+        let n = 3;
+        let minimum = [0.4, 0.55, 0.3];
+        // A positive definite, not diagonal, Hessian.
+        let a = [[3.0, 1.0, 0.5], [1.0, 2.0, 0.3], [0.5, 0.3, 1.0]];
+        let f = |x: &[f64]| -> f64 {
+            let d: Vec<f64> = (0..n).map(|i| x[i] - minimum[i]).collect();
+            (0..n)
+                .map(|i| (0..n).map(|j| d[i] * a[i][j] * d[j]).sum::<f64>())
+                .sum()
+        };
+        let points: Vec<(Vec<f64>, f64)> = (0..30)
+            .map(|k| {
+                let x: Vec<f64> = (0..n)
+                    // A frequency per coordinate: not all in one plane.
+                    .map(|i| 0.5 + 0.3 * (1.0 + k as f64 * (1.3 + 0.7 * i as f64)).sin())
+                    .collect();
+                let c = f(&x);
+                (x, c)
+            })
+            .collect();
+        let mut surrogate = Surrogate::new(n);
+        surrogate.record_all(points[..5].iter().cloned());
+        let clip = 2.0;
+        let es_at = |mean: Vec<f64>| {
+            let mut es = Es::new(mean, 0.1, 6, CmaesStrategy::Model);
+            es.cov = DMatrix::from_fn(n, n, |i, j| if i == j { 1.0 } else { 0.2 });
+            assert!(es.decompose());
+            es
+        };
+        let near = es_at(vec![0.42, 0.53, 0.31]);
+        assert!(near.proposal(surrogate.model(), clip).is_none());
+        surrogate.record_all(points[5..].iter().cloned());
+        assert_eq!(surrogate.model().complexity(), Complexity::Full);
+        let y = near.proposal(surrogate.model(), clip).expect("a proposal");
+        assert!(near.mahalanobis(&y) < clip);
+        for i in 0..n {
+            let x = near.mean[i] + near.sigma * y[i];
+            assert!((x - minimum[i]).abs() < 1e-9, "{i}: {x} vs {}", minimum[i]);
+        }
+        let far = es_at(vec![0.9, 0.1, 0.8]);
+        let y = far.proposal(surrogate.model(), clip).expect("a proposal");
+        assert!((far.mahalanobis(&y) - clip).abs() < 1e-12);
+        let to_minimum = DVector::from_fn(n, |i, _| minimum[i] - far.mean[i]);
+        let cos = y.dot(&to_minimum) / (y.norm() * to_minimum.norm());
+        assert!((cos - 1.0).abs() < 1e-12, "cos {cos}");
     }
 
     #[test]

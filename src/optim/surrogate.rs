@@ -468,7 +468,14 @@ impl Surrogate {
 
     /// Adds a true evaluation made outside a generation (the start point).
     pub fn record(&mut self, x: &[f64], cost: f64) {
-        self.model.push(x, cost);
+        self.record_all(std::iter::once((x.to_vec(), cost)));
+    }
+
+    /// Adds true evaluations, the last given the newest, and refits once.
+    pub fn record_all(&mut self, points: impl IntoIterator<Item = (Vec<f64>, f64)>) {
+        for (x, cost) in points {
+            self.model.push(&x, cost);
+        }
         self.model.fit();
     }
 

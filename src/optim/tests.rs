@@ -1088,6 +1088,69 @@ fn diagonal_decoding_learns_an_ellipsoids_scales_faster() {
     assert_eq!(in_pool(1), in_pool(2));
 }
 
+/// An ellipsoid of condition 1e3 on axes that are not the coordinates'
+/// (a Householder reflection of them): `Σ 10^(3 i/(n−1)) (H(x − c))_i²`.
+struct RotatedEllipsoid {
+    inner: ShiftedSphere,
+}
+
+impl BoxCost for RotatedEllipsoid {
+    fn dim(&self) -> usize {
+        self.inner.c.len()
+    }
+    fn cost(&self, x: &[f64]) -> f64 {
+        let n = self.dim();
+        let d: Vec<f64> = x.iter().zip(&self.inner.c).map(|(a, b)| a - b).collect();
+        // H = I − 2vvᵀ/‖v‖², v = (1, 2, …, n).
+        let v: Vec<f64> = (1..=n).map(|i| i as f64).collect();
+        let vd: f64 = v.iter().zip(&d).map(|(a, b)| a * b).sum();
+        let vv: f64 = v.iter().map(|a| a * a).sum();
+        (0..n)
+            .map(|i| {
+                let hd = d[i] - 2.0 * v[i] * vd / vv;
+                10f64.powf(3.0 * i as f64 / (n - 1) as f64) * hd * hd
+            })
+            .sum()
+    }
+}
+
+/// `model` proposes the step to its quadratic model's minimum once the
+/// archive supports a full one: on a rotated ellipsoid, whose cost is that
+/// model, it gets far lower than `dd` (the same strategy without
+/// proposals) at the same budget, and its run does not depend on the
+/// thread count.
+#[test]
+fn model_proposals_find_a_quadratics_minimum_sooner() {
+    let obj = RotatedEllipsoid {
+        inner: ShiftedSphere::new(8),
+    };
+    let with = |strategy, seed| {
+        let mut s = settings(OptimizerKind::CmaesNoRestart, 800, seed, vec![0.6; 8]);
+        s.strategy = Some(strategy);
+        let (seen, out) = run(&obj, &s);
+        check_invariants(&s, &seen, &out);
+        (seen, out)
+    };
+    for seed in [1, 2, 3] {
+        let (_, dd) = with(CmaesStrategy::Dd, seed);
+        let (_, model) = with(CmaesStrategy::Model, seed);
+        assert!(
+            model.best_cost * 1e6 < dd.best_cost,
+            "seed {seed}: model {} against dd {}",
+            model.best_cost,
+            dd.best_cost
+        );
+    }
+    let in_pool = |threads| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap_or_else(|e| panic!("pool: {e}"))
+            .install(|| bits(&with(CmaesStrategy::Model, 2).0))
+    };
+    assert_eq!(in_pool(1), in_pool(2));
+}
+
 /// The runs of a sequence: `(restart, reason, evaluations)` in order.
 fn runs_of(seen: &[Trial]) -> Vec<(usize, Option<CmaesStop>, usize)> {
     let mut runs: Vec<(usize, Option<CmaesStop>, usize)> = Vec::new();
@@ -1449,12 +1512,19 @@ fn a_resumed_run_continues_exactly() {
     let staged = Stages::new(4, 3, true);
     let flat = Flat { n: 3 };
     let ridge = SharpRidge { n: 3 };
-    // `recall` recalls in this run (seed 7); `dd`, the default strategy,
-    // recalls too and has its diagonal to restore.
+    // `recall` recalls in this run (seed 7); `model`, the default strategy,
+    // recalls too and has its diagonal and its model's archive (full after
+    // about 40 evaluations in 4 dimensions) to restore, `dd` its diagonal.
     let slab = SlabBesideABowl { n: 4 };
-    let cases: [(&dyn BoxCost, OptimizerKind, usize, Option<CmaesStrategy>); 13] = [
+    let cases: [(&dyn BoxCost, OptimizerKind, usize, Option<CmaesStrategy>); 14] = [
         (&staged, OptimizerKind::Cmaes, 400, None),
         (&slab, OptimizerKind::CmaesNoRestart, 600, None),
+        (
+            &slab,
+            OptimizerKind::CmaesNoRestart,
+            600,
+            Some(CmaesStrategy::Dd),
+        ),
         (
             &slab,
             OptimizerKind::CmaesNoRestart,
