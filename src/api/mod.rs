@@ -59,7 +59,8 @@
 //! // Print the bound address first thing: with `--addr 127.0.0.1:0` this is how
 //! // an integration test (or a script) learns the port.
 //! println!("quadtune serve: listening on http://{}", listener.local_addr()?);
-//! serve(config, engine, listener, shutdown_signal()).await
+//! serve(config, engine, listener, shutdown_signal()).await?;
+//! # Ok(())
 //! # }
 //! ```
 
