@@ -1052,6 +1052,48 @@ fn recall_returns_to_a_forgotten_best_point_and_is_orthogonal_otherwise() {
     assert_eq!(bits(&plain), bits(&back));
 }
 
+/// `better` ends lower than `base` by more than `factor` on `obj` (from
+/// `0.6` in every coordinate, `budget` evaluations, no restarts) for seeds
+/// 1–3, and its run does not depend on the thread count.
+fn assert_strategy_beats(
+    obj: &dyn BoxCost,
+    budget: usize,
+    base: CmaesStrategy,
+    better: CmaesStrategy,
+    factor: f64,
+) {
+    let with = |strategy, seed| {
+        let mut s = settings(
+            OptimizerKind::CmaesNoRestart,
+            budget,
+            seed,
+            vec![0.6; obj.dim()],
+        );
+        s.strategy = Some(strategy);
+        let (seen, out) = run(obj, &s);
+        check_invariants(&s, &seen, &out);
+        (seen, out)
+    };
+    for seed in [1, 2, 3] {
+        let (_, b) = with(base, seed);
+        let (_, w) = with(better, seed);
+        assert!(
+            w.best_cost * factor < b.best_cost,
+            "seed {seed}: {better} {} against {base} {}",
+            w.best_cost,
+            b.best_cost
+        );
+    }
+    let in_pool = |threads| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap_or_else(|e| panic!("pool: {e}"))
+            .install(|| bits(&with(better, 4).0))
+    };
+    assert_eq!(in_pool(1), in_pool(2));
+}
+
 /// `dd` learns per-coordinate scales in a few generations where `C`
 /// needs many: on an axis-parallel ellipsoid it gets far lower than
 /// `recall` (the same strategy without `D`) at the same budget, and its
@@ -1061,31 +1103,7 @@ fn diagonal_decoding_learns_an_ellipsoids_scales_faster() {
     let obj = Ellipsoid {
         inner: ShiftedSphere::new(10),
     };
-    let with = |strategy, seed| {
-        let mut s = settings(OptimizerKind::CmaesNoRestart, 1500, seed, vec![0.6; 10]);
-        s.strategy = Some(strategy);
-        let (seen, out) = run(&obj, &s);
-        check_invariants(&s, &seen, &out);
-        (seen, out)
-    };
-    for seed in [1, 2, 3] {
-        let (_, recall) = with(CmaesStrategy::Recall, seed);
-        let (_, dd) = with(CmaesStrategy::Dd, seed);
-        assert!(
-            dd.best_cost * 100.0 < recall.best_cost,
-            "seed {seed}: dd {} against recall {}",
-            dd.best_cost,
-            recall.best_cost
-        );
-    }
-    let in_pool = |threads| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap_or_else(|e| panic!("pool: {e}"))
-            .install(|| bits(&with(CmaesStrategy::Dd, 4).0))
-    };
-    assert_eq!(in_pool(1), in_pool(2));
+    assert_strategy_beats(&obj, 1500, CmaesStrategy::Recall, CmaesStrategy::Dd, 100.0);
 }
 
 /// An ellipsoid of condition 1e3 on axes that are not the coordinates'
@@ -1124,31 +1142,7 @@ fn model_proposals_find_a_quadratics_minimum_sooner() {
     let obj = RotatedEllipsoid {
         inner: ShiftedSphere::new(8),
     };
-    let with = |strategy, seed| {
-        let mut s = settings(OptimizerKind::CmaesNoRestart, 800, seed, vec![0.6; 8]);
-        s.strategy = Some(strategy);
-        let (seen, out) = run(&obj, &s);
-        check_invariants(&s, &seen, &out);
-        (seen, out)
-    };
-    for seed in [1, 2, 3] {
-        let (_, dd) = with(CmaesStrategy::Dd, seed);
-        let (_, model) = with(CmaesStrategy::Model, seed);
-        assert!(
-            model.best_cost * 1e6 < dd.best_cost,
-            "seed {seed}: model {} against dd {}",
-            model.best_cost,
-            dd.best_cost
-        );
-    }
-    let in_pool = |threads| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap_or_else(|e| panic!("pool: {e}"))
-            .install(|| bits(&with(CmaesStrategy::Model, 2).0))
-    };
-    assert_eq!(in_pool(1), in_pool(2));
+    assert_strategy_beats(&obj, 800, CmaesStrategy::Dd, CmaesStrategy::Model, 1e6);
 }
 
 /// The runs of a sequence: `(restart, reason, evaluations)` in order.
