@@ -586,7 +586,12 @@ impl Es {
             return None;
         }
         let (g, h) = model.derivatives(self.mean.as_slice())?;
-        let eig = SymmetricEigen::new(h);
+        // nalgebra's unbounded `SymmetricEigen::new` would never return on a
+        // NaN, which an overflow in the unscaling could make.
+        if !(g.iter().chain(h.iter()).all(|v| v.is_finite())) {
+            return None;
+        }
+        let eig = SymmetricEigen::try_new(h, f64::EPSILON, 100 * self.n * self.n + 1000)?;
         let top = eig.eigenvalues.iter().fold(0.0f64, |a, v| a.max(v.abs()));
         if !(top > 0.0 && top.is_finite()) {
             return None;
@@ -726,6 +731,16 @@ impl Es {
         }
     }
 
+    /// The coordinate of the distribution that stands for `p`, a point of
+    /// the box: [`Self::phenotype`]'s preimage, in `[−0.05, 1.05]`.
+    fn genotype(&self, p: f64) -> f64 {
+        if self.strategy.is_active() {
+            lin_quad_inverse(p)
+        } else {
+            p
+        }
+    }
+
     /// `C^{-1/2} y = B D^{-1} Bᵀ y` (here `D` is `C`'s eigenvalues' roots).
     fn whiten(&self, y: &DVector<f64>) -> DVector<f64> {
         &self.b * (self.b.transpose() * y).component_div(&self.d)
@@ -783,13 +798,21 @@ impl Es {
         // C ← (1 + c1 δ(h_σ) − c1 − cμ Σw) C + c1 p_c p_cᵀ + cμ Σ w_i y_i y_iᵀ,
         // Σw = 1 with positive weights.
         let delta_h = (1.0 - h) * self.c_c * (2.0 - self.c_c);
-        let sum_w = 1.0 + self.neg_weights.iter().sum::<f64>();
+        let mu = self.weights.len();
+        // The skipped step's weight is 0 in the decay too, as in pycma, which
+        // zeroes it before `C *= 1 + c1·δ − Σw`: otherwise each skip would
+        // inflate C by c_μ·|w|.
+        let negative = || {
+            (self.neg_weights.iter().enumerate())
+                .filter(move |&(k, _)| skip != Some(mu + k))
+                .map(|(_, w)| *w)
+        };
+        let sum_w = 1.0 + negative().sum::<f64>();
         let mut cov = (1.0 + self.c_1 * delta_h - self.c_1 - self.c_mu * sum_w) * &self.cov;
         cov += self.c_1 * &self.p_c * self.p_c.transpose();
         for (w, y) in self.weights.iter().zip(sorted_steps) {
             cov += (self.c_mu * w) * *y * y.transpose();
         }
-        let mu = self.weights.len();
         for (k, (w, y)) in self.neg_weights.iter().zip(&sorted_steps[mu..]).enumerate() {
             if skip == Some(mu + k) {
                 continue;
@@ -1527,7 +1550,14 @@ where
             s.record(&x0, cost);
         }
         if let Some(m) = &mut self.model {
-            m.record(&x0, cost);
+            // The archive is in the distribution's coordinates (the
+            // generations' points are recorded where it drew them), and near
+            // a face of the box those differ from the box's by up to 0.05.
+            let x: Vec<f64> = super::ledger::to_box(&x0)
+                .iter()
+                .map(|&p| self.es.genotype(p))
+                .collect();
+            m.record(&x, cost);
         }
         Ok((state.individual(x0).cost(cost), None))
     }
@@ -1564,8 +1594,11 @@ where
             ys[lambda - 1] = y;
             injected = Some(lambda - 1);
         }
-        let mean_before = self.es.mean.clone();
-        let sigma_before = self.es.sigma;
+        // Where the distribution drew this generation, for `model`'s archive.
+        let drawn_from = self
+            .model
+            .is_some()
+            .then(|| (self.es.mean.clone(), self.es.sigma));
         let (costs, exact, evaluated, tau) = match &mut self.surrogate {
             None => {
                 // The μ parents' costs are exact. The others are what
@@ -1615,7 +1648,7 @@ where
             self.es.offer_incumbent(&ys[best.0], best.1);
         }
         let sorted: Vec<&DVector<f64>> = order.iter().map(|&i| &ys[i]).collect();
-        if let Some(model) = &mut self.model {
+        if let (Some(model), Some((mean_before, sigma_before))) = (&mut self.model, &drawn_from) {
             // The μ best, the only exact costs under racing (the others
             // may be lower bounds), where the distribution drew them.
             // Best last: the newest in the archive.
@@ -1627,7 +1660,7 @@ where
                     .rev()
                     .filter_map(|&i| exact[i].map(|c| (i, c)))
                     .map(|(i, c)| {
-                        let x = &mean_before + sigma_before * es.encode(&ys[i]);
+                        let x = mean_before + *sigma_before * es.encode(&ys[i]);
                         (x.as_slice().to_vec(), c)
                     }),
             );
@@ -1935,6 +1968,97 @@ mod tests {
         other.model = c.model.clone();
         let err = Cmaes::from_checkpoint(&other, 3).expect_err("dd with an archive");
         assert!(err.to_string().contains("dd"), "{err}");
+    }
+
+    /// A skipped step (`model`'s proposal among the worst) counts as a
+    /// negative weight of 0, as in pycma's `CMA_active_injected = 0`: the
+    /// whole update, `C`'s decay and `D`'s included, equals the one with
+    /// that weight set to 0.
+    #[test]
+    fn a_skipped_step_is_a_weight_of_zero() {
+        let n = 6;
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut es = Es::new(vec![0.5; n], 0.2, 12, CmaesStrategy::Model);
+        // A generation into the run, so that the paths and D are not trivial.
+        for _ in 0..3 {
+            let steps: Vec<DVector<f64>> = (0..es.lambda)
+                .map(|_| DVector::from_fn(n, |_, _| rng.sample::<f64, _>(StandardNormal)))
+                .collect();
+            es.update(&steps.iter().collect::<Vec<_>>(), None);
+            assert!(es.decompose());
+        }
+        let steps: Vec<DVector<f64>> = (0..es.lambda)
+            .map(|_| DVector::from_fn(n, |_, _| rng.sample::<f64, _>(StandardNormal)))
+            .collect();
+        let sorted: Vec<&DVector<f64>> = steps.iter().collect();
+        let mu = es.weights.len();
+        assert!(es.neg_weights.len() > 2, "negative weights to skip");
+        for k in [0, es.neg_weights.len() - 1] {
+            let mut skipped = es.clone();
+            skipped.update(&sorted, Some(mu + k));
+            let mut zeroed = es.clone();
+            zeroed.neg_weights[k] = 0.0;
+            zeroed.update(&sorted, None);
+            let same = |a: &[f64], b: &[f64], what: &str| {
+                for (x, y) in a.iter().zip(b) {
+                    within(*x, *y, 1e-14, 1e-300, what);
+                }
+            };
+            same(skipped.cov.as_slice(), zeroed.cov.as_slice(), "C");
+            same(skipped.mean.as_slice(), zeroed.mean.as_slice(), "mean");
+            same(&[skipped.sigma], &[zeroed.sigma], "σ");
+            let scale = |e: &Es| e.dd.as_ref().expect("dd").scale.clone();
+            same(&scale(&skipped), &scale(&zeroed), "D");
+            // And the skip changes the update: the test would notice it
+            // being ignored.
+            let mut kept = es.clone();
+            kept.update(&sorted, None);
+            assert_ne!(kept.cov, skipped.cov);
+        }
+    }
+
+    /// `model`'s archive holds the start where the distribution stands for
+    /// it: near a face of the box that is the lin-quad transform's
+    /// preimage, not the box's coordinate.
+    #[test]
+    fn a_model_archive_holds_the_start_in_the_distributions_coordinates() {
+        use argmin::core::CostFunction;
+        struct Bowl;
+        impl CostFunction for Bowl {
+            type Param = Vec<f64>;
+            type Output = f64;
+            fn cost(&self, x: &Vec<f64>) -> Result<f64, Error> {
+                Ok(x.iter().map(|v| (v - 0.3).powi(2)).sum())
+            }
+        }
+        impl RacingCost for Bowl {}
+        let x0 = vec![0.0, 0.01, 0.5, 0.97, 1.0];
+        let mut cmaes = Cmaes::new(x0.clone(), 0.2, 1)
+            .expect("cmaes")
+            .with_strategy(CmaesStrategy::Model);
+        let mut problem = Problem::new(Bowl);
+        let state = CmaesState::new();
+        Solver::init(&mut cmaes, &mut problem, state).expect("init");
+        let archive: Vec<_> = cmaes
+            .model
+            .as_ref()
+            .expect("archive")
+            .model()
+            .points()
+            .collect();
+        let [(x, cost)] = archive.as_slice() else {
+            panic!("one point, the start: {archive:?}");
+        };
+        assert_eq!(*cost, Bowl.cost(&x0).expect("cost"));
+        for (&g, &p) in x.iter().zip(&x0) {
+            within(lin_quad(g), p, 1e-12, 1e-12, "the start's phenotype");
+        }
+        // Near a face the two coordinates differ: -0.05 stands for 0.
+        assert!(
+            (x[0] + 0.05).abs() < 1e-12 && (x[4] - 1.05).abs() < 1e-12,
+            "{x:?}"
+        );
+        assert_eq!(x[2], 0.5);
     }
 
     /// The proposal on a convex quadratic the archive fits exactly: the

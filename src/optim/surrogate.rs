@@ -180,6 +180,12 @@ impl LqModel {
         self.archive.len()
     }
 
+    /// The archive, newest first.
+    #[cfg(test)]
+    pub(crate) fn points(&self) -> impl Iterator<Item = &(Vec<f64>, f64)> {
+        self.archive.iter()
+    }
+
     /// Is the archive empty?
     pub fn is_empty(&self) -> bool {
         self.archive.is_empty()
