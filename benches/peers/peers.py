@@ -19,11 +19,13 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures
+import contextlib
 import csv
 import json
 import math
 import os
 import random
+import shutil
 import statistics
 import subprocess
 import sys
@@ -221,9 +223,17 @@ def run_peer(quadtune, objective, method, seed, budget, x0):
     return ev.curve, time.monotonic() - start
 
 
-def run_quadtune(quadtune, objective, optimizer, seed, budget):
-    """A `quadtune tune` run: its optimiser's best cost, from summary.json."""
-    with tempfile.TemporaryDirectory(prefix="quadtune-peers-") as out:
+def run_quadtune(quadtune, objective, optimizer, seed, budget, keep=None):
+    """A `quadtune tune` run: its optimiser's best cost, from summary.json.
+    With `keep`, its run directory is kept there (its validation verdict
+    among it), named after the objective, the method, the seed and the budget."""
+    with contextlib.ExitStack() as stack:
+        if keep is None:
+            out = stack.enter_context(tempfile.TemporaryDirectory(prefix="quadtune-peers-"))
+        else:
+            name = f"{objective}-{optimizer.replace('/', '+') or 'default'}-s{seed}-b{budget}"
+            out = str(Path(keep) / name)
+            shutil.rmtree(out, ignore_errors=True)
         cmd = [
             quadtune, "tune", objective, "--budget", str(budget), "--seed", str(seed),
             "--threads", "1", "--out", out, "--json", "--quiet", "--no-plots",
@@ -250,12 +260,12 @@ def run_quadtune(quadtune, objective, optimizer, seed, budget):
 
 
 def task(args):
-    quadtune, objective, method, seed, budgets, x0 = args
+    quadtune, objective, method, seed, budgets, x0, keep = args
     if method.startswith("quadtune"):
         optimizer = method.partition(":")[2]
         out = []
         for b in budgets:
-            best, evals, secs = run_quadtune(quadtune, objective, optimizer, seed, b)
+            best, evals, secs = run_quadtune(quadtune, objective, optimizer, seed, b, keep)
             out.append(Result(objective, method, seed, b, best, evals, secs))
         return out
     if method in BUDGET_AWARE:
@@ -334,6 +344,10 @@ def main():
         action="store_true",
         help="keep the runs already in --out and run only the missing ones",
     )
+    p.add_argument(
+        "--keep", type=Path,
+        help="keep quadtune's run directories (validation verdicts, histories) in this directory",
+    )
     a = p.parse_args()
 
     objectives = a.objectives.split(",")
@@ -368,7 +382,7 @@ def main():
 
     starts = {o: space(a.quadtune, o) for o in objectives}
     tasks = [
-        (a.quadtune, o, m, s, budgets, starts[o])
+        (a.quadtune, o, m, s, budgets, starts[o], a.keep)
         for o in objectives for s in a.seeds for m in methods
         if any((o, m, s, b) not in done for b in budgets)
     ]
@@ -381,7 +395,7 @@ def main():
             futures = {pool.submit(task, t): t for t in tasks}
             failed = 0
             for n, fut in enumerate(concurrent.futures.as_completed(futures), 1):
-                _, o, m, s, _, _ = futures[fut]
+                _, o, m, s = futures[fut][:4]
                 elapsed = f"[{n}/{len(tasks)}, {time.monotonic() - t0:.0f} s]"
                 try:
                     rows = fut.result()

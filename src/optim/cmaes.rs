@@ -1250,9 +1250,10 @@ impl Cmaes {
     /// The strategy of a run that names none: [`CmaesStrategy::Model`].
     /// It makes `dd`'s run until its archive supports a full quadratic
     /// model (from about evaluation 1050 on `paper`, 640 on `robust`, 420
-    /// on `asmc`), so at budgets below that it is `dd`. Its five-seed
-    /// medians were `dd`'s or lower in all six columns of the benchmark,
-    /// and on `robust` at 2000 nine of ten seeds ended lower
+    /// on `asmc`), so at budgets below that it is `dd`. Against `dd` its
+    /// medians are lower in three of the four columns of the benchmark
+    /// where they differ (five seeds; ten seeds: three, and one level), and
+    /// on `robust` at 2000 eight of ten seeds end lower
     /// (docs/performance.md, "Model proposals").
     pub const DEFAULT_STRATEGY: CmaesStrategy = CmaesStrategy::Model;
 
@@ -1263,6 +1264,14 @@ impl Cmaes {
 
     /// A CMA-ES with mean `x0` (in the box), step size `sigma0`, the
     /// default population size and no restarts.
+    ///
+    /// The mean is `x0` itself, also under the lin-quad transform of the
+    /// active strategies, where pycma starts from its preimage. Within 0.05
+    /// of a face the distribution is then centred a little inside `x0`
+    /// (the paper's `eps` at 0.008 of its range stands for 0.017), a
+    /// small offset against σ0 = 1/6 that is kept so that earlier runs
+    /// repeat. (A warm start does take the preimage, of the mean it was
+    /// given.) The first evaluation is `x0` either way.
     ///
     /// # Errors
     ///
