@@ -98,6 +98,8 @@ struct History {
     /// Each row's CMA-ES run and why it began (the trailing `restart` and
     /// `restart_reason` columns of a single-objective run).
     restarts: Vec<(usize, String)>,
+    /// Whether each row was a model's proposal (the `proposal` column).
+    proposals: Vec<bool>,
 }
 
 impl History {
@@ -115,11 +117,15 @@ impl History {
             .position(|h| h == "restart")
             .unwrap_or(header.len());
         if numeric < header.len() {
-            assert_eq!(&header[numeric..], ["restart", "restart_reason"]);
+            assert_eq!(
+                &header[numeric..],
+                ["restart", "restart_reason", "proposal"]
+            );
         }
         let width = header.len();
         header.truncate(numeric);
         let mut restarts = Vec::new();
+        let mut proposals = Vec::new();
         let rows: Vec<Vec<Option<f64>>> = lines
             .map(|l| {
                 let cells: Vec<&str> = l.split(',').collect();
@@ -127,6 +133,11 @@ impl History {
                 if numeric < width {
                     let index = cells[numeric].parse().expect("restart index");
                     restarts.push((index, cells[numeric + 1].to_owned()));
+                    proposals.push(match cells[numeric + 2] {
+                        "0" => false,
+                        "1" => true,
+                        other => panic!("proposal {other:?}: 0 or 1"),
+                    });
                 }
                 cells[..numeric]
                     .iter()
@@ -141,6 +152,7 @@ impl History {
             header,
             rows,
             restarts,
+            proposals,
         }
     }
 
@@ -430,6 +442,69 @@ fn an_objective_pins_its_cmaes_strategy() {
     let (de, _) = run(&pinned, "de", &["--optimizer", "de"]);
     assert_eq!(de["optimizer"], "de");
     assert!(de.get("cmaes_strategy").is_none(), "{de}");
+}
+
+/// The default strategy's proposals are marked in `history.csv`: none
+/// until the archive supports the full quadratic model, then the last
+/// candidate of every generation (λ = 8 in five dimensions); `report.md`
+/// counts them. `dd` has none, and its report does not mention them.
+#[test]
+fn model_proposals_are_marked_in_the_history_and_counted_in_the_report() {
+    let tmp = tempfile::tempdir().unwrap();
+    let obj = write_json(tmp.path(), "small.json", &small_objective());
+    let run = |name: &str, extra: &[&str]| {
+        let out = tmp.path().join(name);
+        let mut args = vec![
+            "--optimizer",
+            "cmaes-no-restart",
+            "--budget",
+            "150",
+            "--seed",
+            "1",
+        ];
+        args.extend_from_slice(extra);
+        tune(&obj, &out, &args);
+        let report = std::fs::read_to_string(out.join("report.md")).expect("report.md");
+        (History::read(&out), report)
+    };
+    let (h, report) = run("model", &[]);
+    assert_eq!(h.proposals.len(), h.rows.len());
+    let marked: Vec<usize> = (0..h.proposals.len()).filter(|&i| h.proposals[i]).collect();
+    let lambda = 8;
+    assert!(marked.len() >= 5, "proposals at {marked:?}");
+    assert!(
+        marked[0] > 3 * lambda,
+        "the full model needs an archive first: {marked:?}"
+    );
+    assert!(
+        marked.iter().all(|i| i % lambda == 0),
+        "each its generation's last: {marked:?}"
+    );
+    assert!(
+        marked.windows(2).all(|w| w[1] - w[0] == lambda),
+        "{marked:?}"
+    );
+    // Those that lowered the best cost so far, among complete evaluations
+    // (a raced loser's cost is only a lower bound, its other parts empty).
+    let (cost, parts) = (h.col("cost"), [h.col("cost_nominal"), h.col("cost_gusty")]);
+    let mut best = f64::INFINITY;
+    let mut lowered = 0;
+    for (i, row) in h.rows.iter().enumerate() {
+        let c = row[cost].expect("cost");
+        if parts.iter().all(|&p| row[p].is_some()) && c < best {
+            best = c;
+            lowered += usize::from(h.proposals[i]);
+        }
+    }
+    let count = format!(
+        "Of the evaluations, {} were the model's proposals (`proposal` in `history.csv`); \
+         {lowered} of them lowered the best cost so far.",
+        marked.len()
+    );
+    assert!(report.contains(&count), "{count} in {report}");
+    let (h, report) = run("dd", &["--cmaes-strategy", "dd"]);
+    assert!(h.proposals.iter().all(|p| !p));
+    assert!(!report.contains("proposals"), "{report}");
 }
 
 #[test]

@@ -100,10 +100,12 @@
 //! the largest: a quadratic fitted to the best points is seldom convex),
 //! clipped to the Mahalanobis length `√n + 2n/(n+2)` of a repaired sample.
 //! It is ranked with the drawn samples and, as pycma's
-//! `CMA_active_injected = 0`, gets no negative weight among the worst. The
-//! last sample is drawn all the same, so the others are the ones `dd`
-//! would draw. The archive is part of the checkpoint; a restart and a
-//! warm start begin with an empty one.
+//! `CMA_active_injected = 0`, gets no negative weight among the worst (nor
+//! a share of `C`'s decay). The last sample is drawn all the same, so the
+//! others are the ones `dd` would draw. The archive is part of the
+//! checkpoint; a restart and a warm start begin with an empty one. The
+//! proposal is announced to the cost ([`RacingCost::proposing`]), so that
+//! its evaluation is marked as one ([`super::Trial::proposal`]).
 //!
 //! # The box: projection (`tutorial`)
 //!
@@ -1602,6 +1604,14 @@ where
             xs[lambda - 1] = x.iter().map(|&v| self.es.phenotype(v)).collect();
             ys[lambda - 1] = y;
             injected = Some(lambda - 1);
+        }
+        if self.model.is_some() {
+            // So that `history.csv` tells the proposal from the samples.
+            let proposal = injected.map(|j| xs[j].as_slice());
+            problem.problem("proposing", |p| {
+                p.proposing(proposal);
+                Ok(())
+            })?;
         }
         // Where the distribution drew this generation, for `model`'s archive.
         let drawn_from = self

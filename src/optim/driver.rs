@@ -538,6 +538,7 @@ fn run_single_as_multi<O: BoxCost + ?Sized>(
             x: t.x.clone(),
             cost: t.cost.values[0],
             restart: t.restart,
+            proposal: t.proposal,
         };
         if best.as_ref().is_none_or(|b| t.cost < b.cost) {
             best = Some(t.clone());

@@ -75,6 +75,9 @@ struct Book<C> {
     /// The solver's current run (a restarting CMA-ES), stamped on each
     /// evaluation.
     restart: Restart,
+    /// The point of the current generation that is a model's proposal
+    /// (in the box): an evaluation of it is stamped as one.
+    proposal: Option<Vec<f64>>,
 }
 
 impl<C> Default for Book<C> {
@@ -82,6 +85,7 @@ impl<C> Default for Book<C> {
         Self {
             used: 0,
             restart: Restart::default(),
+            proposal: None,
             pending: Vec::new(),
             best: None,
         }
@@ -130,6 +134,7 @@ impl<C: Score> Ledger<C> {
         let mut book = self.book();
         let eval = Trial {
             index: book.used,
+            proposal: book.proposal.as_ref() == Some(&x),
             x,
             cost,
             restart: book.restart,
@@ -149,6 +154,12 @@ impl<C: Score> Ledger<C> {
     /// Evaluations from now on are of run `restart`.
     pub(crate) fn set_restart(&self, restart: Restart) {
         self.book().restart = restart;
+    }
+
+    /// Evaluations of `x` (in the box) from now on are a model's proposal;
+    /// `None`: none is.
+    pub(crate) fn set_proposal(&self, x: Option<Vec<f64>>) {
+        self.book().proposal = x;
     }
 
     /// The run of the evaluations from now on.
@@ -374,6 +385,10 @@ impl<O: BoxCost + ?Sized> CostFunction for Evaluator<'_, O> {
 impl<O: BoxCost + ?Sized> super::RacingCost for Evaluator<'_, O> {
     fn restarted(&self, restart: Restart) {
         self.ledger.set_restart(restart);
+    }
+
+    fn proposing(&self, x: Option<&[f64]>) {
+        self.ledger.set_proposal(x.map(to_box));
     }
 
     fn remaining(&self) -> Option<usize> {

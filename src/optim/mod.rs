@@ -179,6 +179,13 @@ pub trait RacingCost: argmin::core::CostFunction<Param = Vec<f64>, Output = f64>
         let _ = restart;
     }
 
+    /// The solver's next batch includes `x`, a model's proposal (CMA-ES's
+    /// `model` strategy), or, with `None`, no proposal: an evaluation of
+    /// that point is marked as one. The default ignores it.
+    fn proposing(&self, x: Option<&[f64]>) {
+        let _ = x;
+    }
+
     /// Evaluations the budget still allows, if it is known: lq-CMA-ES
     /// stops asking for true costs when none are left rather than feed its
     /// model the refused candidates' [`FAILED_COST`]. The default: unknown.
@@ -324,6 +331,10 @@ pub struct Trial<C = f64> {
     /// optimiser).
     #[serde(default)]
     pub restart: Restart,
+    /// A model's proposal rather than a sample of the distribution
+    /// (CMA-ES's `model` strategy); `false` for every other optimiser.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub proposal: bool,
 }
 
 /// Why a run stopped.

@@ -1145,6 +1145,35 @@ fn model_proposals_find_a_quadratics_minimum_sooner() {
     assert_strategy_beats(&obj, 800, CmaesStrategy::Dd, CmaesStrategy::Model, 1e6);
 }
 
+/// `model` marks its proposals, and only them: none before the archive
+/// supports the full model, then the last evaluation of every generation.
+/// No other strategy marks any.
+#[test]
+fn model_proposals_are_marked_one_per_generation() {
+    let obj = RotatedEllipsoid {
+        inner: ShiftedSphere::new(8),
+    };
+    let marked = |strategy| {
+        let mut s = settings(OptimizerKind::CmaesNoRestart, 400, 1, vec![0.6; 8]);
+        s.strategy = Some(strategy);
+        let (seen, _) = run(&obj, &s);
+        let marked: Vec<usize> = seen
+            .iter()
+            .filter(|t| t.proposal)
+            .map(|t| t.index)
+            .collect();
+        marked
+    };
+    let lambda = Cmaes::default_lambda(8);
+    let model = marked(CmaesStrategy::Model);
+    assert!(model.len() > 10, "{model:?}");
+    assert!(model.iter().all(|i| i % lambda == 0), "{model:?}");
+    assert!(model.windows(2).all(|w| w[1] - w[0] == lambda), "{model:?}");
+    // The budget ends within the last generation, before its proposal.
+    assert_eq!(model.last().copied(), Some((400 - 1) / lambda * lambda));
+    assert_eq!(marked(CmaesStrategy::Dd), Vec::<usize>::new());
+}
+
 /// The runs of a sequence: `(restart, reason, evaluations)` in order.
 fn runs_of(seen: &[Trial]) -> Vec<(usize, Option<CmaesStop>, usize)> {
     let mut runs: Vec<(usize, Option<CmaesStop>, usize)> = Vec::new();

@@ -129,6 +129,10 @@ pub struct HistoryRow {
     /// began (run 0 for every other optimiser).
     #[serde(default)]
     pub restart: Restart,
+    /// A model's proposal (CMA-ES's `model` strategy), not a sample. A
+    /// checkpoint written before this field existed reads as `false`.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub proposal: bool,
 }
 
 /// JSON has no NaN: serde_json writes it as `null`, which reads back as NaN.
@@ -596,6 +600,7 @@ fn tune_multi(
             objectives: t.cost.values.clone(),
             hypervolume: Some(archive.hypervolume()),
             restart: t.restart,
+            proposal: t.proposal,
         });
         best = best.min(cost);
         progress(&TuneProgress {
@@ -739,6 +744,7 @@ impl optim::Observer for Recorder<'_, '_> {
             objectives: Vec::new(),
             hypervolume: None,
             restart: e.restart,
+            proposal: e.proposal,
         });
         if e.cost < self.best {
             self.best = e.cost;
@@ -867,6 +873,7 @@ mod tests {
             objectives: Vec::new(),
             hypervolume: None,
             restart: Restart::default(),
+            proposal: false,
         }
     }
 

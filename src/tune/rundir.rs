@@ -4,7 +4,8 @@
 //! ```text
 //! objective.json   the objective as resolved (defaults filled in)
 //! history.csv      one row per evaluation: index, cost, its parts, the parameters,
-//!                  the CMA-ES run (restart) it is of and why that run began
+//!                  the CMA-ES run (restart) it is of and why that run began,
+//!                  and whether it was a model's proposal (1) or a sample (0)
 //! best.json        the tuned gains file (what `simulate --gains` reads), with provenance
 //! summary.json     best and baseline cost, evaluations, optimiser, seed, why it stopped
 //! result.json      the summary, the tuned table and each scenario's metrics before and after
@@ -707,7 +708,7 @@ fn write_history(
     if objective.is_multi() {
         header.push_str(",hypervolume");
     } else {
-        header.push_str(",restart,restart_reason");
+        header.push_str(",restart,restart_reason,proposal");
     }
     writeln!(w, "{header}").map_err(io(path))?;
     for row in &outcome.history {
@@ -728,7 +729,8 @@ fn write_history(
         }
         if !objective.is_multi() {
             let reason = row.restart.reason.map_or("", |r| r.name());
-            write!(line, ",{},{reason}", row.restart.index).expect("string");
+            let proposal = u8::from(row.proposal);
+            write!(line, ",{},{reason},{proposal}", row.restart.index).expect("string");
         }
         writeln!(w, "{line}").map_err(io(path))?;
     }
@@ -813,6 +815,14 @@ pub fn report_markdown(objective: &Objective, outcome: &TuneOutcome) -> String {
         env!("CARGO_PKG_VERSION"),
     )
     .ok();
+    if let Some((flown, lowered)) = proposals(&outcome.history) {
+        writeln!(
+            s,
+            "Of the evaluations, {flown} were the model's proposals (`proposal` in \
+             `history.csv`); {lowered} of them lowered the best cost so far.\n"
+        )
+        .ok();
+    }
     let v = &outcome.validation;
     writeln!(
         s,
@@ -864,6 +874,26 @@ pub fn report_markdown(objective: &Objective, outcome: &TuneOutcome) -> String {
     writeln!(s, "\n## Metrics per scenario (start → tuned)\n").ok();
     s.push_str(&metrics_table(&outcome.baseline, &outcome.best));
     s
+}
+
+/// How many evaluations were a model's proposals, and how many of those
+/// lowered the best cost so far (as an incumbent does: a complete
+/// evaluation, not a raced lower bound); `None` if there were none.
+fn proposals(history: &[super::HistoryRow]) -> Option<(usize, usize)> {
+    let mut best = f64::INFINITY;
+    let (mut flown, mut lowered) = (0, 0);
+    for row in history {
+        let complete = !row.parts.iter().any(|p| p.is_nan());
+        let lowers = complete && row.cost < best;
+        if row.proposal {
+            flown += 1;
+            lowered += usize::from(lowers);
+        }
+        if lowers {
+            best = row.cost;
+        }
+    }
+    (flown > 0).then_some((flown, lowered))
 }
 
 fn metrics_table(before: &Evaluation, after: &Evaluation) -> String {

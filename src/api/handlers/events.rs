@@ -357,6 +357,7 @@ mod tests {
                 objectives: Vec::new(),
                 hypervolume: None,
                 restart: Default::default(),
+                proposal: false,
             })
             .unwrap()
         };
