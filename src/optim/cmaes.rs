@@ -794,31 +794,27 @@ impl Es {
         let h = if h_sigma { 1.0 } else { 0.0 };
         self.p_c = (1.0 - self.c_c) * &self.p_c
             + h * (self.c_c * (2.0 - self.c_c) * self.mu_eff).sqrt() * &y_w;
+        // The skipped step's negative weight is 0, in `D`'s update and in
+        // `C`'s decay as well as in its rank-μ term: pycma zeroes it before
+        // `C *= 1 + c1·δ − Σw`, and leaving it in the decay alone would
+        // inflate `C` by c_μ·|w| each time.
+        let mu = self.weights.len();
+        let negative: Vec<f64> = (self.neg_weights.iter().enumerate())
+            .map(|(k, &w)| if skip == Some(mu + k) { 0.0 } else { w })
+            .collect();
         if self.dd.is_some() {
-            self.update_decoding(&y_w, h, sorted_steps, skip);
+            self.update_decoding(&y_w, h, sorted_steps, &negative);
         }
         // C ← (1 + c1 δ(h_σ) − c1 − cμ Σw) C + c1 p_c p_cᵀ + cμ Σ w_i y_i y_iᵀ,
         // Σw = 1 with positive weights.
         let delta_h = (1.0 - h) * self.c_c * (2.0 - self.c_c);
-        let mu = self.weights.len();
-        // The skipped step's weight is 0 in the decay too, as in pycma, which
-        // zeroes it before `C *= 1 + c1·δ − Σw`: otherwise each skip would
-        // inflate C by c_μ·|w|.
-        let negative = || {
-            (self.neg_weights.iter().enumerate())
-                .filter(move |&(k, _)| skip != Some(mu + k))
-                .map(|(_, w)| *w)
-        };
-        let sum_w = 1.0 + negative().sum::<f64>();
+        let sum_w = 1.0 + negative.iter().sum::<f64>();
         let mut cov = (1.0 + self.c_1 * delta_h - self.c_1 - self.c_mu * sum_w) * &self.cov;
         cov += self.c_1 * &self.p_c * self.p_c.transpose();
         for (w, y) in self.weights.iter().zip(sorted_steps) {
             cov += (self.c_mu * w) * *y * y.transpose();
         }
-        for (k, (w, y)) in self.neg_weights.iter().zip(&sorted_steps[mu..]).enumerate() {
-            if skip == Some(mu + k) {
-                continue;
-            }
+        for (w, y) in negative.iter().zip(&sorted_steps[mu..]) {
             let len2 = self.mahalanobis(y).powi(2);
             let w = w * n / len2.max(f64::MIN_POSITIVE);
             cov += (self.c_mu * w) * *y * y.transpose();
@@ -833,13 +829,14 @@ impl Es {
     /// from the state before `C`'s update: each coordinate's scale grows
     /// by `exp((Σ w_k z_k,i² − Σ w_k)/2)`, where the `z_k` are the whitened
     /// path and steps and the weights are `C`'s, at `D`'s learning rates
-    /// and damped by `β = max(1, √cond(corr C) − 1)`.
+    /// and damped by `β = max(1, √cond(corr C) − 1)`. `negative`: the
+    /// negative weights of this generation (a skipped step's is 0).
     fn update_decoding(
         &mut self,
         y_w: &DVector<f64>,
         h: f64,
         sorted_steps: &[&DVector<f64>],
-        skip: Option<usize>,
+        negative: &[f64],
     ) {
         let n = self.n as f64;
         let (c_1, c_mu, c_c) = dd_rates(n, self.mu_eff);
@@ -855,12 +852,7 @@ impl Es {
         let mu = self.weights.len();
         let weights = std::iter::once(c_1)
             .chain(self.weights.iter().map(|w| c_mu * w))
-            .chain(
-                self.neg_weights
-                    .iter()
-                    .enumerate()
-                    .map(|(k, w)| if skip == Some(mu + k) { 0.0 } else { c_mu * w }),
-            )
+            .chain(negative.iter().map(|w| c_mu * w))
             .map(|w| w / beta);
         let vectors = std::iter::once(self.whiten(&self.decode(p_c.clone()))).chain(
             sorted_steps[..mu + self.neg_weights.len()]
