@@ -885,6 +885,15 @@ components:
             reason:
               type: string
               enum: [tol-fun, tol-fun-hist, flat-fitness, tol-x, tol-up-sigma, condition-cov, no-effect-axis, no-effect-coord, stagnation, small-budget, eigen-failed]
+        proposals:
+          type: integer
+          minimum: 1
+          description: |
+            Only in the live `progress` events of a CMA-ES job of the `model`
+            strategy (the default) once its quadratic model has proposed a
+            point: how many of the evaluations so far were the model's
+            proposals rather than samples, an interrupted attempt's included.
+            `history.csv` marks each in its `proposal` column.
         recent:
           type: array
           description: |

@@ -190,6 +190,9 @@ pub struct RunProgress {
     /// A restarting CMA-ES job's current run, once it has restarted (for
     /// the `progress` events).
     pub restart: Option<crate::optim::Restart>,
+    /// CMA-ES's model proposals so far, once there is one (for the
+    /// `progress` events).
+    pub proposals: Option<u64>,
 }
 
 impl RunProgress {

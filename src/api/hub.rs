@@ -24,6 +24,8 @@ pub(crate) enum JobEvent {
         hypervolume: Option<f64>,
         /// A restarting CMA-ES job's current run, once it has restarted.
         restart: Option<crate::optim::Restart>,
+        /// CMA-ES's model proposals so far, once there is one.
+        proposals: Option<u64>,
         elapsed_seconds: f64,
         /// `(evaluation number, cost)` of the evaluations reported since the
         /// previous progress event, for a live plot of every evaluation.

@@ -273,6 +273,7 @@ impl Engine for TuningEngine {
                 hypervolume: p.hypervolume.filter(|h| h.is_finite()),
                 cost: p.cost.is_finite().then_some(p.cost),
                 restart: (p.restart.index > 0).then_some(p.restart),
+                proposals: (p.proposals > 0).then_some(p.proposals as u64),
             })
         };
         let resuming = resume.is_some();

@@ -81,6 +81,10 @@ pub(crate) struct ProgressEvent<'a> {
     /// restarted.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub restart: Option<crate::optim::Restart>,
+    /// CMA-ES's model proposals among the evaluations so far, once there is
+    /// one (the `model` strategy).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub proposals: Option<u64>,
     /// `[evaluation index, cost]` pairs.
     pub recent: &'a [(u64, f64)],
 }
@@ -222,21 +226,27 @@ mod tests {
             progress: ProgressView::new(JobStatus::Running, 4, 8, Some(0.25), Some(2.0)),
             hypervolume: None,
             restart: None,
+            proposals: None,
             recent: &recent,
         };
         let v = serde_json::to_value(&ev).unwrap();
         assert_eq!(v["id"], "ab");
         assert_eq!(v["evaluations"], 4);
         assert_eq!(v["recent"], serde_json::json!([[3, 0.5], [4, 0.25]]));
-        assert!(
-            v.get("hypervolume").is_none(),
-            "absent unless a trade-off run: {v}"
-        );
+        for absent in ["hypervolume", "restart", "proposals"] {
+            assert!(
+                v.get(absent).is_none(),
+                "{absent} absent until it has a value: {v}"
+            );
+        }
         let with = ProgressEvent {
             hypervolume: Some(1.5),
             restart: None,
+            proposals: Some(7),
             ..ev
         };
-        assert_eq!(serde_json::to_value(&with).unwrap()["hypervolume"], 1.5);
+        let v = serde_json::to_value(&with).unwrap();
+        assert_eq!(v["hypervolume"], 1.5);
+        assert_eq!(v["proposals"], 7);
     }
 }

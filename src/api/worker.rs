@@ -530,6 +530,7 @@ fn run_job(state: &AppState, job: JobRecord, handle: &RunningJob) {
                     best_cost: jp.best_cost,
                     hypervolume: p.hypervolume.filter(|h| h.is_finite()),
                     restart: p.restart,
+                    proposals: p.proposals,
                     elapsed_seconds: started.elapsed().as_secs_f64(),
                     recent,
                 },

@@ -18,7 +18,7 @@ use crate::tune::objective::{builtin, is_identifier};
 use crate::tune::pareto::Pick;
 use crate::tune::rundir::{self, Summary};
 use crate::tune::warm::OptimizerState;
-use crate::tune::{Objective, TuneOptions, tune};
+use crate::tune::{Objective, TuneOptions, TuneProgress, tune};
 
 #[derive(Args)]
 pub struct TuneArgs {
@@ -257,10 +257,7 @@ pub fn run_tune(args: TuneArgs) -> CliResult {
         &options,
         &mut |p| {
             bar.set_position(p.evaluations as u64);
-            bar.set_message(match p.hypervolume {
-                Some(hv) => format!("{:.5e}  hypervolume {hv:.5e}", p.best_cost),
-                None => format!("{:.5e}", p.best_cost),
-            });
+            bar.set_message(bar_message(p));
         },
         &CANCEL,
     )
@@ -285,6 +282,27 @@ pub fn run_tune(args: TuneArgs) -> CliResult {
     } else {
         emit(&summary_text(&summary))
     }
+}
+
+/// The progress bar's tail: the best cost, and what else a run has to
+/// show while it runs (a front's hypervolume, a CMA-ES restart, the model's
+/// proposals).
+fn bar_message(p: &TuneProgress) -> String {
+    let mut m = format!("{:.5e}", p.best_cost);
+    if let Some(hv) = p.hypervolume {
+        m += &format!("  hypervolume {hv:.5e}");
+    }
+    if p.restart.index > 0 {
+        let why = p
+            .restart
+            .reason
+            .map_or(String::new(), |r| format!(" after {}", r.name()));
+        m += &format!("  restart {}{why}", p.restart.index);
+    }
+    if p.proposals > 0 {
+        m += &format!("  {} proposals", p.proposals);
+    }
+    m
 }
 
 fn summary_text(s: &Summary) -> String {
@@ -580,4 +598,33 @@ pub fn read_source(source: &Path) -> CliResult<(Gains, Provenance)> {
         .and_then(|v| serde_json::from_value::<Provenance>(v.get("provenance")?.clone()).ok())
         .unwrap_or_else(|| Provenance::new(file.display().to_string(), "unknown"));
     Ok((gains, provenance))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::optim::{CmaesStop, Restart};
+
+    #[test]
+    fn the_bar_shows_a_restart_and_the_proposals_once_there_are_any() {
+        let mut p = TuneProgress {
+            evaluations: 10,
+            budget: 100,
+            best_cost: 6.1e-5,
+            hypervolume: None,
+            cost: 7e-5,
+            restart: Restart::default(),
+            proposals: 0,
+        };
+        assert_eq!(bar_message(&p), "6.10000e-5");
+        p.restart = Restart {
+            index: 2,
+            reason: Some(CmaesStop::TolFun),
+        };
+        p.proposals = 12;
+        assert_eq!(
+            bar_message(&p),
+            "6.10000e-5  restart 2 after tol-fun  12 proposals"
+        );
+    }
 }

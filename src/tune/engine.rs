@@ -246,6 +246,10 @@ pub struct TuneProgress {
     pub cost: f64,
     /// The run of a restarting CMA-ES that evaluation is of.
     pub restart: Restart,
+    /// The model's proposals among the evaluations so far (CMA-ES's `model`
+    /// strategy; 0 for every other optimiser), counting a resumed run's
+    /// earlier ones.
+    pub proposals: usize,
 }
 
 /// What a run found.
@@ -610,6 +614,7 @@ fn tune_multi(
             hypervolume: Some(archive.hypervolume()),
             cost,
             restart: t.restart,
+            proposals: 0,
         });
     };
     let outcome = optim::pareto::minimize_multi(&problem, &settings, &mut on_eval, cancel)?;
@@ -725,6 +730,8 @@ struct Recorder<'r, 'a> {
     /// History rows already handed to `save`.
     saved: usize,
     best: f64,
+    /// Proposals among `history`.
+    proposals: usize,
     progress: &'r mut dyn FnMut(&TuneProgress),
     save: &'r mut dyn FnMut(&TuneCheckpoint, &[HistoryRow]),
 }
@@ -749,6 +756,7 @@ impl optim::Observer for Recorder<'_, '_> {
         if e.cost < self.best {
             self.best = e.cost;
         }
+        self.proposals += usize::from(e.proposal);
         (self.progress)(&TuneProgress {
             evaluations: e.index + 1,
             budget: self.budget,
@@ -756,6 +764,7 @@ impl optim::Observer for Recorder<'_, '_> {
             hypervolume: None,
             cost: e.cost,
             restart: e.restart,
+            proposals: self.proposals,
         });
     }
 
@@ -821,6 +830,7 @@ pub fn tune_from(
         problem: &problem,
         budget: options.budget,
         best: history.iter().map(|r| r.cost).fold(f64::INFINITY, f64::min),
+        proposals: history.iter().filter(|r| r.proposal).count(),
         saved: history.len(),
         history,
         progress,
@@ -934,5 +944,45 @@ mod tests {
         from_start[0].values = start.clone();
         let c = fallback_candidates(&o, &from_start, gains(&history[5]));
         assert_eq!(evaluations(&c), [Some(5), Some(3)]);
+    }
+
+    /// Each progress report counts the model's proposals so far: one more
+    /// exactly where the history marks one, and none under `dd`.
+    #[test]
+    fn progress_counts_the_models_proposals() {
+        let o = Objective::from_json(
+            r#"{"name": "p", "scenarios": [{"name": "nominal", "duration": 2}],
+                "space": [{"path": "fpid.kp", "axes": ["x", "y"], "low": 0.5, "high": 50, "scale": "log"},
+                          {"path": "fpid.kd", "axes": ["x", "y"], "low": 0.3, "high": 40, "scale": "log"}],
+                "validation": {"seed": 1, "scenarios": [{"name": "nominal", "duration": 1}]}}"#,
+        )
+        .unwrap();
+        let run = |strategy| {
+            let mut options = TuneOptions::new(OptimizerKind::CmaesNoRestart, 120, 1);
+            options.cmaes_strategy = Some(strategy);
+            let mut counts = Vec::new();
+            let outcome = tune(
+                &o,
+                &options,
+                &mut |p| counts.push(p.proposals),
+                &AtomicBool::new(false),
+            )
+            .unwrap();
+            let mut marked = 0;
+            let expected: Vec<usize> = outcome
+                .history
+                .iter()
+                .map(|r| {
+                    marked += usize::from(r.proposal);
+                    marked
+                })
+                .collect();
+            (counts, expected)
+        };
+        let (counts, expected) = run(CmaesStrategy::Model);
+        assert_eq!(counts, expected);
+        assert!(counts.last().is_some_and(|&n| n >= 3), "{counts:?}");
+        let (counts, _) = run(CmaesStrategy::Dd);
+        assert!(counts.iter().all(|&n| n == 0), "{counts:?}");
     }
 }

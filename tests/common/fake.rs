@@ -389,6 +389,7 @@ impl Engine for FakeEngine {
                 cost: Some(cost_after(evaluations, job.seed)),
                 hypervolume: None,
                 restart: None,
+                proposals: None,
             });
             if fail_at.is_some_and(|n| evaluations >= n) {
                 return Err(EngineError::Failed(format!(

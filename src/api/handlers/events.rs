@@ -153,7 +153,7 @@ async fn pump_events(
             _ = poll.tick() => (!state.workers.runs(&id) && !state.changes_live.load(Ordering::SeqCst))
                 || last_read.elapsed() >= LOCAL_POLL,
             ev = sub.recv() => match ev {
-                Ok(JobEvent::Progress { evaluations, budget, best_cost, hypervolume, restart, elapsed_seconds, recent }) => {
+                Ok(JobEvent::Progress { evaluations, budget, best_cost, hypervolume, restart, proposals, elapsed_seconds, recent }) => {
                     let at = EventId { attempt, evaluations };
                     let data = ProgressEvent {
                         id: &id,
@@ -162,6 +162,7 @@ async fn pump_events(
                         ),
                         hypervolume,
                         restart,
+                        proposals,
                         recent: &recent,
                     };
                     if tx.send(progress_event(at, &data)).await.is_err() {
@@ -239,10 +240,11 @@ fn stored_progress(
             job.best_cost,
             elapsed,
         ),
-        // Neither is in the store: the live plot of a job run elsewhere
+        // None is in the store: the live plot of a job run elsewhere
         // has the store's points only.
         hypervolume: None,
         restart: None,
+        proposals: None,
         recent,
     };
     let at = EventId {
