@@ -591,7 +591,7 @@ fn submit_poll_and_fetch_every_artefact() {
     );
     let c = r.text().unwrap();
     assert!(
-        c.contains("#ifndef QUADTUNE_GAINS_H") && c.contains("#endif"),
+        c.contains("#ifndef QUADTUNE_GAINS_") && c.contains("#endif /* QUADTUNE_GAINS_"),
         "{c}"
     );
     let kp_line = c

@@ -177,7 +177,7 @@ fn a_closed_stdout_ends_every_printing_command_quietly() {
             vec!["compare", "--scenario", "nominal", "--duration", "1"],
             None,
         ),
-        (vec!["export", &g, "--format", "rust"], None),
+        (vec!["export", &g, "--format", "json"], None),
         (vec!["evaluate", &obj, "--gains", &g], None),
         (vec!["evaluate", &obj, "--stdin"], Some(path("lines.jsonl"))),
         (

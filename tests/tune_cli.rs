@@ -1665,7 +1665,7 @@ fn export_to_an_unwritable_out_names_it() {
             "export",
             path_str(&gains),
             "--format",
-            "c",
+            "json",
             "--out",
             path_str(&out),
         ],
@@ -1941,6 +1941,16 @@ fn every_run_is_validated_and_says_so_everywhere() {
     );
 }
 
+/// The value of `key` in a C header's provenance comment (` * key:   value`).
+fn header_field<'a>(header: &'a str, key: &str) -> &'a str {
+    let prefix = format!(" * {key}:");
+    header
+        .lines()
+        .find_map(|l| l.strip_prefix(prefix.as_str()))
+        .unwrap_or_else(|| panic!("no {key} in {header}"))
+        .trim()
+}
+
 #[test]
 fn firmware_exports_of_gains_that_failed_validation_need_a_flag() {
     let tmp = tempfile::tempdir().unwrap();
@@ -1984,4 +1994,71 @@ fn firmware_exports_of_gains_that_failed_validation_need_a_flag() {
     let o = quadtune(&["export", path_str(&file), "--format", "c"]);
     success(&o, "c");
     assert!(stderr(&o).is_empty(), "{}", stderr(&o));
+
+    // Gains no run validated (no verdict, or no provenance at all) need the
+    // flag too, and their header does not claim a tuning.
+    let mut unknown = passed.clone();
+    unknown["provenance"]
+        .as_object_mut()
+        .unwrap()
+        .remove("validation");
+    let bare = json!({"fpid": {"kp": [6, 6, 12]}});
+    for (name, doc) in [("unknown.json", &unknown), ("bare.json", &bare)] {
+        let file = write_json(tmp.path(), name, doc);
+        let o = quadtune(&["export", path_str(&file), "--format", "c"]);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{name}: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+        assert!(
+            err.contains("no run validated these gains") && err.contains("--allow-unvalidated"),
+            "{err}"
+        );
+        assert!(o.stdout.is_empty());
+        let o = quadtune(&[
+            "export",
+            path_str(&file),
+            "--format",
+            "c",
+            "--allow-unvalidated",
+        ]);
+        let text = success(&o, name);
+        assert!(stderr(&o).contains("no run validated"), "{}", stderr(&o));
+        assert_eq!(header_field(&text, "validation"), "(none)", "{text}");
+        success(
+            &quadtune(&["export", path_str(&file), "--format", "toml"]),
+            name,
+        );
+    }
+    let o = quadtune(&[
+        "export",
+        path_str(&write_json(tmp.path(), "bare2.json", &bare)),
+        "--format",
+        "c",
+        "--allow-unvalidated",
+    ]);
+    let text = success(&o, "bare");
+    assert!(
+        header_field(&text, "objective").starts_with("none (gains read from "),
+        "{text}"
+    );
+    assert!(
+        text.contains("#define QT_PROVENANCE_QUADTUNE_VERSION \"none\""),
+        "{text}"
+    );
+
+    // A provenance that does not read is refused, by its field: it is
+    // not the absence of a verdict.
+    for (field, value) in [("evaluations", json!(30.0)), ("seed", json!(-1))] {
+        let mut broken = failed.clone();
+        broken["provenance"][field] = value;
+        let file = write_json(tmp.path(), "broken.json", &broken);
+        for format in ["c", "json"] {
+            let o = quadtune(&["export", path_str(&file), "--format", format]);
+            let err = stderr(&o);
+            assert_eq!(o.status.code(), Some(2), "{field} {format}: {err}");
+            assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+            assert!(err.contains(&format!("provenance.{field}: ")), "{err}");
+            assert!(o.stdout.is_empty());
+        }
+    }
 }

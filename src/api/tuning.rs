@@ -65,13 +65,15 @@ fn export_gains(
     format: Format,
     allow_unvalidated: bool,
 ) -> Result<Export, EngineError> {
-    if format.is_firmware() && provenance.failed_validation() && !allow_unvalidated {
+    if let Some(why) = provenance.unvalidated()
+        && format.is_firmware()
+        && !allow_unvalidated
+    {
         return Err(EngineError::conflict(
             UNVALIDATED_GAINS,
             format!(
-                "these gains did not pass their run's validation ({}); refusing to export \
-                 them to firmware ({format}): pass allow_unvalidated=true to export them anyway",
-                provenance.validation.as_deref().unwrap_or_default()
+                "{why}; refusing to export them to firmware ({format}): pass \
+                 allow_unvalidated=true to export them anyway"
             ),
             Some("allow_unvalidated"),
         ));
@@ -336,7 +338,7 @@ impl Engine for TuningEngine {
         let file = export::parse(&text, Format::Json).map_err(EngineError::failed)?;
         let provenance = file
             .provenance
-            .unwrap_or_else(|| export::Provenance::new("unknown", "unknown"));
+            .unwrap_or_else(|| export::Provenance::untuned("the job's best.json"));
         export_gains(&file.gains, &provenance, format, allow_unvalidated)
     }
 

@@ -569,11 +569,18 @@ pub fn run_export(args: ExportArgs) -> CliResult {
             args.source.display(),
             provenance.validation.as_deref().unwrap_or_default()
         );
-        if format.is_firmware() && !args.allow_unvalidated {
+    }
+    if let Some(why) = provenance.unvalidated()
+        && format.is_firmware()
+    {
+        if !args.allow_unvalidated {
             return Err(usage(format!(
-                "--format {format}: refusing to write firmware gains that failed validation; \
+                "--format {format}: refusing to write firmware gains: {why}; \
                  pass --allow-unvalidated to write them anyway"
             )));
+        }
+        if !provenance.failed_validation() {
+            eprintln!("warning: {}: {why}", args.source.display());
         }
     }
     let text = export::export(&gains, &provenance, format);
@@ -592,12 +599,14 @@ pub fn read_source(source: &Path) -> CliResult<(Gains, Provenance)> {
     };
     let text =
         std::fs::read_to_string(&file).map_err(|e| usage(format!("{}: {e}", file.display())))?;
-    let gains = Gains::from_json(&text).map_err(|e| usage(format!("{}: {e}", file.display())))?;
-    let provenance = serde_json::from_str::<serde_json::Value>(&text)
-        .ok()
-        .and_then(|v| serde_json::from_value::<Provenance>(v.get("provenance")?.clone()).ok())
-        .unwrap_or_else(|| Provenance::new(file.display().to_string(), "unknown"));
-    Ok((gains, provenance))
+    // A provenance that does not read is an error, not an absence: its
+    // verdict decides whether the gains may go to firmware.
+    let parsed = export::parse(&text, Format::Json)
+        .map_err(|e| usage(format!("{}: {e}", file.display())))?;
+    let provenance = parsed
+        .provenance
+        .unwrap_or_else(|| Provenance::untuned(file.display()));
+    Ok((parsed.gains, provenance))
 }
 
 #[cfg(test)]

@@ -45,7 +45,18 @@ fn wrap(prefix: &str, text: &str) -> String {
 /// The C header: see [`super::Format::C`].
 ///
 /// C89, C99 or C++, and includes nothing, so it drops into any firmware
-/// build. GCC does not report unused `static const` variables defined in an
+/// build (its `QT_PROVENANCE_SEED` and `QT_PROVENANCE_EVALUATIONS` are
+/// `unsigned long long`, C99's and C++11's, and only those two need it).
+///
+/// The include guard is named after a hash of the rest of the header
+/// ([`guard`]): the same file twice is included once, and two different
+/// gain sets in one translation unit collide loudly (redefined constants)
+/// instead of the second being skipped. A declaration whose array size is
+/// negative unless `16777217.0` is a double stops a build that makes
+/// unsuffixed constants `float` (GCC's `-fsingle-precision-constant`), which
+/// would round every gain without a word.
+///
+/// GCC does not report unused `static const` variables defined in an
 /// included header, but it does when the header is the file compiled
 /// (`gcc -x c -Wall -Wextra -Werror -c gains.h`, a common header check):
 /// so each constant is marked `__attribute__((unused))` where the compiler
@@ -66,7 +77,13 @@ pub(crate) fn c(gains: &Gains, p: &Provenance) -> String {
         " *\n * QT_PROVENANCE_* macros repeat the known fields for firmware logs; an\n \
          * unknown field (or a non-finite cost) has no macro, test with #ifdef.\n */\n",
     );
-    out.push_str("#ifndef QUADTUNE_GAINS_H\n#define QUADTUNE_GAINS_H\n\n");
+    let head = out.len();
+    out.push_str(
+        "/*\n * Every gain below is an exact double constant. A build that makes\n \
+         * unsuffixed constants float (-fsingle-precision-constant) would round\n \
+         * them silently: this declaration's array size is then -1.\n */\n\
+         extern char qt_gains_need_double_constants_[(long)16777217.0 == 16777217L ? 1 : -1];\n\n",
+    );
     out.push_str(
         "/* A program uses only some of the constants: the rest must not warn. */\n\
          #if defined(__GNUC__)\n#define QT_UNUSED_ __attribute__((unused))\n\
@@ -151,8 +168,21 @@ pub(crate) fn c(gains: &Gains, p: &Provenance) -> String {
             .unwrap();
         }
     }
-    out.push_str("\n#undef QT_UNUSED_\n\n#endif /* QUADTUNE_GAINS_H */\n");
+    out.push_str("\n#undef QT_UNUSED_\n");
+    let name = guard(&out[head..]);
+    out.insert_str(head, &format!("#ifndef {name}\n#define {name}\n\n"));
+    writeln!(out, "\n#endif /* {name} */").unwrap();
     out
+}
+
+/// The C header's include guard: `QUADTUNE_GAINS_` and the 64-bit FNV-1a
+/// hash of the header's body in hex, so that it is a function of the gains
+/// and provenance alone.
+fn guard(body: &str) -> String {
+    let hash = body.bytes().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
+    });
+    format!("QUADTUNE_GAINS_{hash:016X}_H")
 }
 
 /// `Some(x)` or `None` in Rust syntax.

@@ -46,15 +46,19 @@ pub(crate) fn comment(s: &str) -> String {
 }
 
 /// [`comment`] text that also cannot open or close a C block comment
-/// (GCC's `-Wcomment`, in `-Wall`, rejects a nested `/*`).
+/// (GCC's `-Wcomment`, in `-Wall`, rejects a nested `/*`) nor hold a
+/// trigraph (`??/` is a backslash before C23, and one at the end of a line
+/// splices the next; GCC's `-Wtrigraphs` warns of any in a comment that
+/// would change it).
 pub(crate) fn c_comment(s: &str) -> String {
     let mut out = String::with_capacity(s.len());
     for c in comment(s).chars() {
-        // [`comment`] doubled every original `\`, so `\/` and `\*` read
-        // unambiguously as an escaped `/` or `*`.
+        // [`comment`] doubled every original `\`, so `\/`, `\*` and `\?`
+        // read unambiguously as an escaped `/`, `*` or `?`.
         match (out.chars().last(), c) {
             (Some('*'), '/') => out.push_str("\\/"),
             (Some('/'), '*') => out.push_str("\\*"),
+            (Some('?'), '?') => out.push_str("\\?"),
             _ => out.push(c),
         }
     }
@@ -151,6 +155,9 @@ mod tests {
         let s = c_comment("x */ y /* z **/ w/");
         assert!(!s.contains("*/") && !s.contains("/*"), "{s}");
         assert_eq!(s, "x *\\/ y /\\* z **\\/ w/");
+        let s = c_comment("trial??/ ok??? ?");
+        assert!(!s.contains("??"), "{s}");
+        assert_eq!(s, "trial?\\?/ ok?\\?\\? ?");
     }
 
     #[test]

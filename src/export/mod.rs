@@ -111,11 +111,36 @@ impl Provenance {
         }
     }
 
+    /// Provenance for gains no run produced (a gains file written by hand,
+    /// or without its provenance): nothing known, no version stamped, and
+    /// where they were read from.
+    pub fn untuned(source: impl std::fmt::Display) -> Self {
+        Self {
+            quadtune_version: "none".to_string(),
+            ..Self::new(format!("none (gains read from {source})"), "unknown")
+        }
+    }
+
     /// Did a run validate these gains and find they do not hold?
     pub fn failed_validation(&self) -> bool {
         self.validation
             .as_deref()
             .is_some_and(|v| !v.starts_with("passed"))
+    }
+
+    /// Why these gains may not go to firmware without the caller's say-so:
+    /// they failed their run's validation, or no run validated them.
+    /// `None` when they passed.
+    pub fn unvalidated(&self) -> Option<String> {
+        match self.validation.as_deref() {
+            Some(v) if v.starts_with("passed") => None,
+            Some(v) => Some(format!(
+                "these gains did not pass their run's validation ({v})"
+            )),
+            None => {
+                Some("no run validated these gains (their provenance has no verdict)".to_string())
+            }
+        }
     }
 
     /// `(key, value)` pairs for comment blocks, in a fixed order, with the

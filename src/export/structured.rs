@@ -10,7 +10,7 @@
 
 use std::fmt::Write;
 
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
 use super::meta::{Entry, entries, sections};
 use super::{Format, Provenance, banner, escape, number};
@@ -162,8 +162,10 @@ pub enum ParseError {
     Syntax { format: Format, message: String },
     #[error(transparent)]
     Gains(#[from] GainsError),
-    #[error("provenance: {0}")]
-    Provenance(String),
+    /// The provenance does not read: `field` is its path inside it
+    /// (`seed`), empty for the object itself.
+    #[error("provenance{}{}: {message}", if field.is_empty() { "" } else { "." }, field)]
+    Provenance { field: String, message: String },
 }
 
 /// Read a JSON or TOML export (or any gains file) back.
@@ -188,7 +190,17 @@ pub fn parse(text: &str, format: Format) -> Result<GainsFile, ParseError> {
 pub fn parse_value(value: serde_json::Value) -> Result<GainsFile, ParseError> {
     let provenance = value
         .get("provenance")
-        .map(|p| Provenance::deserialize(p).map_err(|e| ParseError::Provenance(e.to_string())))
+        .map(|p| {
+            // Named by its path (`provenance.seed: invalid type …`): a file
+            // whose provenance does not read has no verdict to trust.
+            serde_path_to_error::deserialize::<_, Provenance>(p).map_err(|e| {
+                let path = e.path().to_string();
+                ParseError::Provenance {
+                    field: if path == "." { String::new() } else { path },
+                    message: e.into_inner().to_string(),
+                }
+            })
+        })
         .transpose()?;
     let gains = Gains::from_value(&value)?;
     Ok(GainsFile { gains, provenance })

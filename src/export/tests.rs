@@ -103,7 +103,9 @@ fn hostile_provenance() -> Provenance {
         quadtune_version: "0.1.0\\".into(),
         created: Some("*/".into()),
         validation: Some("FAILED */ \n# x".into()),
-        pick: Some("*/ #define X \"'".into()),
+        // A trigraph `??/` ends the comment line: a backslash that would
+        // splice the next line under -std=c99 (-Wtrigraphs in -Wall).
+        pick: Some("*/ #define X \"'??/".into()),
     }
 }
 
@@ -439,7 +441,22 @@ fn parse_refuses_write_only_formats_and_reports_bad_gains() {
         Err(ParseError::Syntax { .. })
     ));
     let e = parse(r#"{"provenance": {"objective": 1}}"#, Format::Json).unwrap_err();
-    assert!(matches!(e, ParseError::Provenance(_)), "{e}");
+    assert!(
+        matches!(&e, ParseError::Provenance { field, .. } if field == "objective"),
+        "{e}"
+    );
+    assert!(
+        e.to_string()
+            .starts_with("provenance.objective: invalid type"),
+        "{e}"
+    );
+    let e = parse(r#"{"provenance": {"objective": "o", "controller": "c", "quadtune_version": "0", "evaluations": 30.0}}"#, Format::Json).unwrap_err();
+    assert!(e.to_string().starts_with("provenance.evaluations: "), "{e}");
+    let e = parse(r#"{"provenance": {"controller": "c"}}"#, Format::Json).unwrap_err();
+    assert!(
+        e.to_string().starts_with("provenance: missing field"),
+        "{e}"
+    );
     // A partial file without provenance is still a gains file.
     let file = parse("[attitude]\neps = [0.1, 0.2, 0.3]\n", Format::Toml).unwrap();
     assert_eq!(file.provenance, None);
@@ -619,12 +636,83 @@ fn c_header_compiles_warning_free_and_holds_the_exact_gains() {
     }
 }
 
+/// A build that would round the header's constants to float does not
+/// compile; two different gain sets in one translation unit do not either,
+/// where one header twice does (the probe includes it twice).
+#[test]
+fn c_header_refuses_float_constants_and_a_second_gain_set() {
+    if !tool_exists("gcc") {
+        eprintln!("SKIPPED c_header_refuses_float_constants_and_a_second_gain_set: no gcc");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let write = |name: &str, text: &str| std::fs::write(dir.path().join(name), text).unwrap();
+    let mut other = Gains::paper();
+    other.fpid.kp[0] = 6.0;
+    write(
+        "a.h",
+        &export(&Gains::paper(), &plain_provenance(), Format::C),
+    );
+    write("b.h", &export(&other, &plain_provenance(), Format::C));
+    write(
+        "one.c",
+        "#include \"a.h\"\n#include \"a.h\"\ndouble kp(void);\ndouble kp(void) { return QT_FPID_KP[0]; }\n",
+    );
+    write("two.c", "#include \"a.h\"\n#include \"b.h\"\nint two;\n");
+    let gcc = |args: &[&str]| {
+        Command::new("gcc")
+            .current_dir(dir.path())
+            .args([
+                "-std=c99",
+                "-Wall",
+                "-Wextra",
+                "-Werror",
+                "-c",
+                "-o",
+                "/dev/null",
+            ])
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    assert!(gcc(&["one.c"]).status.success());
+    let single = gcc(&["-fsingle-precision-constant", "one.c"]);
+    assert!(!single.status.success(), "float constants compiled");
+    let why = String::from_utf8_lossy(&single.stderr);
+    assert!(why.contains("qt_gains_need_double_constants_"), "{why}");
+    let two = gcc(&["two.c"]);
+    assert!(!two.status.success(), "a second gain set was included");
+    assert!(
+        String::from_utf8_lossy(&two.stderr).contains("QT_FPID_KP"),
+        "{}",
+        String::from_utf8_lossy(&two.stderr)
+    );
+}
+
 #[test]
 fn c_header_shape() {
     let h = export(&Gains::paper(), &plain_provenance(), Format::C);
     assert!(h.starts_with("/*\n"));
-    assert!(h.contains("#ifndef QUADTUNE_GAINS_H\n#define QUADTUNE_GAINS_H\n"));
-    assert!(h.trim_end().ends_with("#endif /* QUADTUNE_GAINS_H */"));
+    // The guard is a function of the header's gains and provenance.
+    let guard = h
+        .lines()
+        .find_map(|l| l.strip_prefix("#ifndef "))
+        .expect("an include guard");
+    let hex = guard
+        .strip_prefix("QUADTUNE_GAINS_")
+        .and_then(|g| g.strip_suffix("_H"))
+        .expect("QUADTUNE_GAINS_<hash>_H");
+    assert!(
+        hex.len() == 16 && hex.chars().all(|c| c.is_ascii_hexdigit()),
+        "{guard}"
+    );
+    assert!(h.contains(&format!("#ifndef {guard}\n#define {guard}\n")));
+    assert!(h.trim_end().ends_with(&format!("#endif /* {guard} */")));
+    assert_eq!(h, export(&Gains::paper(), &plain_provenance(), Format::C));
+    let mut other = Gains::paper();
+    other.attitude.eps[2] = 0.021;
+    let h2 = export(&other, &plain_provenance(), Format::C);
+    assert!(!h2.contains(guard), "another gain set, another guard");
     assert!(
         h.contains(
             "static const double QT_FPID_KP[3] QT_UNUSED_ = { 5.0 /* x */, 5.0 /* y */, 10.0 /* z */ };"
