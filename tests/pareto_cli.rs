@@ -232,6 +232,13 @@ fn pick_rules_and_a_where_no_point_satisfies() {
         "bad condition",
     );
     assert!(err.contains("METRIC<=VALUE"), "{err}");
+    for rule in [&["--knee"][..], &["--index", "0"]] {
+        let mut args = vec!["pick", s(&run)];
+        args.extend_from_slice(rule);
+        args.extend_from_slice(&["--where", "tv_att<=1"]);
+        let err = usage_error(&quadtune(&args), "--where without --min");
+        assert!(err.contains("--where") && err.contains("--min"), "{err}");
+    }
     // export --pick: the picked point, with its objectives in the provenance.
     let out = success(
         &quadtune(&[
@@ -256,6 +263,53 @@ fn pick_rules_and_a_where_no_point_satisfies() {
         "bad --pick",
     );
     assert!(err.contains("knee, index:N or min:METRIC"), "{err}");
+
+    // A damaged pareto.json is named, field and all, by every command that
+    // reads it; none indexes past it or exports what it holds.
+    let damaged = |name: &str, edit: &dyn Fn(&mut Value)| {
+        let dir = tmp.path().join(name);
+        std::fs::create_dir(&dir).unwrap();
+        for f in ["objective.json", "best.json"] {
+            std::fs::copy(run.join(f), dir.join(f)).unwrap();
+        }
+        let mut p = pareto.clone();
+        edit(&mut p);
+        std::fs::write(dir.join("pareto.json"), p.to_string()).unwrap();
+        dir
+    };
+    let cases: Vec<(PathBuf, &str)> = vec![
+        (damaged("knee", &|p| p["knee"] = json!(99)), "knee: is 99"),
+        (
+            damaged("objectives", &|p| {
+                p["points"][0]["objectives"] = json!([1.0])
+            }),
+            "points[0].objectives",
+        ),
+        (
+            damaged("reference", &|p| p["reference"] = json!([1.0])),
+            "reference",
+        ),
+        (
+            damaged("gains", &|p| {
+                p["points"][0]["gains"]["fpid"]["kp"] = json!([-1, -1, -1])
+            }),
+            "points[0].gains.fpid.kp[0]",
+        ),
+    ];
+    for (dir, field) in &cases {
+        let commands: [Vec<&str>; 3] = [
+            vec!["pick", s(dir), "--index", "0"],
+            vec!["export", s(dir), "--pick", "knee", "--format", "c"],
+            vec!["fronts", s(dir), s(&run)],
+        ];
+        for args in commands {
+            let err = usage_error(&quadtune(&args), field);
+            assert!(
+                err.contains("pareto.json") && err.contains(field),
+                "{args:?}: {err}"
+            );
+        }
+    }
 }
 
 #[test]

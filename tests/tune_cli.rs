@@ -16,8 +16,8 @@ use serde_json::{Value, json};
 mod cli_support;
 
 use cli_support::{
-    BIN, assert_usage_error, f, path_str, quadtune, quadtune_env, quadtune_stdin, read_json,
-    stderr, success, write_json,
+    BIN, assert_usage_error, f, path_str, quadtune, quadtune_env, quadtune_stdin,
+    quadtune_stdin_bytes, read_json, stderr, success, write_json,
 };
 
 const OPTIMIZERS: [&str; 6] = ["cmaes", "nelder-mead", "pso", "sa", "de", "random"];
@@ -588,6 +588,24 @@ fn a_warm_start_continues_from_the_earlier_run_and_a_changed_space_is_refused() 
         path_str(tmp.path()),
     ];
     assert_rejected(&args, None, &["--warm-start", "optimizer-state.json"]);
+    // A state's population is data: one too large to allocate is refused,
+    // named, before anything is flown.
+    let huge = tmp.path().join("huge");
+    std::fs::create_dir(&huge).unwrap();
+    let mut edited = state.clone();
+    edited["cmaes"]["lambda"] = json!(u64::MAX);
+    write_json(&huge, "optimizer-state.json", &edited);
+    let out = tmp.path().join("huge-run");
+    let args = [
+        "tune",
+        path_str(&obj),
+        "--out",
+        path_str(&out),
+        "--quiet",
+        "--warm-start",
+        path_str(&huge),
+    ];
+    assert_rejected(&args, Some(&out), &["--warm-start", "lambda", "from 2 to"]);
 }
 
 #[test]
@@ -992,6 +1010,36 @@ fn evaluate_stdin_answers_every_line_in_order() {
             i + 1
         );
     }
+}
+
+/// A line that is not UTF-8 is a bad line: answered with an error, and the
+/// lines after it are answered too.
+#[test]
+fn evaluate_stdin_answers_a_line_that_is_not_text_and_goes_on() {
+    let tmp = tempfile::tempdir().unwrap();
+    let obj = write_json(tmp.path(), "small.json", &small_objective());
+    let good = start_gains().to_string();
+    let mut input = format!("{good}\n").into_bytes();
+    input.extend_from_slice(b"{\"fpid\": \xff}\r\n");
+    input.extend_from_slice(format!("{good}\r\n").as_bytes());
+    let o = quadtune_stdin_bytes(&["evaluate", path_str(&obj), "--stdin"], &input);
+    let out = success(&o, "evaluate --stdin");
+    let answers: Vec<Value> = out
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(answers.len(), 3, "{out}");
+    assert_eq!(answers[1]["line"], 2, "{out}");
+    assert_eq!(answers[1]["error"]["field"], "gains");
+    assert!(
+        answers[1]["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("UTF-8"),
+        "{out}"
+    );
+    assert_eq!(answers[0], answers[2], "a CRLF line reads as its LF twin");
+    assert!(answers[2]["cost"].is_number(), "{out}");
 }
 
 /// `evaluate --space` lists the box quadtune's optimisers search, and a
@@ -1423,6 +1471,16 @@ fn bad_objective_files_exit_2_naming_the_field() {
             vec!["scenarios[1].name", "windy"],
         ),
         (
+            "a label that would split a CSV header",
+            edit(&|o| o["scenarios"][0]["label"] = json!("a,b")),
+            vec!["scenarios[0].label", "history.csv"],
+        ),
+        (
+            "a label with a line break",
+            edit(&|o| o["scenarios"][1]["label"] = json!("a\nb")),
+            vec!["scenarios[1].label"],
+        ),
+        (
             "unknown optimizer in the file",
             edit(&|o| o["optimizer"]["name"] = json!("bfgs")),
             vec!["optimizer.name", "bfgs"],
@@ -1512,11 +1570,32 @@ fn bad_objective_files_exit_2_naming_the_field() {
         Some(&out),
         &["--cmaes-strategy", "passive", "active", "tutorial"],
     );
-    assert_rejected(
-        &["tune", path_str(&good), "--threads", "0", "--out", o],
-        Some(&out),
-        &["--threads"],
-    );
+    for threads in ["0", "100000"] {
+        assert_rejected(
+            &["tune", path_str(&good), "--threads", threads, "--out", o],
+            Some(&out),
+            &["--threads", "from 1 to 1024"],
+        );
+    }
+    // The run directory is named in summary.json: a path that is not
+    // UTF-8 is refused before the first flight, not after the last.
+    #[cfg(unix)]
+    {
+        use std::os::unix::ffi::OsStrExt;
+        let bad = tmp.path().join(std::ffi::OsStr::from_bytes(b"run-\xff"));
+        let o = Command::new(BIN)
+            .arg("tune")
+            .arg(&good)
+            .arg("--out")
+            .arg(&bad)
+            .output()
+            .unwrap();
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+        assert!(err.contains("--out") && err.contains("UTF-8"), "{err}");
+        assert!(!bad.exists(), "nothing was created");
+    }
     // Not JSON, and no such file.
     let p = tmp.path().join("syntax.json");
     std::fs::write(&p, "{\"name\": ").unwrap();
@@ -1678,6 +1757,17 @@ fn export_to_an_unwritable_out_names_it() {
 
 #[test]
 fn ctrl_c_stops_the_run_cleanly_with_what_is_done() {
+    stops_cleanly_on("INT");
+}
+
+/// A service manager's stop (systemd, `docker stop`, `timeout`) is SIGTERM:
+/// it ends a run as Ctrl-C does, with what is done written.
+#[test]
+fn sigterm_stops_the_run_cleanly_with_what_is_done() {
+    stops_cleanly_on("TERM");
+}
+
+fn stops_cleanly_on(signal: &str) {
     let tmp = tempfile::tempdir().unwrap();
     // Full 40-s scenarios and a huge budget: the run cannot finish by itself.
     let mut o = small_objective();
@@ -1707,10 +1797,10 @@ fn ctrl_c_stops_the_run_cleanly_with_what_is_done() {
     let pid = child.id().to_string();
     std::thread::sleep(Duration::from_millis(1500));
     let kill = Command::new("kill")
-        .args(["-INT", &pid])
+        .args([&format!("-{signal}"), &pid])
         .status()
         .expect("run kill");
-    assert!(kill.success(), "kill -INT {pid}");
+    assert!(kill.success(), "kill -{signal} {pid}");
     let sent = Instant::now();
 
     // Wait (bounded) for the process to finish writing.
@@ -1722,11 +1812,11 @@ fn ctrl_c_stops_the_run_cleanly_with_what_is_done() {
         Ok(out) => out.expect("wait for tune"),
         Err(_) => {
             let _ = Command::new("kill").args(["-KILL", &pid]).status();
-            panic!("tune did not stop within 20 s of SIGINT");
+            panic!("tune did not stop within 20 s of SIG{signal}");
         }
     };
     let took = sent.elapsed();
-    let printed = success(&out, "tune after SIGINT");
+    let printed = success(&out, &format!("tune after SIG{signal}"));
     assert!(took < Duration::from_secs(10), "took {took:?} to stop");
 
     let s: Value = serde_json::from_str(&printed).expect("the summary is printed");

@@ -215,8 +215,10 @@ pub fn run_tune(args: TuneArgs) -> CliResult {
             .map_err(|m| usage(format!("--warm-start {}: {m}", run.display())))?;
     }
     if let Some(t) = args.threads {
-        if t == 0 {
-            return Err(usage("--threads: must be at least 1"));
+        if !(1..=MAX_THREADS).contains(&t) {
+            return Err(usage(format!(
+                "--threads: must be from 1 to {MAX_THREADS}, got {t}"
+            )));
         }
         rayon::ThreadPoolBuilder::new()
             .num_threads(t)
@@ -233,12 +235,21 @@ pub fn run_tune(args: TuneArgs) -> CliResult {
         ))
     });
     // Before any evaluation: a run directory that cannot be used fails now.
+    // Its path is written into summary.json, which JSON can only hold as
+    // text.
+    if dir.to_str().is_none() {
+        return Err(usage(format!(
+            "--out {}: must be valid UTF-8 (the run directory is named in summary.json)",
+            dir.display()
+        )));
+    }
     let existed = dir.exists();
     rundir::prepare_run_dir(&dir).map_err(|e| match &args.out {
         Some(_) => usage(format!("--out {}: {e}", dir.display())),
         None => usage(format!("run directory {}: {e}", dir.display())),
     })?;
-    // Ctrl-C: finish the current generation, then write what is done.
+    // Ctrl-C, SIGTERM or SIGHUP: finish the current generation, then write
+    // what is done.
     let _ = ctrlc::set_handler(|| CANCEL.store(true, Ordering::SeqCst));
 
     let bar = if args.quiet {
@@ -283,6 +294,10 @@ pub fn run_tune(args: TuneArgs) -> CliResult {
         emit(&summary_text(&summary))
     }
 }
+
+/// Most worker threads `--threads` takes: more than any machine's cores, and
+/// few enough that starting them is quick.
+const MAX_THREADS: usize = 1024;
 
 /// The progress bar's tail: the best cost, and what else a run has to
 /// show while it runs (a front's hypervolume, a CMA-ES restart, the model's
@@ -394,14 +409,27 @@ pub fn run_evaluate(args: EvaluateArgs) -> CliResult {
         };
         return emit_line(&serde_json::to_string_pretty(&view).map_err(anyhow::Error::from)?);
     }
-    let stdin = std::io::stdin();
-    for (n, line) in stdin.lock().lines().enumerate() {
-        let line = line?;
-        // Blank lines (a trailing newline, say) carry no request.
-        if line.trim().is_empty() {
-            continue;
+    let mut stdin = std::io::stdin().lock();
+    let mut bytes = Vec::new();
+    for n in 1.. {
+        bytes.clear();
+        if stdin.read_until(b'\n', &mut bytes)? == 0 {
+            break;
         }
-        let answer = answer_line(&objective, n + 1, &line);
+        // A line that is not text is a bad line like any other: answered,
+        // and the next ones still are.
+        let answer = match std::str::from_utf8(&bytes) {
+            Ok(line) if line.trim().is_empty() => continue,
+            Ok(line) => answer_line(&objective, n, line.trim_end_matches(['\n', '\r'])),
+            Err(e) => serde_json::to_value(BadLine {
+                line: n,
+                error: LineError {
+                    field: "gains".into(),
+                    message: format!("the line is not valid UTF-8: {e}"),
+                },
+            })
+            .expect("an error serialises"),
+        };
         // One line per answer, flushed: a caller waits for it before the next.
         emit_line(&answer.to_string())?;
     }
@@ -486,6 +514,13 @@ fn picked(run: &Path, rule: &Pick) -> CliResult<(Gains, Provenance)> {
 
 pub fn run_pick(args: PickArgs) -> CliResult {
     let parse = |e: crate::tune::pareto::PickError| usage(e.to_string());
+    // `requires = "min"` is not enforced beside the `rule` group (clap
+    // accepted `--knee --where …`), so it is checked here.
+    if !args.conditions.is_empty() && args.min.is_none() {
+        return Err(usage(
+            "--where: conditions apply only to --min METRIC (not to --knee or --index)",
+        ));
+    }
     let rule = if args.knee {
         Pick::Knee
     } else if let Some(i) = args.index {

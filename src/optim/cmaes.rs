@@ -384,12 +384,21 @@ impl CmaesSnapshot {
                 return bad(name, format!("must be {n} finite numbers"));
             }
         }
-        if self.lambda < 2 {
-            return bad("lambda", format!("must be at least 2, got {}", self.lambda));
+        if !(2..=MAX_LAMBDA).contains(&self.lambda) {
+            return bad(
+                "lambda",
+                format!("must be from 2 to {MAX_LAMBDA}, got {}", self.lambda),
+            );
         }
         Ok(())
     }
 }
+
+/// The largest population: IPOP's doubling stops there, and a warm start
+/// or checkpoint of a larger one is refused rather than allocated (a state
+/// file's `lambda` is data). It is 16 doublings of the default λ in 24
+/// dimensions; the benchmark's runs use 13 to 104.
+pub const MAX_LAMBDA: usize = 1 << 20;
 
 /// One run of (μ/μ_w, λ)-CMA-ES: the strategy parameters of its λ and its
 /// state. A restart replaces it.
@@ -1107,9 +1116,9 @@ impl Es {
     }
 
     fn from_checkpoint(c: &EsCheckpoint, n: usize) -> Result<Self, OptimError> {
-        if c.lambda < 2 {
+        if !(2..=MAX_LAMBDA).contains(&c.lambda) {
             return Err(super::checkpoint::bad(format!(
-                "lambda must be at least 2, got {}",
+                "lambda must be from 2 to {MAX_LAMBDA}, got {}",
                 c.lambda
             )));
         }
@@ -1275,11 +1284,13 @@ impl Cmaes {
         Self::with_lambda(x0, sigma0, seed, Self::default_lambda(n))
     }
 
-    /// As [`Cmaes::new`] with population size `lambda` (at least 2).
+    /// As [`Cmaes::new`] with population size `lambda` (from 2 to
+    /// [`MAX_LAMBDA`]).
     ///
     /// # Errors
     ///
-    /// Empty `x0`, `sigma0` not positive and finite, `lambda < 2`.
+    /// Empty `x0`, `sigma0` not positive and finite, `lambda` outside
+    /// `2..=MAX_LAMBDA`.
     pub fn with_lambda(
         x0: Vec<f64>,
         sigma0: f64,
@@ -1295,9 +1306,9 @@ impl Cmaes {
                 "CMA-ES: sigma0 must be positive, got {sigma0}"
             )));
         }
-        if lambda < 2 {
+        if !(2..=MAX_LAMBDA).contains(&lambda) {
             return Err(OptimError::InvalidParameter(format!(
-                "CMA-ES: lambda must be at least 2, got {lambda}"
+                "CMA-ES: lambda must be from 2 to {MAX_LAMBDA}, got {lambda}"
             )));
         }
         Ok(Self {
@@ -1457,6 +1468,12 @@ impl Cmaes {
     ///
     /// A checkpoint whose shapes are not of dimension `n`.
     pub fn from_checkpoint(c: &CmaesCheckpoint, n: usize) -> Result<Self, OptimError> {
+        if !(2..=MAX_LAMBDA).contains(&c.large_lambda) {
+            return Err(super::checkpoint::bad(format!(
+                "large_lambda must be from 2 to {MAX_LAMBDA}, got {}",
+                c.large_lambda
+            )));
+        }
         Ok(Self {
             es: Es::from_checkpoint(&c.es, n)?,
             rng: c.rng.rng()?,
@@ -1512,7 +1529,7 @@ impl Cmaes {
             let cap = (self.large_run_evaluations / 2).max(lambda);
             (lambda, self.sigma0 * 10f64.powf(-2.0 * u), Some(cap))
         } else {
-            self.large_lambda *= 2;
+            self.large_lambda = (2 * self.large_lambda).min(MAX_LAMBDA);
             (self.large_lambda, self.sigma0, None)
         };
         let mean: Vec<f64> = (0..n).map(|_| self.rng.random::<f64>()).collect();

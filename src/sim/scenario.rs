@@ -495,6 +495,16 @@ pub enum NoiseSpec {
     On(NoiseParts),
 }
 
+/// Can `s` name a flight in reports? It heads a column of `history.csv`
+/// (unquoted, as every header there) and a row of Markdown tables, so the
+/// characters that would split or break those are not allowed.
+fn is_label(s: &str) -> bool {
+    (1..=64).contains(&s.chars().count())
+        && !s
+            .chars()
+            .any(|c| c.is_control() || matches!(c, ',' | '"' | '|'))
+}
+
 /// A scenario object, as objective files and `simulate --scenario FILE`
 /// write it: a built-in (`name`, default `nominal`) with any of its parts
 /// replaced. `weight` and `draws` matter only inside an objective.
@@ -585,6 +595,17 @@ impl ScenarioSpec {
             && !(1..=MAX_DRAWS).contains(&n)
         {
             return Err(serr("draws", format!("is {n}, must be 1 to {MAX_DRAWS}")));
+        }
+        if let Some(label) = &self.label
+            && !is_label(label)
+        {
+            return Err(serr(
+                "label",
+                format!(
+                    "is {label:?}, must be 1 to 64 characters without control characters, ',', '\"' or '|' \
+                     (it heads a column of history.csv and a row of report.md's tables)"
+                ),
+            ));
         }
         if let Some(r) = &self.reference {
             r.validate()

@@ -165,6 +165,41 @@ impl Pick {
 }
 
 impl Pareto {
+    /// Is this front whole? `pareto.json` is read back from a run directory,
+    /// so it is data: a knee past the points, a vector of the wrong length
+    /// or gains outside their domains would otherwise be indexed or
+    /// exported as they are. The error names the field.
+    pub fn check(&self) -> Result<(), String> {
+        let m = self.metrics.len();
+        if m == 0 {
+            return Err("metrics: is empty".into());
+        }
+        for (field, v) in [("reference", &self.reference), ("start", &self.start)] {
+            if v.len() != m {
+                return Err(format!("{field}: has {} values, the metrics {m}", v.len()));
+            }
+        }
+        if !self.points.is_empty() && self.knee >= self.points.len() {
+            return Err(format!(
+                "knee: is {}, but there are {} points",
+                self.knee,
+                self.points.len()
+            ));
+        }
+        for (i, p) in self.points.iter().enumerate() {
+            if p.objectives.len() != m {
+                return Err(format!(
+                    "points[{i}].objectives: has {} values, the metrics {m}",
+                    p.objectives.len()
+                ));
+            }
+            p.gains
+                .validate()
+                .map_err(|e| format!("points[{i}].gains.{e}"))?;
+        }
+        Ok(())
+    }
+
     /// The value of `metric` at point `i`: its objective when it is one,
     /// else the weighted mean of the flights' values.
     pub fn value(&self, i: usize, metric: Metric) -> f64 {

@@ -1179,10 +1179,15 @@ pub fn read_front(dir: &Path) -> Result<Pareto, PickRunError> {
     if !path.is_file() {
         return Err(PickRunError::NotATradeOff(dir.to_path_buf()));
     }
-    serde_json::from_str(&read_text(&path)?).map_err(|e| PickRunError::Unreadable {
-        path,
-        message: e.to_string(),
-    })
+    let front: Pareto =
+        serde_json::from_str(&read_text(&path)?).map_err(|e| PickRunError::Unreadable {
+            path: path.clone(),
+            message: e.to_string(),
+        })?;
+    front
+        .check()
+        .map_err(|message| PickRunError::Unreadable { path, message })?;
+    Ok(front)
 }
 
 /// The gains of the point `rule` picks from the front of the run in `dir`,

@@ -27,6 +27,11 @@ pub fn quadtune(args: &[&str]) -> Output {
 
 /// Runs the binary with `input` on its stdin.
 pub fn quadtune_stdin(args: &[&str], input: &str) -> Output {
+    quadtune_stdin_bytes(args, input.as_bytes())
+}
+
+/// As [`quadtune_stdin`], with input that need not be text.
+pub fn quadtune_stdin_bytes(args: &[&str], input: &[u8]) -> Output {
     let mut child = Command::new(BIN)
         .args(args)
         .stdin(Stdio::piped())
@@ -37,7 +42,7 @@ pub fn quadtune_stdin(args: &[&str], input: &str) -> Output {
     let mut stdin = child.stdin.take().unwrap();
     let input = input.to_owned();
     // Write from another thread so that a large answer cannot deadlock us.
-    let writer = std::thread::spawn(move || stdin.write_all(input.as_bytes()));
+    let writer = std::thread::spawn(move || stdin.write_all(&input));
     let out = child.wait_with_output().expect("wait for quadtune");
     writer.join().unwrap().expect("write stdin");
     out
