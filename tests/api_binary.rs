@@ -1363,10 +1363,10 @@ fn cancelling_a_queued_job_cancels_it_at_once_and_it_never_runs() {
 }
 
 #[test]
-fn max_queue_and_max_attempts_must_be_at_least_one() {
+fn max_queue_max_attempts_and_max_flights_must_be_at_least_one() {
     let dir = TestDir::new();
     // (`--jobs 0` is an API-only node: see the role tests.)
-    for flag in ["--max-queue", "--max-attempts"] {
+    for flag in ["--max-queue", "--max-attempts", "--max-flights"] {
         let (status, out, err) = refused_start(&dir, &[flag, "0"], None);
         assert_eq!(status.code(), Some(2), "{flag}: {status:?}, stderr {err:?}");
         assert_eq!(out, "", "{flag}: it must not listen");
@@ -1376,6 +1376,36 @@ fn max_queue_and_max_attempts_must_be_at_least_one() {
             "{err:?}"
         );
         assert!(!dir.data().join("quadtune.db").exists(), "{flag}");
+    }
+}
+
+/// A store that cannot be opened, or an objectives directory that is not
+/// one, is refused before the port is announced: a launcher reading the
+/// first line of stdout is never told of a service that then fails.
+#[test]
+fn a_store_or_objectives_it_cannot_use_is_refused_before_listening() {
+    let dir = TestDir::new();
+    let junk = dir.data().with_file_name("junk.db");
+    std::fs::write(&junk, "not a database").unwrap();
+    let store = format!("sqlite:{}", junk.display());
+    let missing = dir.data().with_file_name("no-such-objectives");
+    let cases: [(Vec<&str>, &str); 2] = [
+        (vec!["--store", &store], "--store"),
+        (
+            vec!["--objectives", missing.to_str().unwrap()],
+            "--objectives",
+        ),
+    ];
+    for (args, flag) in cases {
+        let (status, out, err) = refused_start(&dir, &args, None);
+        assert_eq!(
+            status.code(),
+            Some(2),
+            "{args:?}: {status:?}, stderr {err:?}"
+        );
+        assert_eq!(out, "", "{args:?}: it must not listen");
+        assert_eq!(err.lines().count(), 1, "{args:?}: one line: {err:?}");
+        assert!(err.starts_with("error: ") && err.contains(flag), "{err:?}");
     }
 }
 

@@ -89,6 +89,37 @@ fn bad_input_is_one_line_and_exit_2() {
     assert_usage_error(&["simulate", "--gains", &p], &["not valid JSON"]);
 }
 
+/// clap's own errors are one line too: a negative count names its flag, a
+/// missing argument names itself, and so do a conflict and an unknown flag.
+#[test]
+fn argument_errors_are_one_line_naming_the_argument() {
+    assert_usage_error(&["tune", "paper", "--budget", "-1"], &["--budget", "-1"]);
+    assert_usage_error(&["tune", "paper", "--seed", "-1"], &["--seed"]);
+    assert_usage_error(&["pick", "run", "--index", "-2"], &["--index"]);
+    assert_usage_error(&["export", "run"], &["--format"]);
+    assert_usage_error(
+        &["pick", "run", "--knee", "--min", "ise_pos"],
+        &["--knee", "--min"],
+    );
+    assert_usage_error(&["tune", "paper", "--budgett", "5"], &["--budgett"]);
+    #[cfg(unix)]
+    {
+        use std::os::unix::ffi::OsStrExt;
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_quadtune"))
+            .args(["tune", "--budget", "5"])
+            .arg(std::ffi::OsStr::from_bytes(b"paper\xff"))
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+        assert!(
+            err.contains("UTF-8") && err.contains("argument 4 (after 5)"),
+            "{err}"
+        );
+    }
+}
+
 #[test]
 fn an_unusable_lane_count_is_one_line_and_exit_2() {
     for bad in ["3", "eight", "8"] {

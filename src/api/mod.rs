@@ -449,8 +449,10 @@ pub async fn serve(
 }
 
 /// The store `spec` names, else SQLite at `<data_dir>/quadtune.db`, opened
-/// (and migrated) on a blocking thread.
-async fn open_store(
+/// (and migrated) on a blocking thread. `serve` opens it before it listens,
+/// so that a store that cannot be used is an error before a port is
+/// announced.
+pub async fn open_store(
     spec: Option<StoreSpec>,
     data_dir: &std::path::Path,
 ) -> Result<Arc<dyn JobStore>, NodeError> {

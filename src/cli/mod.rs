@@ -129,20 +129,57 @@ enum Command {
     Worker(worker::WorkerArgs),
 }
 
+/// A clap error as one line: its first paragraph (the error and, for a
+/// missing argument, the indented names that follow it), without the usage
+/// and the hint to try --help.
+fn one_line(text: &str) -> String {
+    text.lines()
+        .take_while(|l| !l.trim().is_empty())
+        .map(str::trim)
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// Which argument is not UTF-8, and after what: clap says only that one is.
+fn non_utf8_argument() -> String {
+    let args: Vec<std::ffi::OsString> = std::env::args_os().collect();
+    match args.iter().position(|a| a.to_str().is_none()) {
+        Some(i) => {
+            let after = args[..i]
+                .last()
+                .filter(|_| i > 1)
+                .map_or(String::new(), |p| {
+                    format!(" (after {})", p.to_string_lossy())
+                });
+            format!(
+                "argument {i}{after} is not valid UTF-8: {}",
+                args[i].to_string_lossy()
+            )
+        }
+        None => "an argument is not valid UTF-8".to_string(),
+    }
+}
+
 pub fn main() -> ExitCode {
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         Err(e) => {
             // clap prints help/version to stdout and usage errors to stderr.
             let code = if e.use_stderr() { 2 } else { 0 };
-            if e.kind() == ErrorKind::ValueValidation {
-                // A bad value of a named option: the one line of
-                // `NamedParser`, without clap's hint to try --help.
-                let text = e.to_string();
-                let line = text.lines().next().unwrap_or_default();
-                let _ = writeln!(std::io::stderr(), "{line}");
-            } else {
-                let _ = e.print();
+            match e.kind() {
+                // Asked-for help (or help for a missing subcommand) is
+                // wanted whole.
+                ErrorKind::DisplayHelp
+                | ErrorKind::DisplayVersion
+                | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand => {
+                    let _ = e.print();
+                }
+                ErrorKind::InvalidUtf8 => {
+                    let _ = writeln!(std::io::stderr(), "error: {}", non_utf8_argument());
+                }
+                _ => {
+                    let _ = writeln!(std::io::stderr(), "{}", one_line(&e.to_string()));
+                }
             }
             return ExitCode::from(code);
         }

@@ -9,7 +9,8 @@ use super::{CliError, CliResult, named, usage};
 use crate::api::retention::Retention;
 use crate::api::tuning::TuningEngine;
 use crate::api::{
-    Engine, ServeConfig, check_bind, limits, load_token, serve, shutdown_signal, token_file_warning,
+    Engine, ServeConfig, check_bind, limits, load_token, open_store, serve_with_store,
+    shutdown_signal, token_file_warning,
 };
 use crate::names::{Named, named_enum};
 use crate::store::StoreSpec;
@@ -35,7 +36,7 @@ pub struct ServeArgs {
     store: Option<String>,
     /// Jobs run at once (each uses every core through rayon); 0 for an
     /// API-only node, whose jobs `quadtune worker` processes run.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, allow_negative_numbers = true)]
     jobs: usize,
     /// How long a claim holds a job without a heartbeat; a job whose lease
     /// expires (its process died or was cut off) is claimed again.
@@ -46,18 +47,18 @@ pub struct ServeArgs {
     heartbeat: std::time::Duration,
     /// Queued jobs (not counting running ones) beyond which submissions are
     /// refused with 429.
-    #[arg(long, value_name = "N", default_value_t = limits::DEFAULT_QUEUE_LIMIT)]
+    #[arg(long, value_name = "N", default_value_t = limits::DEFAULT_QUEUE_LIMIT, allow_negative_numbers = true)]
     max_queue: u64,
     /// Runs of a job before one interrupted by a crash (or SIGKILL) on each
     /// of them fails instead of running again.
-    #[arg(long, value_name = "N", default_value_t = limits::DEFAULT_MAX_ATTEMPTS)]
+    #[arg(long, value_name = "N", default_value_t = limits::DEFAULT_MAX_ATTEMPTS, allow_negative_numbers = true)]
     max_attempts: u32,
     /// File holding the bearer token (else $QUADTUNE_TOKEN; else no auth).
     #[arg(long)]
     token_file: Option<PathBuf>,
     /// Most flights a job may fly (budget × flights per evaluation); a
     /// larger job is refused with 422 naming the budget and the scenarios.
-    #[arg(long, value_name = "N", default_value_t = crate::api::tuning::DEFAULT_MAX_FLIGHTS)]
+    #[arg(long, value_name = "N", default_value_t = crate::api::tuning::DEFAULT_MAX_FLIGHTS, allow_negative_numbers = true)]
     max_flights: u64,
     /// Delete finished jobs this long after they finished (30d, 12h, 90min);
     /// queued and running jobs are never deleted. Default: keep them.
@@ -70,9 +71,10 @@ pub struct ServeArgs {
     /// Time between two retention sweeps (there is one at start too).
     #[arg(long, value_name = "DURATION", value_parser = parse_duration, default_value = "60s")]
     sweep_every: std::time::Duration,
-    /// Directory of extra objective files served by name.
-    #[arg(long, default_value = "objectives")]
-    objectives: PathBuf,
+    /// Directory of extra objective files served by name (default:
+    /// ./objectives, where there is one).
+    #[arg(long)]
+    objectives: Option<PathBuf>,
     /// Log lines on stderr as text or as one JSON object a line; the levels
     /// come from RUST_LOG (default: info).
     #[arg(long, default_value = "text", value_parser = named::<LogFormat>())]
@@ -144,6 +146,20 @@ pub fn run_serve(args: ServeArgs) -> CliResult {
     if args.max_queue == 0 {
         return Err(usage("--max-queue: must be at least 1"));
     }
+    // Likewise a flight limit of 0 refuses every job.
+    if args.max_flights == 0 {
+        return Err(usage("--max-flights: must be at least 1"));
+    }
+    let objectives_dir = match &args.objectives {
+        Some(dir) if dir.is_dir() => Some(dir.clone()),
+        Some(dir) => {
+            return Err(usage(format!(
+                "--objectives {}: is not a directory of objective files",
+                dir.display()
+            )));
+        }
+        None => Some(PathBuf::from("objectives")).filter(|d| d.is_dir()),
+    };
     let store = node_options(
         args.max_attempts,
         args.lease,
@@ -175,7 +191,7 @@ pub fn run_serve(args: ServeArgs) -> CliResult {
         ..ServeConfig::default()
     };
     let engine: Arc<dyn Engine> = Arc::new(TuningEngine {
-        objectives_dir: args.objectives.is_dir().then_some(args.objectives.clone()),
+        objectives_dir,
         max_flights: args.max_flights,
     });
     let runtime = tokio::runtime::Builder::new_multi_thread()
@@ -183,6 +199,35 @@ pub fn run_serve(args: ServeArgs) -> CliResult {
         .enable_all()
         .build()?;
     runtime.block_on(async move {
+        // The data directory and the store, before the port is announced:
+        // a launcher that reads the first line must not be told of a
+        // service that is about to fail.
+        let data = config.data_dir.clone();
+        if data.exists() && !data.is_dir() {
+            return Err(usage(format!(
+                "--data {}: is not a directory",
+                data.display()
+            )));
+        }
+        for dir in [data.clone(), data.join("jobs")] {
+            crate::store::private_dir(&dir)
+                .map_err(|e| usage(format!("--data {}: {e}", data.display())))?;
+        }
+        let job_store = open_store(config.store.clone(), &config.data_dir)
+            .await
+            .map_err(|e| {
+                let why = match &e {
+                    crate::api::NodeError::Store { source, .. } => source.to_string(),
+                    other => other.to_string(),
+                };
+                match &config.store {
+                    Some(spec) => usage(format!("--store {spec}: cannot be opened: {why}")),
+                    None => usage(format!(
+                        "--data {}: its job store cannot be opened: {why}",
+                        data.display()
+                    )),
+                }
+            })?;
         let listener = tokio::net::TcpListener::bind(config.addr)
             .await
             .map_err(|e| usage(format!("--addr {}: {e}", config.addr)))?;
@@ -195,7 +240,7 @@ pub fn run_serve(args: ServeArgs) -> CliResult {
             Ok(()) | Err(super::CliError::StdoutClosed) => {}
             Err(e) => return Err(e),
         }
-        serve(config, engine, listener, shutdown_signal())
+        serve_with_store(config, engine, job_store, listener, shutdown_signal())
             .await
             .map_err(|e| super::CliError::Failed(e.into()))
     })

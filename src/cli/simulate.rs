@@ -40,7 +40,7 @@ struct CommonArgs {
     #[arg(long, allow_negative_numbers = true)]
     duration: Option<f64>,
     /// Seed of the measurement noise (default: the scenario file's, else 0).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     seed: Option<u64>,
     /// Also write metrics.json, trace.csv and PNG plots here.
     #[arg(long)]

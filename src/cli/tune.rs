@@ -28,13 +28,13 @@ pub struct TuneArgs {
     #[arg(long, value_parser = named::<OptimizerKind>())]
     optimizer: Option<OptimizerKind>,
     /// Cost evaluations (default: the objective's).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     budget: Option<usize>,
     /// Seed of the optimiser (default: the objective's).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     seed: Option<u64>,
     /// Worker threads for parallel evaluation (default: all cores).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     threads: Option<usize>,
     /// Run directory, new or empty (default: runs/<time>-<objective>-<optimizer>-s<seed>/).
     #[arg(long)]
@@ -146,7 +146,7 @@ pub struct PickArgs {
     #[arg(long = "where", requires = "min")]
     conditions: Vec<String>,
     /// The point at this position of pareto.json (and pareto.csv).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     index: Option<usize>,
     /// Write the gains file here instead of stdout.
     #[arg(long)]

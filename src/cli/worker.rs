@@ -26,11 +26,11 @@ pub struct WorkerArgs {
     #[arg(long, default_value = "runs")]
     data: PathBuf,
     /// Jobs run at once (each uses every core through rayon).
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, allow_negative_numbers = true)]
     jobs: usize,
     /// Runs of a job before one interrupted by a crash (or SIGKILL) on each
     /// of them fails instead of running again.
-    #[arg(long, value_name = "N", default_value_t = limits::DEFAULT_MAX_ATTEMPTS)]
+    #[arg(long, value_name = "N", default_value_t = limits::DEFAULT_MAX_ATTEMPTS, allow_negative_numbers = true)]
     max_attempts: u32,
     /// How long a claim holds a job without a heartbeat; a job whose lease
     /// expires (this process died or was cut off) is claimed again.
