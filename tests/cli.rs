@@ -66,6 +66,20 @@ fn bad_input_is_one_line_and_exit_2() {
         &["duration", "at most"],
     );
     assert_usage_error(&["compare", "--scenario", "x"], &["--scenario"]);
+    // A traced flight has its own cap: every step is kept for trace.csv.
+    let traced = tempfile::tempdir().unwrap();
+    let out = traced.path().join("sim");
+    assert_usage_error(
+        &[
+            "simulate",
+            "--duration",
+            "86400",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        &["--duration", "--out", "1200"],
+    );
+    assert!(!out.exists(), "nothing written");
     assert_usage_error(
         &["simulate", "--gains", "/nonexistent/gains.json"],
         &["--gains"],

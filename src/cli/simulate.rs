@@ -119,6 +119,10 @@ fn scenario_file(arg: &str) -> CliResult<(Scenario, u64)> {
     Ok((scenario, spec.seed.unwrap_or(0)))
 }
 
+/// The longest flight `simulate` and `compare` trace (`--out`): 20 min,
+/// about 0.5 GB of trace in memory for one controller.
+const MAX_TRACED_DURATION: f64 = 1200.0;
+
 fn config(scenario: &str, controller: ControllerKind, common: &CommonArgs) -> CliResult<SimConfig> {
     let (scenario, seed) = if scenario.ends_with(".json") || scenario.contains(".json#") {
         scenario_file(scenario)?
@@ -147,6 +151,17 @@ fn config(scenario: &str, controller: ControllerKind, common: &CommonArgs) -> Cl
         cfg.seed = seed;
     }
     cfg.validate().map_err(usage)?;
+    // With --out every step is kept for trace.csv and the figures (about
+    // 0.4 kB a step, a step a millisecond): a day's flight would need tens
+    // of GB and abort on allocation, so the traced flight has its own cap.
+    if common.out.is_some() && cfg.duration > MAX_TRACED_DURATION {
+        return Err(usage(format!(
+            "--duration: is {} s; with --out every step is traced, so at most {MAX_TRACED_DURATION} s \
+             (up to {} s without --out)",
+            cfg.duration,
+            crate::sim::run::MAX_DURATION
+        )));
+    }
     Ok(cfg)
 }
 
