@@ -81,6 +81,16 @@ fn bad_input_is_one_line_and_exit_2() {
     );
     assert!(!out.exists(), "nothing written");
     assert_usage_error(
+        &["simulate", "--duration", "1e-9"],
+        &["--duration", "one step"],
+    );
+    let empty = traced.path().join("empty.json");
+    std::fs::write(&empty, "[]").unwrap();
+    assert_usage_error(
+        &["simulate", "--scenario", &format!("{}#0", empty.display())],
+        &["--scenario", "holds no scenario"],
+    );
+    assert_usage_error(
         &["simulate", "--gains", "/nonexistent/gains.json"],
         &["--gains"],
     );

@@ -378,6 +378,13 @@ fn fronts_compares_two_small_runs() {
     // A single-cost run has no front.
     let err = usage_error(&quadtune(&["fronts", s(&a), s(tmp.path())]), "not a run");
     assert!(err.contains("not a trade-off run"), "{err}");
+    let txt = tmp.path().join("overlay.txt");
+    let err = usage_error(
+        &quadtune(&["fronts", s(&a), s(&b), "--out", s(&txt)]),
+        "not a PNG",
+    );
+    assert!(err.contains("--out") && err.contains(".png"), "{err}");
+    assert!(!txt.exists());
 }
 
 #[test]

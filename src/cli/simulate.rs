@@ -75,11 +75,16 @@ fn scenario_file(arg: &str) -> CliResult<(Scenario, u64)> {
         .map_err(|e| usage(format!("--scenario {path}: not valid JSON: {e}")))?;
     let (value, at) = match (value, index) {
         (serde_json::Value::Array(mut a), Some(n)) => {
+            if a.is_empty() {
+                return Err(usage(format!(
+                    "--scenario {arg}: the file holds no scenario"
+                )));
+            }
             if n >= a.len() {
                 return Err(usage(format!(
                     "--scenario {arg}: the file has {} entries, valid: #0 to #{}",
                     a.len(),
-                    a.len().saturating_sub(1)
+                    a.len() - 1
                 )));
             }
             (a.swap_remove(n), format!("[{n}]"))
@@ -143,6 +148,13 @@ fn config(scenario: &str, controller: ControllerKind, common: &CommonArgs) -> Cl
         if !(d.is_finite() && d > 0.0) {
             return Err(usage(format!(
                 "--duration: is {d}, must be a number of seconds > 0"
+            )));
+        }
+        // Shorter than one step, the flight would have none.
+        if d < cfg.dt {
+            return Err(usage(format!(
+                "--duration: is {d} s, must be at least one step (dt = {} s)",
+                cfg.dt
             )));
         }
         cfg.duration = d;

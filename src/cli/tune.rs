@@ -568,6 +568,16 @@ pub struct FrontsArgs {
 }
 
 pub fn run_fronts(args: FrontsArgs) -> CliResult {
+    if let Some(out) = &args.out
+        && !out
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("png"))
+    {
+        return Err(usage(format!(
+            "--out {}: the overlay is a PNG figure; name a .png file",
+            out.display()
+        )));
+    }
     let mut fronts = Vec::new();
     for run in &args.runs {
         let front = rundir::read_front(run).map_err(|e| usage(e.to_string()))?;
