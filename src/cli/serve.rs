@@ -216,16 +216,28 @@ pub fn run_serve(args: ServeArgs) -> CliResult {
         let job_store = open_store(config.store.clone(), &config.data_dir)
             .await
             .map_err(|e| {
-                let why = match &e {
-                    crate::api::NodeError::Store { source, .. } => source.to_string(),
-                    other => other.to_string(),
+                use crate::store::StoreError;
+                let (why, reached) = match &e {
+                    crate::api::NodeError::Store { source, .. } => (
+                        source.to_string(),
+                        !matches!(source, StoreError::Connect { .. } | StoreError::Postgres(_)),
+                    ),
+                    other => (other.to_string(), true),
                 };
-                match &config.store {
-                    Some(spec) => usage(format!("--store {spec}: cannot be opened: {why}")),
-                    None => usage(format!(
+                let message = match &config.store {
+                    Some(spec) => format!("--store {spec}: cannot be opened: {why}"),
+                    None => format!(
                         "--data {}: its job store cannot be opened: {why}",
                         data.display()
-                    )),
+                    ),
+                };
+                // A server that does not answer is the environment's fault
+                // (exit 1); a store that answered and is unusable, the
+                // argument's (exit 2).
+                if reached {
+                    usage(message)
+                } else {
+                    CliError::Failed(anyhow::anyhow!(message))
                 }
             })?;
         let listener = tokio::net::TcpListener::bind(config.addr)
