@@ -126,6 +126,9 @@ fn argument_errors_are_one_line_naming_the_argument() {
         &["--knee", "--min"],
     );
     assert_usage_error(&["tune", "paper", "--budgett", "5"], &["--budgett"]);
+    // clap's suggestion stays on the line.
+    assert_usage_error(&["tunee"], &["tunee", "'tune'"]);
+    assert_usage_error(&["tune", "paper", "--budge", "5"], &["--budge", "--budget"]);
     #[cfg(unix)]
     {
         use std::os::unix::ffi::OsStrExt;

@@ -1757,17 +1757,27 @@ fn export_to_an_unwritable_out_names_it() {
 
 #[test]
 fn ctrl_c_stops_the_run_cleanly_with_what_is_done() {
-    stops_cleanly_on("INT");
+    stops_cleanly_on("INT", false);
 }
 
 /// A service manager's stop (systemd, `docker stop`, `timeout`) is SIGTERM:
 /// it ends a run as Ctrl-C does, with what is done written.
 #[test]
 fn sigterm_stops_the_run_cleanly_with_what_is_done() {
-    stops_cleanly_on("TERM");
+    stops_cleanly_on("TERM", false);
 }
 
-fn stops_cleanly_on(signal: &str) {
+/// Under `nohup` a hangup is ignored, as nohup promises: the run goes on
+/// (and Ctrl-C still stops it cleanly).
+#[test]
+fn a_hangup_under_nohup_does_not_stop_the_run() {
+    stops_cleanly_on("INT", true);
+}
+
+/// Starts a long run (under `nohup` and sent SIGHUP first, if `nohup`),
+/// sends `signal`, and checks that the run stopped cleanly with what was
+/// done written.
+fn stops_cleanly_on(signal: &str, nohup: bool) {
     let tmp = tempfile::tempdir().unwrap();
     // Full 40-s scenarios and a huge budget: the run cannot finish by itself.
     let mut o = small_objective();
@@ -1776,7 +1786,14 @@ fn stops_cleanly_on(signal: &str) {
     let obj = write_json(tmp.path(), "slow.json", &o);
     let dir = tmp.path().join("run");
     let budget = 1_000_000;
-    let child = Command::new(BIN)
+    let mut command = if nohup {
+        let mut c = Command::new("nohup");
+        c.arg(BIN);
+        c
+    } else {
+        Command::new(BIN)
+    };
+    let mut child = command
         .args([
             "tune",
             path_str(&obj),
@@ -1796,6 +1813,15 @@ fn stops_cleanly_on(signal: &str) {
         .expect("spawn tune");
     let pid = child.id().to_string();
     std::thread::sleep(Duration::from_millis(1500));
+    if nohup {
+        let hup = Command::new("kill").args(["-HUP", &pid]).status().unwrap();
+        assert!(hup.success(), "kill -HUP {pid}");
+        std::thread::sleep(Duration::from_millis(1000));
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "a hangup under nohup stopped the run"
+        );
+    }
     let kill = Command::new("kill")
         .args([&format!("-{signal}"), &pid])
         .status()

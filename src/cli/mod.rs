@@ -130,33 +130,51 @@ enum Command {
 }
 
 /// A clap error as one line: its first paragraph (the error and, for a
-/// missing argument, the indented names that follow it), without the usage
-/// and the hint to try --help.
+/// missing argument, the indented names that follow it) and its `tip:`s (a
+/// similar subcommand or flag), without the usage and the hint to try
+/// --help.
 fn one_line(text: &str) -> String {
-    text.lines()
+    let mut line = text
+        .lines()
         .take_while(|l| !l.trim().is_empty())
         .map(str::trim)
         .collect::<Vec<_>>()
-        .join(" ")
+        .join(" ");
+    let tips: Vec<&str> = text
+        .lines()
+        .filter_map(|l| l.trim().strip_prefix("tip:"))
+        .map(str::trim)
+        .collect();
+    if !tips.is_empty() {
+        line += &format!(" ({})", tips.join("; "));
+    }
+    line
 }
 
-/// Which argument is not UTF-8, and after what: clap says only that one is.
+/// Which argument is not UTF-8, and after what: clap says only that one
+/// is. Paths may be any bytes, so where several are not UTF-8 each is
+/// listed; where none is, it was an environment variable.
 fn non_utf8_argument() -> String {
     let args: Vec<std::ffi::OsString> = std::env::args_os().collect();
-    match args.iter().position(|a| a.to_str().is_none()) {
-        Some(i) => {
-            let after = args[..i]
-                .last()
-                .filter(|_| i > 1)
-                .map_or(String::new(), |p| {
-                    format!(" (after {})", p.to_string_lossy())
-                });
+    let named: Vec<String> = (1..args.len())
+        .filter(|&i| args[i].to_str().is_none())
+        .map(|i| {
             format!(
-                "argument {i}{after} is not valid UTF-8: {}",
+                "argument {i} (after {}): {}",
+                args[i - 1].to_string_lossy(),
                 args[i].to_string_lossy()
             )
-        }
-        None => "an argument is not valid UTF-8".to_string(),
+        })
+        .collect();
+    match named.as_slice() {
+        [] => "an environment variable quadtune reads (QUADTUNE_STORE, QUADTUNE_TOKEN, \
+               QUADTUNE_LANES) is not valid UTF-8"
+            .to_string(),
+        [one] => format!("{one} is not valid UTF-8"),
+        many => format!(
+            "one of these arguments must be valid UTF-8 (only paths may be other bytes): {}",
+            many.join("; ")
+        ),
     }
 }
 

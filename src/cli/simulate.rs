@@ -129,6 +129,7 @@ fn scenario_file(arg: &str) -> CliResult<(Scenario, u64)> {
 const MAX_TRACED_DURATION: f64 = 1200.0;
 
 fn config(scenario: &str, controller: ControllerKind, common: &CommonArgs) -> CliResult<SimConfig> {
+    let given = scenario;
     let (scenario, seed) = if scenario.ends_with(".json") || scenario.contains(".json#") {
         scenario_file(scenario)?
     } else {
@@ -168,8 +169,13 @@ fn config(scenario: &str, controller: ControllerKind, common: &CommonArgs) -> Cl
     // of GB and abort on allocation, so the traced flight has its own cap.
     if common.out.is_some() && cfg.duration > MAX_TRACED_DURATION {
         return Err(usage(format!(
-            "--duration: is {} s; with --out every step is traced, so at most {MAX_TRACED_DURATION} s \
+            "{}: is {} s; with --out every step is traced, so at most {MAX_TRACED_DURATION} s \
              (up to {} s without --out)",
+            if common.duration.is_some() {
+                "--duration".to_string()
+            } else {
+                format!("--scenario {given}: duration")
+            },
             cfg.duration,
             crate::sim::run::MAX_DURATION
         )));

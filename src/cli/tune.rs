@@ -176,6 +176,39 @@ pub fn load_objective(spec: &str) -> CliResult<Objective> {
 
 static CANCEL: AtomicBool = AtomicBool::new(false);
 
+/// Ctrl-C (SIGINT) or a service manager's stop (SIGTERM: systemd, `docker
+/// stop`, `timeout`): the run finishes its current generation and writes
+/// what is done. SIGHUP keeps its disposition, so that `nohup`'s ignore
+/// holds. The handlers are registered before this returns; a thread of its
+/// own waits for them, off the run's threads.
+fn cancel_on_signals() -> std::io::Result<()> {
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_io()
+        .build()?;
+    #[cfg(unix)]
+    let (mut interrupt, mut terminate) = {
+        use tokio::signal::unix::{SignalKind, signal};
+        let _inside = rt.enter();
+        (
+            signal(SignalKind::interrupt())?,
+            signal(SignalKind::terminate())?,
+        )
+    };
+    std::thread::spawn(move || {
+        rt.block_on(async {
+            #[cfg(unix)]
+            tokio::select! {
+                _ = interrupt.recv() => {}
+                _ = terminate.recv() => {}
+            }
+            #[cfg(not(unix))]
+            let _ = tokio::signal::ctrl_c().await;
+        });
+        CANCEL.store(true, Ordering::SeqCst);
+    });
+    Ok(())
+}
+
 pub fn run_tune(args: TuneArgs) -> CliResult {
     let objective = load_objective(&args.objective)?;
     let mut options = TuneOptions::defaults_of(&objective);
@@ -248,9 +281,7 @@ pub fn run_tune(args: TuneArgs) -> CliResult {
         Some(_) => usage(format!("--out {}: {e}", dir.display())),
         None => usage(format!("run directory {}: {e}", dir.display())),
     })?;
-    // Ctrl-C, SIGTERM or SIGHUP: finish the current generation, then write
-    // what is done.
-    let _ = ctrlc::set_handler(|| CANCEL.store(true, Ordering::SeqCst));
+    cancel_on_signals().map_err(|e| anyhow::anyhow!("installing the signal handlers: {e}"))?;
 
     let bar = if args.quiet {
         ProgressBar::hidden()

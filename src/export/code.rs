@@ -52,9 +52,10 @@ fn wrap(prefix: &str, text: &str) -> String {
 /// ([`guard`]): the same file twice is included once, and two different
 /// gain sets in one translation unit collide loudly (redefined constants)
 /// instead of the second being skipped. A declaration whose array size is
-/// negative unless `16777217.0` is a double stops a build that makes
-/// unsuffixed constants `float` (GCC's `-fsingle-precision-constant`), which
-/// would round every gain without a word.
+/// negative unless `16777217.0` is a double stops a build that rounds
+/// unsuffixed constants to `float` (GCC's `-fsingle-precision-constant`, or
+/// a 32-bit `double` as on AVR), which would change every gain without a
+/// word; `QT_ALLOW_FLOAT_GAINS` accepts the rounding.
 ///
 /// GCC does not report unused `static const` variables defined in an
 /// included header, but it does when the header is the file compiled
@@ -79,10 +80,17 @@ pub(crate) fn c(gains: &Gains, p: &Provenance) -> String {
     );
     let head = out.len();
     out.push_str(
-        "/*\n * Every gain below is an exact double constant. A build that makes\n \
-         * unsuffixed constants float (-fsingle-precision-constant) would round\n \
-         * them silently: this declaration's array size is then -1.\n */\n\
-         extern char qt_gains_need_double_constants_[(long)16777217.0 == 16777217L ? 1 : -1];\n\n",
+        "/*\n * Every gain below is an exact double constant. Where constants are\n \
+         * rounded to float (GCC's -fsingle-precision-constant, or a target whose\n \
+         * double is 32 bits, such as AVR), this declaration's array size is -1\n \
+         * and the build stops; define QT_ALLOW_FLOAT_GAINS to accept the rounding.\n */\n\
+         #ifndef QT_ALLOW_FLOAT_GAINS\n\
+         #ifdef __cplusplus\n\
+         extern char qt_gains_need_double_constants_[static_cast<long>(16777217.0) == 16777217L ? 1 : -1];\n\
+         #else\n\
+         extern char qt_gains_need_double_constants_[(long)16777217.0 == 16777217L ? 1 : -1];\n\
+         #endif\n\
+         #endif\n\n",
     );
     out.push_str(
         "/* A program uses only some of the constants: the rest must not warn. */\n\

@@ -680,6 +680,38 @@ fn c_header_refuses_float_constants_and_a_second_gain_set() {
     assert!(!single.status.success(), "float constants compiled");
     let why = String::from_utf8_lossy(&single.stderr);
     assert!(why.contains("qt_gains_need_double_constants_"), "{why}");
+    let allowed = gcc(&[
+        "-fsingle-precision-constant",
+        "-DQT_ALLOW_FLOAT_GAINS",
+        "one.c",
+    ]);
+    assert!(
+        allowed.status.success(),
+        "{}",
+        String::from_utf8_lossy(&allowed.stderr)
+    );
+    // As C++, with old-style casts an error: the check is C++'s own cast.
+    if tool_exists("g++") {
+        let gxx = Command::new("g++")
+            .current_dir(dir.path())
+            .args([
+                "-x",
+                "c++",
+                "-std=c++98",
+                "-Wall",
+                "-Wextra",
+                "-Werror",
+                "-Wold-style-cast",
+            ])
+            .args(["-pedantic", "-c", "-o", "/dev/null", "one.c"])
+            .output()
+            .unwrap();
+        assert!(
+            gxx.status.success(),
+            "{}",
+            String::from_utf8_lossy(&gxx.stderr)
+        );
+    }
     let two = gcc(&["two.c"]);
     assert!(!two.status.success(), "a second gain set was included");
     assert!(

@@ -1468,11 +1468,15 @@ impl Cmaes {
     ///
     /// A checkpoint whose shapes are not of dimension `n`.
     pub fn from_checkpoint(c: &CmaesCheckpoint, n: usize) -> Result<Self, OptimError> {
-        if !(2..=MAX_LAMBDA).contains(&c.large_lambda) {
-            return Err(super::checkpoint::bad(format!(
-                "large_lambda must be from 2 to {MAX_LAMBDA}, got {}",
-                c.large_lambda
-            )));
+        for (field, lambda) in [
+            ("large_lambda", c.large_lambda),
+            ("lambda_def", c.lambda_def),
+        ] {
+            if !(2..=MAX_LAMBDA).contains(&lambda) {
+                return Err(super::checkpoint::bad(format!(
+                    "{field} must be from 2 to {MAX_LAMBDA}, got {lambda}"
+                )));
+            }
         }
         Ok(Self {
             es: Es::from_checkpoint(&c.es, n)?,

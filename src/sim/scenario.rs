@@ -499,7 +499,7 @@ pub enum NoiseSpec {
 /// (unquoted, as every header there) and a row of Markdown tables, so the
 /// characters that would split or break those are not allowed.
 fn is_label(s: &str) -> bool {
-    (1..=64).contains(&s.chars().count())
+    !s.is_empty()
         && !s
             .chars()
             .any(|c| c.is_control() || matches!(c, ',' | '"' | '|'))
@@ -602,7 +602,7 @@ impl ScenarioSpec {
             return Err(serr(
                 "label",
                 format!(
-                    "is {label:?}, must be 1 to 64 characters without control characters, ',', '\"' or '|' \
+                    "is {label:?}, must be non-empty text without control characters, ',', '\"' or '|' \
                      (it heads a column of history.csv and a row of report.md's tables)"
                 ),
             ));
@@ -1007,6 +1007,29 @@ mod tests {
         assert_eq!((r.pos, r.psi, r.vel), ([1.0, 0.0, 1.5], 0.2, [0.0; 3]));
         let metrics = flown(sc, 0);
         assert!(!metrics.diverged && metrics.max.x > 0.5, "{metrics:?}");
+    }
+
+    /// The labels reports can hold: whatever the objective's author wrote,
+    /// and the suffixed ones draws and shared names make of it (written to
+    /// scenarios.json, and read back by `simulate --scenario`), but nothing
+    /// that splits a CSV header or a Markdown row.
+    #[test]
+    fn labels_are_text_that_csv_headers_and_table_rows_can_hold() {
+        let long = "a".repeat(63);
+        for ok in [
+            "payload",
+            "low-frequency-torque",
+            "x (y) z",
+            "jour de vent",
+            &format!("{long}#1"),
+            &format!("{long}[2]#3"),
+            &format!("{long}#18446744073709551615"),
+        ] {
+            assert!(is_label(ok), "{ok:?}");
+        }
+        for bad in ["", "a,b", "a|b", "a\"b", "a\nb", "a\tb", "\u{7f}"] {
+            assert!(!is_label(bad), "{bad:?}");
+        }
     }
 
     #[test]
