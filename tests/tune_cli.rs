@@ -1471,6 +1471,16 @@ fn bad_objective_files_exit_2_naming_the_field() {
             vec!["scenarios[1].name", "windy"],
         ),
         (
+            "a bound that is not a number",
+            edit(&|o| o["space"][0]["low"] = json!(true)),
+            vec!["space[0].low", "must be a number"],
+        ),
+        (
+            "a misspelt noise part",
+            edit(&|o| o["scenarios"][0]["noise"] = json!({"scal": 1})),
+            vec!["scenarios[0].noise", "\"scale\" and \"tau\""],
+        ),
+        (
             "a label that would split a CSV header",
             edit(&|o| o["scenarios"][0]["label"] = json!("a,b")),
             vec!["scenarios[0].label", "history.csv"],

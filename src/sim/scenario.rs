@@ -422,7 +422,10 @@ fn one_second() -> f64 {
 /// `"mass"`: `"none"`, `{"knots": [[t, Δ], …]}` (Δ relative to the
 /// vehicle's mass) or `{"payload": {…}}`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(untagged)]
+#[serde(
+    untagged,
+    expecting = "must be \"none\", {\"knots\": [[t, Δ], …]} or {\"payload\": {…}}"
+)]
 pub enum MassSpec {
     Off(Off),
     Knots { knots: Vec<(f64, f64)> },
@@ -431,7 +434,7 @@ pub enum MassSpec {
 
 /// `"yaw_step"`: `"none"` or `{"time", "size"}`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(untagged)]
+#[serde(untagged, expecting = "must be \"none\" or {\"time\", \"size\"}")]
 pub enum YawStepSpec {
     Off(Off),
     On(YawStep),
@@ -451,7 +454,10 @@ pub struct DisturbanceParts {
 
 /// `"disturbance"`: `"none"` or its parts.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(untagged)]
+#[serde(
+    untagged,
+    expecting = "must be \"none\" or an object of \"torques\", \"yaw_step\" and \"gusts\""
+)]
 pub enum DisturbanceSpec {
     Off(Off),
     On(DisturbanceParts),
@@ -470,7 +476,10 @@ pub struct RotorParts {
 
 /// `"actuation"`: `"ideal"` or `{"rotors": {…}}`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(untagged)]
+#[serde(
+    untagged,
+    expecting = "must be \"ideal\" or {\"rotors\": {\"omega_max_ratio\", \"tau_m\"}}"
+)]
 pub enum ActuationSpec {
     Ideal(IdealWord),
     Rotors { rotors: RotorParts },
@@ -489,7 +498,10 @@ pub struct NoiseParts {
 
 /// `"noise"`: `"none"` or its parts.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(untagged)]
+#[serde(
+    untagged,
+    expecting = "must be \"none\" or an object of \"scale\" and \"tau\""
+)]
 pub enum NoiseSpec {
     Off(Off),
     On(NoiseParts),

@@ -20,7 +20,10 @@ pub enum Scale {
 
 /// A number or one number per axis.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(untagged)]
+#[serde(
+    untagged,
+    expecting = "must be a number, or an array of one number per searched axis"
+)]
 pub enum PerAxisBound {
     Same(f64),
     Each(Vec<f64>),
