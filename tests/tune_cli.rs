@@ -2164,7 +2164,8 @@ fn firmware_exports_of_gains_that_failed_validation_need_a_flag() {
     ]);
     let text = success(&o, "bare");
     assert!(
-        header_field(&text, "objective").starts_with("none (gains read from "),
+        header_field(&text, "objective").starts_with("none (gains read from ")
+            && header_field(&text, "objective").ends_with("a gain it does not set is the paper's)"),
         "{text}"
     );
     assert!(

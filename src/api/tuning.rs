@@ -82,7 +82,15 @@ fn export_gains(
     Ok(Export {
         body: body.into_bytes(),
         content_type: format.content_type().to_string(),
-        file_name: format!("quadtune-{}.{}", provenance.objective, format.extension()),
+        // The objective's name is an identifier; anything else (gains
+        // without provenance) is not put in a header.
+        file_name: format!(
+            "quadtune-{}.{}",
+            Some(provenance.objective.as_str())
+                .filter(|o| crate::tune::objective::is_identifier(o))
+                .unwrap_or("gains"),
+            format.extension()
+        ),
     })
 }
 

@@ -117,7 +117,10 @@ impl Provenance {
     pub fn untuned(source: impl std::fmt::Display) -> Self {
         Self {
             quadtune_version: "none".to_string(),
-            ..Self::new(format!("none (gains read from {source})"), "unknown")
+            ..Self::new(
+                format!("none (gains read from {source}; a gain it does not set is the paper's)"),
+                "unknown",
+            )
         }
     }
 
