@@ -2067,6 +2067,27 @@ fn every_run_is_validated_and_says_so_everywhere() {
     );
 }
 
+/// Exports `file` as `format`: refused (exit 2, nothing written, the flag
+/// named), then written with `--allow-unvalidated`. The refusal's stderr,
+/// the export, and the allowed run's stderr.
+fn refused_then_allowed(file: &Path, format: &str) -> (String, String, String) {
+    let o = quadtune(&["export", path_str(file), "--format", format]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{format}: {err}");
+    assert!(err.contains("--allow-unvalidated"), "{err}");
+    assert!(o.stdout.is_empty());
+    let args = [
+        "export",
+        path_str(file),
+        "--format",
+        format,
+        "--allow-unvalidated",
+    ];
+    let o = quadtune(&args);
+    let text = success(&o, format);
+    (err, text, stderr(&o))
+}
+
 /// The value of `key` in a C header's provenance comment (` * key:   value`).
 fn header_field<'a>(header: &'a str, key: &str) -> &'a str {
     let prefix = format!(" * {key}:");
@@ -2087,27 +2108,13 @@ fn firmware_exports_of_gains_that_failed_validation_need_a_flag() {
     });
     let file = write_json(tmp.path(), "best.json", &failed);
     for format in ["c", "rust", "matlab"] {
-        let o = quadtune(&["export", path_str(&file), "--format", format]);
-        assert_eq!(o.status.code(), Some(2), "{format}: {}", stderr(&o));
-        let err = stderr(&o);
-        assert!(
-            err.contains("warning") && err.contains("--allow-unvalidated"),
-            "{err}"
-        );
-        assert!(o.stdout.is_empty());
-        let o = quadtune(&[
-            "export",
-            path_str(&file),
-            "--format",
-            format,
-            "--allow-unvalidated",
-        ]);
-        let text = success(&o, format);
+        let (err, text, warned) = refused_then_allowed(&file, format);
+        assert!(err.contains("warning"), "{err}");
         assert!(
             text.contains("FAILED"),
             "{format}: the verdict is in the provenance"
         );
-        assert!(stderr(&o).contains("warning"));
+        assert!(warned.contains("warning"));
     }
     // Data formats are written, with the warning.
     let o = quadtune(&["export", path_str(&file), "--format", "yaml"]);
@@ -2131,24 +2138,10 @@ fn firmware_exports_of_gains_that_failed_validation_need_a_flag() {
     let bare = json!({"fpid": {"kp": [6, 6, 12]}});
     for (name, doc) in [("unknown.json", &unknown), ("bare.json", &bare)] {
         let file = write_json(tmp.path(), name, doc);
-        let o = quadtune(&["export", path_str(&file), "--format", "c"]);
-        let err = stderr(&o);
-        assert_eq!(o.status.code(), Some(2), "{name}: {err}");
+        let (err, text, warned) = refused_then_allowed(&file, "c");
         assert_eq!(err.trim_end().lines().count(), 1, "{err}");
-        assert!(
-            err.contains("no run validated these gains") && err.contains("--allow-unvalidated"),
-            "{err}"
-        );
-        assert!(o.stdout.is_empty());
-        let o = quadtune(&[
-            "export",
-            path_str(&file),
-            "--format",
-            "c",
-            "--allow-unvalidated",
-        ]);
-        let text = success(&o, name);
-        assert!(stderr(&o).contains("no run validated"), "{}", stderr(&o));
+        assert!(err.contains("no run validated these gains"), "{err}");
+        assert!(warned.contains("no run validated"), "{warned}");
         assert_eq!(header_field(&text, "validation"), "(none)", "{text}");
         success(
             &quadtune(&["export", path_str(&file), "--format", "toml"]),
