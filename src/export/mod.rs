@@ -126,9 +126,7 @@ impl Provenance {
 
     /// Did a run validate these gains and find they do not hold?
     pub fn failed_validation(&self) -> bool {
-        self.validation
-            .as_deref()
-            .is_some_and(|v| !v.starts_with("passed"))
+        self.validation.is_some() && self.unvalidated().is_some()
     }
 
     /// Why these gains may not go to firmware without the caller's say-so:

@@ -1209,9 +1209,14 @@ pub fn pick_from_run(
         }
     })?;
     let best_path = dir.join("best.json");
-    let mut provenance = serde_json::from_str::<serde_json::Value>(&read_text(&best_path)?)
-        .ok()
-        .and_then(|v| serde_json::from_value::<Provenance>(v.get("provenance")?.clone()).ok())
+    // Read as `export` reads a gains file: a provenance that does not read
+    // is an error, not an absence.
+    let mut provenance = export::parse(&read_text(&best_path)?, Format::Json)
+        .map_err(|e| PickRunError::Unreadable {
+            path: best_path.clone(),
+            message: e.to_string(),
+        })?
+        .provenance
         .unwrap_or_else(|| {
             Provenance::new(objective.name(), objective.file.controller.to_string())
         });
