@@ -711,12 +711,19 @@ function jobView(id) {
     let u = null;
     let best = Infinity;
     const positive = (c) => (c > 0 && Number.isFinite(c) ? c : null);
+    // Trailing points that only mark a best cost (no evaluation listed):
+    // they give way to the evaluations they stood for when those arrive.
+    let placeholders = 0;
     const addPoints = (recent, evals, bestCost) => {
       let added = false;
       for (const [n, c] of recent || []) {
+        while (placeholders > 0 && pts[0][pts[0].length - 1] >= n) {
+          pts[0].pop(); pts[1].pop(); pts[2].pop(); placeholders -= 1;
+        }
         if (pts[0].length && n <= pts[0][pts[0].length - 1]) continue;
         if (Number.isFinite(c) && c < best) best = c;
         pts[0].push(n); pts[1].push(positive(c)); pts[2].push(positive(best));
+        placeholders = 0;
         added = true;
       }
       // No evaluations listed (the first event, or a re-read after lagging):
@@ -724,6 +731,7 @@ function jobView(id) {
       if (!added && evals > 0 && bestCost > 0 && !(pts[0].length && evals <= pts[0][pts[0].length - 1])) {
         best = Math.min(best, bestCost);
         pts[0].push(evals); pts[1].push(null); pts[2].push(positive(best));
+        placeholders += 1;
         added = true;
       }
       if (!added) return;
