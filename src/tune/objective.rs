@@ -168,7 +168,7 @@ pub struct OptimizerDefaults {
     /// Default cmaes, or nsga2 for an objective with `objectives`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub name: Option<OptimizerKind>,
-    #[serde(deserialize_with = "super::whole::usize")]
+    #[serde(deserialize_with = "budget")]
     pub budget: usize,
     #[serde(deserialize_with = "super::whole::u64")]
     pub seed: u64,
@@ -188,6 +188,11 @@ impl Default for OptimizerDefaults {
             cmaes_strategy: None,
         }
     }
+}
+
+/// `optimizer.budget`: from 1 to [`MAX_BUDGET`] evaluations.
+fn budget<'de, D: serde::Deserializer<'de>>(d: D) -> Result<usize, D::Error> {
+    super::whole::usize_in(d, 1, MAX_BUDGET)
 }
 
 /// The file's optimiser, or cmaes (nsga2 with `objectives`).
@@ -533,18 +538,6 @@ impl Objective {
                 ));
             }
         }
-        if file.optimizer.budget == 0 {
-            return Err(oerr("optimizer.budget", "must be at least 1 evaluation"));
-        }
-        if file.optimizer.budget > MAX_BUDGET {
-            return Err(oerr(
-                "optimizer.budget",
-                format!(
-                    "is {}, must be at most {MAX_BUDGET} evaluations",
-                    file.optimizer.budget
-                ),
-            ));
-        }
         let kind = default_optimizer(&file);
         if let Some(strategy) = file.optimizer.cmaes_strategy
             && kind.restarts().is_none()
@@ -684,10 +677,27 @@ impl Objective {
                 format!("lists {n}; give 2 or 3 (or leave it out for a single cost)"),
             ));
         }
+        // What an objective measures, its defaults filled in: one metric
+        // may be traded against itself (the mean against the worst
+        // flight), never repeated, however it is spelt.
+        let measure = |o: &ObjectiveSpec| {
+            let combine = o.combine.unwrap_or(file.combine);
+            let alpha = (combine == Combine::Cvar).then(|| o.alpha.or(file.alpha));
+            (o.metric, combine, alpha)
+        };
         for (i, o) in file.objectives.iter().enumerate() {
             let field = |f: &str| format!("objectives[{i}].{f}");
-            if file.objectives[..i].iter().any(|p| p == o) {
-                return Err(oerr(field("metric"), "repeats an earlier objective"));
+            if let Some(j) = file.objectives[..i]
+                .iter()
+                .position(|p| measure(p) == measure(o))
+            {
+                return Err(oerr(
+                    field("metric"),
+                    format!(
+                        "repeats objectives[{j}] (the same metric, combined the same way); \
+                         a trade-off needs objectives that differ"
+                    ),
+                ));
             }
             let combine = o.combine.unwrap_or(file.combine);
             let alpha = o.alpha.or(file.alpha);
@@ -1247,6 +1257,39 @@ mod tests {
         Objective::from_json(text).unwrap_err()
     }
 
+    /// A trade-off's objectives must differ in what they measure: the same
+    /// metric spelt with its default, or with another reference point, is
+    /// a repeat; the mean against the worst flight, or two CVaR shares, is
+    /// a trade-off.
+    #[test]
+    fn objectives_that_measure_the_same_are_repeats() {
+        let with = |objectives: &str| {
+            Objective::from_json(&format!(
+                r#"{{"name": "x", "scenarios": [{{"name": "nominal"}}, {{"name": "mass"}}], "combine": "mean", "objectives": {objectives}, "space": [{{"path": "fpid.kp", "low": 1, "high": 20}}]}}"#
+            ))
+        };
+        for repeat in [
+            r#"[{"metric": "ise_pos"}, {"metric": "ise_pos"}]"#,
+            r#"[{"metric": "ise_pos"}, {"metric": "ise_pos", "combine": "mean"}]"#,
+            r#"[{"metric": "ise_pos"}, {"metric": "ise_pos", "reference": 1}]"#,
+            r#"[{"metric": "tv_att"}, {"metric": "ise_pos", "combine": "cvar", "alpha": 0.5}, {"metric": "ise_pos", "combine": "cvar", "alpha": 0.5}]"#,
+        ] {
+            let e = with(repeat).unwrap_err();
+            assert!(
+                e.field.starts_with("objectives[") && e.field.ends_with("].metric"),
+                "{repeat}: {e}"
+            );
+            assert!(e.message.contains("repeats objectives["), "{repeat}: {e}");
+        }
+        for differ in [
+            r#"[{"metric": "ise_pos"}, {"metric": "ise_pos", "combine": "max"}]"#,
+            r#"[{"metric": "ise_pos", "combine": "cvar", "alpha": 0.5}, {"metric": "ise_pos", "combine": "cvar", "alpha": 0.25}]"#,
+            r#"[{"metric": "ise_pos"}, {"metric": "tv_att"}]"#,
+        ] {
+            assert!(with(differ).is_ok(), "{differ}: {:?}", with(differ).err());
+        }
+    }
+
     #[test]
     fn defaults_fill_in() {
         let o = Objective::from_json(SMALL).unwrap();
@@ -1366,7 +1409,13 @@ mod tests {
             r#"{"name": "x", "scenarios": [{"name": "nominal"}], "optimizer": {"budget": 18446744073709551615}, "space": [{"path": "fpid.kp", "low": 1, "high": 20}]}"#,
         );
         assert_eq!(e.field, "optimizer.budget");
-        assert!(e.message.contains("at most 1000000000"), "{e}");
+        assert!(e.message.contains("from 1 to 1000000000"), "{e}");
+        // Past what a u64 holds, the message is the budget's range still.
+        let e = err(
+            r#"{"name": "x", "scenarios": [{"name": "nominal"}], "optimizer": {"budget": 1e30}, "space": [{"path": "fpid.kp", "low": 1, "high": 20}]}"#,
+        );
+        assert_eq!(e.field, "optimizer.budget");
+        assert!(e.message.contains("from 1 to 1000000000"), "{e}");
         let e = err(
             r#"{"name": "x", "scenarios": [{"name": "nominal"}], "space": [{"path": "fpid.kp", "low": 1, "high": 1e300}]}"#,
         );

@@ -12,51 +12,84 @@ use serde::de::{self, Visitor};
 /// 2^64: the first whole number a `u64` cannot hold (exact as an `f64`).
 const TWO_POW_64: f64 = 18_446_744_073_709_551_616.0;
 
-struct WholeVisitor;
+/// Whole numbers from `min` to `max`; a number outside is named with the
+/// range, so that a budget of `1e30` is told the budget's range, not the
+/// type's.
+struct WholeVisitor {
+    min: u64,
+    max: u64,
+}
+
+/// Any `u64`.
+const ANY: WholeVisitor = WholeVisitor {
+    min: 0,
+    max: u64::MAX,
+};
+
+impl WholeVisitor {
+    fn check<E: de::Error>(&self, v: u64) -> Result<u64, E> {
+        if (self.min..=self.max).contains(&v) {
+            Ok(v)
+        } else {
+            Err(self.outside(v))
+        }
+    }
+
+    fn outside<E: de::Error>(&self, v: impl fmt::Display) -> E {
+        E::custom(format!(
+            "is {v}, must be a whole number from {} to {}",
+            self.min, self.max
+        ))
+    }
+}
 
 impl Visitor<'_> for WholeVisitor {
     type Value = u64;
 
     fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "a whole number from 0 to {}", u64::MAX)
+        write!(f, "a whole number from {} to {}", self.min, self.max)
     }
 
     fn visit_u64<E: de::Error>(self, v: u64) -> Result<u64, E> {
-        Ok(v)
+        self.check(v)
     }
 
     fn visit_i64<E: de::Error>(self, v: i64) -> Result<u64, E> {
-        u64::try_from(v).map_err(|_| E::custom(format!("is {v}, must be {}", Expect)))
+        match u64::try_from(v) {
+            Ok(v) => self.check(v),
+            Err(_) => Err(self.outside(v)),
+        }
     }
 
     fn visit_f64<E: de::Error>(self, v: f64) -> Result<u64, E> {
         if v.is_finite() && v.fract() == 0.0 && (0.0..TWO_POW_64).contains(&v) {
             // Exact: a whole f64 below 2^64 converts without rounding.
-            Ok(v as u64)
+            self.check(v as u64)
         } else {
-            Err(E::custom(format!("is {v}, must be {}", Expect)))
+            Err(self.outside(v))
         }
-    }
-}
-
-/// "a whole number from 0 to …", for messages.
-struct Expect;
-
-impl fmt::Display for Expect {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        WholeVisitor.expecting(f)
     }
 }
 
 /// A `u64` written as any whole JSON number.
 pub fn u64<'de, D: Deserializer<'de>>(d: D) -> Result<u64, D::Error> {
-    d.deserialize_any(WholeVisitor)
+    d.deserialize_any(ANY)
 }
 
-/// A `usize` written as any whole JSON number.
-pub fn usize<'de, D: Deserializer<'de>>(d: D) -> Result<usize, D::Error> {
-    let v = u64(d)?;
-    usize::try_from(v).map_err(|_| de::Error::custom(format!("is {v}, too large")))
+/// A whole JSON number from `min` to `max`, as a `usize` (for a
+/// `deserialize_with` of one's own that fixes the range).
+pub fn usize_in<'de, D: Deserializer<'de>>(
+    d: D,
+    min: usize,
+    max: usize,
+) -> Result<usize, D::Error> {
+    let range = WholeVisitor {
+        min: min as u64,
+        max: max as u64,
+    };
+    let v = d.deserialize_any(range)?;
+    // In range, so at most `max`: a usize.
+    Ok(v as usize)
 }
 
 /// An optional `u64` (with `#[serde(default)]`): absent or `null` is `None`.
@@ -65,7 +98,7 @@ pub fn opt_u64<'de, D: Deserializer<'de>>(d: D) -> Result<Option<u64>, D::Error>
     impl<'de> Visitor<'de> for OptVisitor {
         type Value = Option<u64>;
         fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-            WholeVisitor.expecting(f)
+            ANY.expecting(f)
         }
         fn visit_none<E: de::Error>(self) -> Result<Self::Value, E> {
             Ok(None)
@@ -90,6 +123,36 @@ mod tests {
         n: u64,
         #[serde(default, deserialize_with = "super::opt_u64")]
         o: Option<u64>,
+    }
+
+    #[derive(Debug, Deserialize)]
+    struct Bounded {
+        #[serde(deserialize_with = "one_to_ten")]
+        b: usize,
+    }
+
+    fn one_to_ten<'de, D: serde::Deserializer<'de>>(d: D) -> Result<usize, D::Error> {
+        super::usize_in(d, 1, 10)
+    }
+
+    #[test]
+    fn a_range_is_named_for_any_number_outside_it() {
+        let b = |text: &str| serde_json::from_str::<Bounded>(text).map_err(|e| e.to_string());
+        assert_eq!(b(r#"{"b": 10.0}"#).unwrap().b, 10);
+        assert_eq!(b(r#"{"b": 1}"#).unwrap().b, 1);
+        for (text, shown) in [
+            (r#"{"b": 0}"#, "is 0,"),
+            (r#"{"b": 11}"#, "is 11,"),
+            (r#"{"b": -3}"#, "is -3,"),
+            (r#"{"b": 1e30}"#, "is 1000000000000000000000000000000,"),
+            (r#"{"b": 2.5}"#, "is 2.5,"),
+        ] {
+            let e = b(text).unwrap_err();
+            assert!(
+                e.contains(shown) && e.contains("must be a whole number from 1 to 10"),
+                "{text}: {e}"
+            );
+        }
     }
 
     fn parse(text: &str) -> Result<T, String> {
