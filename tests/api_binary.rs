@@ -1407,6 +1407,22 @@ fn a_store_or_objectives_it_cannot_use_is_refused_before_listening() {
         assert_eq!(err.lines().count(), 1, "{args:?}: one line: {err:?}");
         assert!(err.starts_with("error: ") && err.contains(flag), "{err:?}");
     }
+    // A worker is told the same, before it logs a start or claims a job.
+    let o = Command::new(BIN)
+        .args(["worker", "--store", &store, "--data"])
+        .arg(dir.data())
+        .env_remove("QUADTUNE_STORE")
+        .env_remove("RUST_LOG")
+        .stdin(Stdio::null())
+        .output()
+        .expect("run quadtune worker");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "worker: {err:?}");
+    assert_eq!(err.lines().count(), 1, "worker: one line: {err:?}");
+    assert!(
+        err.starts_with("error: --store") && err.contains("cannot be opened"),
+        "{err:?}"
+    );
 }
 
 // ------------------------------------------------------------------ bad input

@@ -5,7 +5,7 @@ use std::process::{Command, Output};
 #[path = "common/cli.rs"]
 mod cli_support;
 
-use cli_support::{assert_usage_error, quadtune, quadtune_env, stderr};
+use cli_support::{assert_usage_error, quadtune, quadtune_env, stderr, usage_error};
 
 #[test]
 fn simulate_prints_one_json_object_with_the_promised_keys() {
@@ -144,6 +144,45 @@ fn argument_errors_are_one_line_naming_the_argument() {
             err.contains("UTF-8") && err.contains("argument 4 (after 5)"),
             "{err}"
         );
+    }
+}
+
+/// An environment variable that is not UTF-8 is named, and is not taken
+/// for an unset one: a non-UTF-8 token read as "no token" would have
+/// turned authentication off without a word.
+#[cfg(unix)]
+#[test]
+fn a_non_utf8_environment_variable_is_named() {
+    use std::os::unix::ffi::OsStrExt;
+    let bad = std::ffi::OsStr::from_bytes(b"x\xff");
+    let data = tempfile::tempdir().unwrap();
+    let data = data.path().to_str().unwrap();
+    for (var, args) in [
+        ("QUADTUNE_STORE", vec!["worker", "--data", data]),
+        (
+            "QUADTUNE_TOKEN",
+            vec!["serve", "--data", data, "--addr", "127.0.0.1:0"],
+        ),
+        (
+            "RUST_LOG",
+            vec!["serve", "--data", data, "--addr", "127.0.0.1:0"],
+        ),
+    ] {
+        // Under `timeout`: a service that starts anyway fails the test
+        // (status 124) instead of hanging it.
+        let o = std::process::Command::new("timeout")
+            .arg("20")
+            .arg(env!("CARGO_BIN_EXE_quadtune"))
+            .args(&args)
+            .env_remove("QUADTUNE_STORE")
+            .env_remove("QUADTUNE_TOKEN")
+            .env(var, bad)
+            .stdin(std::process::Stdio::null())
+            .output()
+            .unwrap();
+        let err = usage_error(&o, var);
+        assert!(err.contains(var) && err.contains("UTF-8"), "{var}: {err}");
+        assert!(o.stdout.is_empty(), "{var}: it must not listen");
     }
 }
 

@@ -1771,7 +1771,8 @@ fn ctrl_c_stops_the_run_cleanly_with_what_is_done() {
 }
 
 /// A service manager's stop (systemd, `docker stop`, `timeout`) is SIGTERM:
-/// it ends a run as Ctrl-C does, with what is done written.
+/// it ends a run as Ctrl-C does, with what is done written, and the exit
+/// status says the run was stopped (143; 130 for Ctrl-C).
 #[test]
 fn sigterm_stops_the_run_cleanly_with_what_is_done() {
     stops_cleanly_on("TERM", false);
@@ -1852,7 +1853,23 @@ fn stops_cleanly_on(signal: &str, nohup: bool) {
         }
     };
     let took = sent.elapsed();
-    let printed = success(&out, &format!("tune after SIG{signal}"));
+    let err = String::from_utf8_lossy(&out.stderr);
+    // A shell's status for a command a signal stopped: 128 + its number.
+    let code = match signal {
+        "INT" => 130,
+        "TERM" => 143,
+        other => panic!("no status known for SIG{other}"),
+    };
+    assert_eq!(
+        out.status.code(),
+        Some(code),
+        "tune after SIG{signal}: {err}"
+    );
+    assert!(
+        err.contains(&format!("stopped by SIG{signal}")) && !err.contains("panicked"),
+        "{err}"
+    );
+    let printed = String::from_utf8(out.stdout).expect("stdout is UTF-8");
     assert!(took < Duration::from_secs(10), "took {took:?} to stop");
 
     let s: Value = serde_json::from_str(&printed).expect("the summary is printed");

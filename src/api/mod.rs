@@ -307,6 +307,9 @@ pub enum TokenError {
     },
     #[error("the token from {0} is empty")]
     Empty(String),
+    /// Read as "no token", it would have turned authentication off.
+    #[error("QUADTUNE_TOKEN is not valid UTF-8; a token is text")]
+    NotUnicode,
 }
 
 /// The token for `--token-file FILE`, else `QUADTUNE_TOKEN`, else none.
@@ -323,7 +326,8 @@ pub fn load_token(token_file: Option<&std::path::Path>) -> Result<Option<String>
         }
         None => match std::env::var("QUADTUNE_TOKEN") {
             Ok(t) => (t, "QUADTUNE_TOKEN".to_owned()),
-            Err(_) => return Ok(None),
+            Err(std::env::VarError::NotPresent) => return Ok(None),
+            Err(std::env::VarError::NotUnicode(_)) => return Err(TokenError::NotUnicode),
         },
     };
     let token = token.trim();
@@ -505,10 +509,21 @@ pub async fn work(
     engine: Arc<dyn Engine>,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), NodeError> {
+    let store = open_store(config.store.clone(), &config.data_dir).await?;
+    work_with_store(config, engine, store, shutdown).await
+}
+
+/// [`work`] on a store already open (`config.store` is not read): a
+/// command line opens it first, to report an unusable one before it starts.
+pub async fn work_with_store(
+    config: WorkerConfig,
+    engine: Arc<dyn Engine>,
+    store: Arc<dyn JobStore>,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> Result<(), NodeError> {
     if config.jobs < 1 {
         return Err(NodeError::NoJobs);
     }
-    let store = open_store(config.store.clone(), &config.data_dir).await?;
     let node = ServeConfig {
         data_dir: config.data_dir,
         jobs: config.jobs,

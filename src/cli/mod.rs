@@ -1,7 +1,8 @@
 //! The command line. Parsing and error reporting live here; the work is done
 //! by library modules. Bad input exits with code 2 and one line on stderr,
 //! other failures (I/O) with code 1. A reader that closes our stdout early
-//! ends the command quietly with code 0 (see `stdout`).
+//! ends the command quietly with code 0 (see `stdout`). A `tune` stopped by
+//! SIGINT or SIGTERM writes its run and exits 130 or 143.
 
 mod output;
 mod serve;
@@ -31,6 +32,9 @@ pub enum CliError {
     Failed(anyhow::Error),
     /// Whoever reads our stdout has closed it: stop, quietly, exit 0.
     StdoutClosed,
+    /// A signal stopped the work, which wrote what it had done: exit
+    /// 128 + the signal's number, as a shell reports a command it stopped.
+    Stopped { signal: i32 },
 }
 
 impl From<anyhow::Error> for CliError {
@@ -167,9 +171,12 @@ fn non_utf8_argument() -> String {
         })
         .collect();
     match named.as_slice() {
-        [] => "an environment variable quadtune reads (QUADTUNE_STORE, QUADTUNE_TOKEN, \
-               QUADTUNE_LANES) is not valid UTF-8"
-            .to_string(),
+        // The only variable clap reads (the others are read, and named,
+        // where they are used).
+        [] if std::env::var_os("QUADTUNE_STORE").is_some_and(|v| v.to_str().is_none()) => {
+            "QUADTUNE_STORE is not valid UTF-8; a store is sqlite:PATH or postgres://…".to_string()
+        }
+        [] => "an argument or environment variable is not valid UTF-8".to_string(),
         [one] => format!("{one} is not valid UTF-8"),
         many => format!(
             "one of these arguments must be valid UTF-8 (only paths may be other bytes): {}",
@@ -230,6 +237,15 @@ pub fn main() -> ExitCode {
         Err(CliError::Failed(e)) => {
             let _ = writeln!(stderr, "error: {e:#}");
             ExitCode::from(1)
+        }
+        Err(CliError::Stopped { signal }) => {
+            let name = match signal {
+                2 => "SIGINT".to_string(),
+                15 => "SIGTERM".to_string(),
+                n => format!("signal {n}"),
+            };
+            let _ = writeln!(stderr, "stopped by {name}: what was done is written");
+            ExitCode::from(u8::try_from(128 + signal).unwrap_or(1))
         }
     }
 }

@@ -127,6 +127,11 @@ pub(super) fn init_logging(format: LogFormat) -> CliResult {
         Ok(v) if !v.trim().is_empty() => {
             EnvFilter::try_new(&v).map_err(|e| usage(format!("RUST_LOG: {e}")))?
         }
+        Err(std::env::VarError::NotUnicode(_)) => {
+            return Err(usage(
+                "RUST_LOG: is not valid UTF-8; a filter such as info or quadtune=debug",
+            ));
+        }
         _ => EnvFilter::new("info"),
     };
     let builder = tracing_subscriber::fmt()
@@ -167,8 +172,11 @@ pub fn run_serve(args: ServeArgs) -> CliResult {
         args.store.as_deref(),
     )?;
     init_logging(args.log_format)?;
-    let token =
-        load_token(args.token_file.as_deref()).map_err(|e| usage(format!("--token-file: {e}")))?;
+    let token = load_token(args.token_file.as_deref()).map_err(|e| match args.token_file {
+        Some(_) => usage(format!("--token-file: {e}")),
+        // The message names QUADTUNE_TOKEN.
+        None => usage(e.to_string()),
+    })?;
     check_bind(args.addr, token.as_deref()).map_err(|e| usage(format!("--addr: {e}")))?;
     if let Some(warning) = args.token_file.as_deref().and_then(token_file_warning) {
         tracing::warn!("{warning}");
@@ -202,44 +210,7 @@ pub fn run_serve(args: ServeArgs) -> CliResult {
         // The data directory and the store, before the port is announced:
         // a launcher that reads the first line must not be told of a
         // service that is about to fail.
-        let data = config.data_dir.clone();
-        if data.exists() && !data.is_dir() {
-            return Err(usage(format!(
-                "--data {}: is not a directory",
-                data.display()
-            )));
-        }
-        for dir in [data.clone(), data.join("jobs")] {
-            crate::store::private_dir(&dir)
-                .map_err(|e| usage(format!("--data {}: {e}", data.display())))?;
-        }
-        let job_store = open_store(config.store.clone(), &config.data_dir)
-            .await
-            .map_err(|e| {
-                use crate::store::StoreError;
-                let (why, reached) = match &e {
-                    crate::api::NodeError::Store { source, .. } => (
-                        source.to_string(),
-                        !matches!(source, StoreError::Connect { .. } | StoreError::Postgres(_)),
-                    ),
-                    other => (other.to_string(), true),
-                };
-                let message = match &config.store {
-                    Some(spec) => format!("--store {spec}: cannot be opened: {why}"),
-                    None => format!(
-                        "--data {}: its job store cannot be opened: {why}",
-                        data.display()
-                    ),
-                };
-                // A server that does not answer is the environment's fault
-                // (exit 1); a store that answered and is unusable, the
-                // argument's (exit 2).
-                if reached {
-                    usage(message)
-                } else {
-                    CliError::Failed(anyhow::anyhow!(message))
-                }
-            })?;
+        let job_store = open_data_and_store(&config.data_dir, config.store.as_ref()).await?;
         let listener = tokio::net::TcpListener::bind(config.addr)
             .await
             .map_err(|e| usage(format!("--addr {}: {e}", config.addr)))?;
@@ -255,6 +226,48 @@ pub fn run_serve(args: ServeArgs) -> CliResult {
         serve_with_store(config, engine, job_store, listener, shutdown_signal())
             .await
             .map_err(|e| super::CliError::Failed(e.into()))
+    })
+}
+
+/// The data directory (made private) and the job store of a node, opened
+/// before it announces itself or claims a job. An unusable directory or a
+/// store that answered and is unusable is the argument's fault (exit 2); a
+/// server that does not answer, the environment's (exit 1).
+pub(super) async fn open_data_and_store(
+    data: &std::path::Path,
+    store: Option<&StoreSpec>,
+) -> CliResult<std::sync::Arc<dyn crate::store::JobStore>> {
+    if data.exists() && !data.is_dir() {
+        return Err(usage(format!(
+            "--data {}: is not a directory",
+            data.display()
+        )));
+    }
+    for dir in [data.to_path_buf(), data.join("jobs")] {
+        crate::store::private_dir(&dir)
+            .map_err(|e| usage(format!("--data {}: {e}", data.display())))?;
+    }
+    open_store(store.cloned(), data).await.map_err(|e| {
+        use crate::store::StoreError;
+        let (why, reached) = match &e {
+            crate::api::NodeError::Store { source, .. } => (
+                source.to_string(),
+                !matches!(source, StoreError::Connect { .. } | StoreError::Postgres(_)),
+            ),
+            other => (other.to_string(), true),
+        };
+        let message = match store {
+            Some(spec) => format!("--store {spec}: cannot be opened: {why}"),
+            None => format!(
+                "--data {}: its job store cannot be opened: {why}",
+                data.display()
+            ),
+        };
+        if reached {
+            usage(message)
+        } else {
+            CliError::Failed(anyhow::anyhow!(message))
+        }
     })
 }
 

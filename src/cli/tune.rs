@@ -3,14 +3,14 @@
 use clap::Args;
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicI32, Ordering};
 use std::time::SystemTime;
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use super::simulate::read_gains;
 use super::stdout::{emit, emit_line};
-use super::{CliResult, named, out_error, usage};
+use super::{CliError, CliResult, named, out_error, usage};
 use crate::control::Gains;
 use crate::export::{self, Format, Provenance};
 use crate::optim::{CmaesStrategy, OptimizerKind};
@@ -176,6 +176,9 @@ pub fn load_objective(spec: &str) -> CliResult<Objective> {
 
 static CANCEL: AtomicBool = AtomicBool::new(false);
 
+/// The signal that set [`CANCEL`] (its number), 0 before one arrives.
+static CANCELLED_BY: AtomicI32 = AtomicI32::new(0);
+
 /// Ctrl-C (SIGINT) or a service manager's stop (SIGTERM: systemd, `docker
 /// stop`, `timeout`): the run finishes its current generation and writes
 /// what is done. SIGHUP keeps its disposition, so that `nohup`'s ignore
@@ -197,12 +200,16 @@ fn cancel_on_signals() -> std::io::Result<()> {
     std::thread::spawn(move || {
         rt.block_on(async {
             #[cfg(unix)]
-            tokio::select! {
-                _ = interrupt.recv() => {}
-                _ = terminate.recv() => {}
-            }
+            let signal = tokio::select! {
+                _ = interrupt.recv() => SIGINT,
+                _ = terminate.recv() => SIGTERM,
+            };
             #[cfg(not(unix))]
-            let _ = tokio::signal::ctrl_c().await;
+            let signal = {
+                let _ = tokio::signal::ctrl_c().await;
+                SIGINT
+            };
+            CANCELLED_BY.store(signal, Ordering::SeqCst);
         });
         CANCEL.store(true, Ordering::SeqCst);
     });
@@ -320,11 +327,26 @@ pub fn run_tune(args: TuneArgs) -> CliResult {
     let summary = rundir::write_run_dir_with(&dir, &objective, &outcome, plots)
         .map_err(anyhow::Error::from)?;
     if args.json {
-        emit_line(&serde_json::to_string_pretty(&summary).map_err(anyhow::Error::from)?)
+        emit_line(&serde_json::to_string_pretty(&summary).map_err(anyhow::Error::from)?)?;
     } else {
-        emit(&summary_text(&summary))
+        emit(&summary_text(&summary))?;
     }
+    // What was done is written; the exit status still says the run was
+    // stopped, as a shell's for a signal does, so that `tune && export`
+    // does not go on with a run the user stopped.
+    if outcome.stop != crate::optim::Stop::Cancelled {
+        return Ok(());
+    }
+    Err(CliError::Stopped {
+        signal: match CANCELLED_BY.load(Ordering::SeqCst) {
+            0 => SIGINT,
+            s => s,
+        },
+    })
 }
+
+const SIGINT: i32 = 2;
+const SIGTERM: i32 = 15;
 
 /// Most worker threads `--threads` takes: more than any machine's cores, and
 /// few enough that starting them is quick.

@@ -7,7 +7,7 @@ use std::sync::Arc;
 use super::serve::{LogFormat, init_logging, node_options, parse_duration, parse_heartbeat};
 use super::{CliError, CliResult, named, usage};
 use crate::api::tuning::TuningEngine;
-use crate::api::{Engine, WorkerConfig, limits, shutdown_signal, work};
+use crate::api::{Engine, WorkerConfig, limits, shutdown_signal, work_with_store};
 
 #[derive(Args)]
 pub struct WorkerArgs {
@@ -77,7 +77,11 @@ pub fn run_worker(args: WorkerArgs) -> CliResult {
         .worker_threads(2)
         .enable_all()
         .build()?;
-    runtime
-        .block_on(work(config, engine, shutdown_signal()))
-        .map_err(|e| CliError::Failed(e.into()))
+    runtime.block_on(async move {
+        let store =
+            super::serve::open_data_and_store(&config.data_dir, config.store.as_ref()).await?;
+        work_with_store(config, engine, store, shutdown_signal())
+            .await
+            .map_err(|e| CliError::Failed(e.into()))
+    })
 }
