@@ -1586,7 +1586,10 @@ fn bad_input_to_the_real_engine_is_a_4xx_naming_the_field() {
             422, "limit_exceeded", Some("budget")),
         post_case("negative budget",
             json!({"objective": small_objective("bad", false), "budget": -1}),
-            422, "invalid_request", Some("budget")),
+            422, "invalid_budget", Some("budget")),
+        post_case("a budget past what a u64 holds",
+            json!({"objective": small_objective("bad", false), "budget": 1e30}),
+            422, "limit_exceeded", Some("budget")),
         post_case("budget of the wrong type",
             json!({"objective": small_objective("bad", false), "budget": "ten"}),
             422, "invalid_request", Some("budget")),
@@ -1596,7 +1599,7 @@ fn bad_input_to_the_real_engine_is_a_4xx_naming_the_field() {
             422, "invalid_objective", Some("objective.scenarios[0].weight")),
         post_case("a budget with a fraction",
             json!({"objective": small_objective("bad", false), "budget": 1.5}),
-            422, "invalid_request", Some("budget")),
+            422, "invalid_budget", Some("budget")),
         post_case("a body that is an array",
             json!([1, 2]),
             422, "invalid_request", None),
@@ -1731,7 +1734,16 @@ fn bad_input_to_the_real_engine_is_a_4xx_naming_the_field() {
         .send()
         .unwrap();
     let text = r.text().unwrap();
-    assert!(text.contains("a whole number"), "{text}");
+    assert!(text.contains("a whole number from 1 to 100000"), "{text}");
+    // Past what a u64 holds: the service's limit, not the type's range.
+    let r = s
+        .req(reqwest::Method::POST, "/v1/jobs")
+        .header("content-type", "application/json")
+        .body(r#"{"objective": "paper", "budget": 1e30}"#)
+        .send()
+        .unwrap();
+    let text = r.text().unwrap();
+    assert!(text.contains("over the limit of 100000"), "{text}");
     assert!(!s.stderr().contains("panicked"), "{}", s.stderr());
 }
 

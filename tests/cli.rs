@@ -155,18 +155,28 @@ fn argument_errors_are_one_line_naming_the_argument() {
 fn a_non_utf8_environment_variable_is_named() {
     use std::os::unix::ffi::OsStrExt;
     let bad = std::ffi::OsStr::from_bytes(b"x\xff");
-    let data = tempfile::tempdir().unwrap();
-    let data = data.path().to_str().unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().as_os_str();
+    // A path may be other bytes: the variable is still the one named.
+    let mut data_not_utf8 = tmp.path().join("d").into_os_string();
+    data_not_utf8.push(bad);
+    let serve = |data: &std::ffi::OsStr| -> Vec<std::ffi::OsString> {
+        vec![
+            "serve".into(),
+            "--data".into(),
+            data.into(),
+            "--addr".into(),
+            "127.0.0.1:0".into(),
+        ]
+    };
+    let worker = |data: &std::ffi::OsStr| -> Vec<std::ffi::OsString> {
+        vec!["worker".into(), "--data".into(), data.into()]
+    };
     for (var, args) in [
-        ("QUADTUNE_STORE", vec!["worker", "--data", data]),
-        (
-            "QUADTUNE_TOKEN",
-            vec!["serve", "--data", data, "--addr", "127.0.0.1:0"],
-        ),
-        (
-            "RUST_LOG",
-            vec!["serve", "--data", data, "--addr", "127.0.0.1:0"],
-        ),
+        ("QUADTUNE_STORE", worker(data)),
+        ("QUADTUNE_STORE", worker(&data_not_utf8)),
+        ("QUADTUNE_TOKEN", serve(data)),
+        ("RUST_LOG", serve(data)),
     ] {
         // Under `timeout`: a service that starts anyway fails the test
         // (status 124) instead of hanging it.

@@ -1785,6 +1785,76 @@ fn a_hangup_under_nohup_does_not_stop_the_run() {
     stops_cleanly_on("INT", true);
 }
 
+/// A signal that arrives after the search, while the run validates its
+/// gains, does not cut validation short (a run needs its verdict), but the
+/// exit status still says the run was stopped; a second signal ends the
+/// process at once.
+#[test]
+fn a_signal_after_the_search_still_exits_stopped_and_a_second_ends_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    // One evaluation of 3-s flights, then a validation of 8 flights of
+    // 10 000 s, several seconds on any machine (about 15 s on a 2-core
+    // AMD EPYC).
+    let mut o = small_objective();
+    o["name"] = json!("slow_validation");
+    o["validation"]["scenarios"][0]["duration"] = json!(10_000.0);
+    o["validation"]["scenarios"][0]["draws"] = json!(8);
+    let obj = write_json(tmp.path(), "slow.json", &o);
+    let run = |dir: &Path, signals: usize| {
+        let child = Command::new(BIN)
+            .args(["tune", path_str(&obj), "--budget", "1", "--out"])
+            .arg(dir)
+            .args(["--json", "--quiet", "--no-plots"])
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn tune");
+        let pid = child.id().to_string();
+        for _ in 0..signals {
+            std::thread::sleep(Duration::from_millis(1000));
+            let kill = Command::new("kill").args(["-INT", &pid]).status().unwrap();
+            assert!(kill.success(), "kill -INT {pid}: the run ended too soon");
+        }
+        let sent = Instant::now();
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let _ = tx.send(child.wait_with_output());
+        });
+        let out = match rx.recv_timeout(Duration::from_secs(120)) {
+            Ok(out) => out.expect("wait for tune"),
+            Err(_) => {
+                let _ = Command::new("kill").args(["-KILL", &pid]).status();
+                panic!("tune did not end within 120 s of SIGINT");
+            }
+        };
+        (out, sent.elapsed())
+    };
+
+    let dir = tmp.path().join("once");
+    let (out, _) = run(&dir, 1);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(130), "{err}");
+    assert!(err.contains("stopped by SIGINT"), "{err}");
+    let summary = read_json(&dir.join("summary.json"));
+    // The search had ended: the signal came during validation.
+    assert_eq!(summary["stop"], "budget exhausted", "{summary}");
+    assert_eq!(summary["validation"]["flights"], 8, "{summary}");
+    let printed: Value = serde_json::from_slice(&out.stdout).expect("the summary is printed");
+    assert_eq!(printed, summary);
+
+    let dir = tmp.path().join("twice");
+    let (out, took) = run(&dir, 2);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(130), "{err}");
+    assert!(err.contains("second SIGINT"), "{err}");
+    assert!(
+        took < Duration::from_secs(5),
+        "took {took:?} after the second SIGINT"
+    );
+    assert!(!dir.join("summary.json").exists());
+}
+
 /// Starts a long run (under `nohup` and sent SIGHUP first, if `nohup`),
 /// sends `signal`, and checks that the run stopped cleanly with what was
 /// done written.

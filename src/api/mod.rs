@@ -509,6 +509,10 @@ pub async fn work(
     engine: Arc<dyn Engine>,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), NodeError> {
+    // Before the store is opened (or created).
+    if config.jobs < 1 {
+        return Err(NodeError::NoJobs);
+    }
     let store = open_store(config.store.clone(), &config.data_dir).await?;
     work_with_store(config, engine, store, shutdown).await
 }

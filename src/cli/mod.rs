@@ -159,6 +159,13 @@ fn one_line(text: &str) -> String {
 /// is. Paths may be any bytes, so where several are not UTF-8 each is
 /// listed; where none is, it was an environment variable.
 fn non_utf8_argument() -> String {
+    // The only variable clap reads (the others are read, and named, where
+    // they are used); a path argument may be any bytes, so a bad variable
+    // is the likelier culprit.
+    if std::env::var_os("QUADTUNE_STORE").is_some_and(|v| v.to_str().is_none()) {
+        return "QUADTUNE_STORE is not valid UTF-8; a store is sqlite:PATH or postgres://…"
+            .to_string();
+    }
     let args: Vec<std::ffi::OsString> = std::env::args_os().collect();
     let named: Vec<String> = (1..args.len())
         .filter(|&i| args[i].to_str().is_none())
@@ -171,11 +178,6 @@ fn non_utf8_argument() -> String {
         })
         .collect();
     match named.as_slice() {
-        // The only variable clap reads (the others are read, and named,
-        // where they are used).
-        [] if std::env::var_os("QUADTUNE_STORE").is_some_and(|v| v.to_str().is_none()) => {
-            "QUADTUNE_STORE is not valid UTF-8; a store is sqlite:PATH or postgres://…".to_string()
-        }
         [] => "an argument or environment variable is not valid UTF-8".to_string(),
         [one] => format!("{one} is not valid UTF-8"),
         many => format!(
@@ -239,11 +241,7 @@ pub fn main() -> ExitCode {
             ExitCode::from(1)
         }
         Err(CliError::Stopped { signal }) => {
-            let name = match signal {
-                2 => "SIGINT".to_string(),
-                15 => "SIGTERM".to_string(),
-                n => format!("signal {n}"),
-            };
+            let name = tune::signal_name(signal);
             let _ = writeln!(stderr, "stopped by {name}: what was done is written");
             ExitCode::from(u8::try_from(128 + signal).unwrap_or(1))
         }

@@ -181,7 +181,9 @@ static CANCELLED_BY: AtomicI32 = AtomicI32::new(0);
 
 /// Ctrl-C (SIGINT) or a service manager's stop (SIGTERM: systemd, `docker
 /// stop`, `timeout`): the run finishes its current generation and writes
-/// what is done. SIGHUP keeps its disposition, so that `nohup`'s ignore
+/// what is done. A second one ends the process at once, as it would have
+/// without the handlers (validation and the report are not cut short by
+/// the first). SIGHUP keeps its disposition, so that `nohup`'s ignore
 /// holds. The handlers are registered before this returns; a thread of its
 /// own waits for them, off the run's threads.
 fn cancel_on_signals() -> std::io::Result<()> {
@@ -199,19 +201,31 @@ fn cancel_on_signals() -> std::io::Result<()> {
     };
     std::thread::spawn(move || {
         rt.block_on(async {
-            #[cfg(unix)]
-            let signal = tokio::select! {
-                _ = interrupt.recv() => SIGINT,
-                _ = terminate.recv() => SIGTERM,
-            };
-            #[cfg(not(unix))]
-            let signal = {
-                let _ = tokio::signal::ctrl_c().await;
-                SIGINT
-            };
-            CANCELLED_BY.store(signal, Ordering::SeqCst);
+            for first in [true, false] {
+                #[cfg(unix)]
+                let signal = tokio::select! {
+                    _ = interrupt.recv() => SIGINT,
+                    _ = terminate.recv() => SIGTERM,
+                };
+                #[cfg(not(unix))]
+                let signal = {
+                    let _ = tokio::signal::ctrl_c().await;
+                    SIGINT
+                };
+                if first {
+                    CANCELLED_BY.store(signal, Ordering::SeqCst);
+                    CANCEL.store(true, Ordering::SeqCst);
+                } else {
+                    use std::io::Write as _;
+                    let _ = writeln!(
+                        std::io::stderr(),
+                        "\nstopped by a second {}: the run directory is incomplete",
+                        signal_name(signal)
+                    );
+                    std::process::exit(128 + signal);
+                }
+            }
         });
-        CANCEL.store(true, Ordering::SeqCst);
     });
     Ok(())
 }
@@ -326,27 +340,37 @@ pub fn run_tune(args: TuneArgs) -> CliResult {
     };
     let summary = rundir::write_run_dir_with(&dir, &objective, &outcome, plots)
         .map_err(anyhow::Error::from)?;
-    if args.json {
-        emit_line(&serde_json::to_string_pretty(&summary).map_err(anyhow::Error::from)?)?;
+    let printed = if args.json {
+        serde_json::to_string_pretty(&summary)
+            .map_err(|e| CliError::Failed(e.into()))
+            .and_then(|json| emit_line(&json))
     } else {
-        emit(&summary_text(&summary))?;
-    }
+        emit(&summary_text(&summary))
+    };
     // What was done is written; the exit status still says the run was
-    // stopped, as a shell's for a signal does, so that `tune && export`
-    // does not go on with a run the user stopped.
-    if outcome.stop != crate::optim::Stop::Cancelled {
-        return Ok(());
+    // stopped (also when the signal came after the search, during
+    // validation or the report, which it does not cut short, and when
+    // stdout's reader has gone), as a shell's for a signal does, so that
+    // `tune && export` does not go on with a run the user stopped.
+    match (printed, CANCELLED_BY.load(Ordering::SeqCst)) {
+        (Ok(()) | Err(CliError::StdoutClosed), signal) if signal != 0 => {
+            Err(CliError::Stopped { signal })
+        }
+        (printed, _) => printed,
     }
-    Err(CliError::Stopped {
-        signal: match CANCELLED_BY.load(Ordering::SeqCst) {
-            0 => SIGINT,
-            s => s,
-        },
-    })
 }
 
 const SIGINT: i32 = 2;
 const SIGTERM: i32 = 15;
+
+/// `SIGINT`, `SIGTERM`, for messages.
+pub(super) fn signal_name(signal: i32) -> String {
+    match signal {
+        SIGINT => "SIGINT".to_string(),
+        SIGTERM => "SIGTERM".to_string(),
+        n => format!("signal {n}"),
+    }
+}
 
 /// Most worker threads `--threads` takes: more than any machine's cores, and
 /// few enough that starting them is quick.

@@ -677,28 +677,8 @@ impl Objective {
                 format!("lists {n}; give 2 or 3 (or leave it out for a single cost)"),
             ));
         }
-        // What an objective measures, its defaults filled in: one metric
-        // may be traded against itself (the mean against the worst
-        // flight), never repeated, however it is spelt.
-        let measure = |o: &ObjectiveSpec| {
-            let combine = o.combine.unwrap_or(file.combine);
-            let alpha = (combine == Combine::Cvar).then(|| o.alpha.or(file.alpha));
-            (o.metric, combine, alpha)
-        };
         for (i, o) in file.objectives.iter().enumerate() {
             let field = |f: &str| format!("objectives[{i}].{f}");
-            if let Some(j) = file.objectives[..i]
-                .iter()
-                .position(|p| measure(p) == measure(o))
-            {
-                return Err(oerr(
-                    field("metric"),
-                    format!(
-                        "repeats objectives[{j}] (the same metric, combined the same way); \
-                         a trade-off needs objectives that differ"
-                    ),
-                ));
-            }
             let combine = o.combine.unwrap_or(file.combine);
             let alpha = o.alpha.or(file.alpha);
             match (combine, alpha) {
@@ -726,6 +706,22 @@ impl Objective {
                 return Err(oerr(
                     field("reference"),
                     format!("is {r}, must be a number > 0 and at most 1e12"),
+                ));
+            }
+            // A metric names its column in pareto.json, pareto.csv and the
+            // pick rules, so it may appear once: two objectives of one metric
+            // (the same, or its mean against its worst flight) could not be
+            // told apart there.
+            if let Some(j) = file.objectives[..i]
+                .iter()
+                .position(|p| p.metric == o.metric)
+            {
+                return Err(oerr(
+                    field("metric"),
+                    format!(
+                        "{} is objectives[{j}] already; each objective needs a metric of its own",
+                        o.metric.name()
+                    ),
                 ));
             }
         }
@@ -764,8 +760,7 @@ impl Objective {
         default_optimizer(&self.file)
     }
 
-    /// The objectives' names, as `ise_pos` or `ise_pos (max)` when its
-    /// combination is not the mean.
+    /// The objectives' names: their metrics', each of which appears once.
     pub fn objective_labels(&self) -> Vec<String> {
         self.file
             .objectives
@@ -1257,37 +1252,49 @@ mod tests {
         Objective::from_json(text).unwrap_err()
     }
 
-    /// A trade-off's objectives must differ in what they measure: the same
-    /// metric spelt with its default, or with another reference point, is
-    /// a repeat; the mean against the worst flight, or two CVaR shares, is
-    /// a trade-off.
+    /// A metric appears once among a trade-off's objectives, however the
+    /// second is combined: its name is its column in the front's files and
+    /// in the pick rules.
     #[test]
-    fn objectives_that_measure_the_same_are_repeats() {
+    fn a_metric_is_one_objective_only() {
         let with = |objectives: &str| {
             Objective::from_json(&format!(
                 r#"{{"name": "x", "scenarios": [{{"name": "nominal"}}, {{"name": "mass"}}], "combine": "mean", "objectives": {objectives}, "space": [{{"path": "fpid.kp", "low": 1, "high": 20}}]}}"#
             ))
         };
-        for repeat in [
-            r#"[{"metric": "ise_pos"}, {"metric": "ise_pos"}]"#,
-            r#"[{"metric": "ise_pos"}, {"metric": "ise_pos", "combine": "mean"}]"#,
-            r#"[{"metric": "ise_pos"}, {"metric": "ise_pos", "reference": 1}]"#,
-            r#"[{"metric": "tv_att"}, {"metric": "ise_pos", "combine": "cvar", "alpha": 0.5}, {"metric": "ise_pos", "combine": "cvar", "alpha": 0.5}]"#,
+        for (repeat, field) in [
+            (
+                r#"[{"metric": "ise_pos"}, {"metric": "ise_pos"}]"#,
+                "objectives[1].metric",
+            ),
+            (
+                r#"[{"metric": "ise_pos"}, {"metric": "ise_pos", "reference": 1}]"#,
+                "objectives[1].metric",
+            ),
+            (
+                r#"[{"metric": "ise_pos"}, {"metric": "ise_pos", "combine": "max"}]"#,
+                "objectives[1].metric",
+            ),
+            (
+                r#"[{"metric": "tv_att"}, {"metric": "ise_pos"}, {"metric": "ise_pos", "combine": "cvar", "alpha": 1}]"#,
+                "objectives[2].metric",
+            ),
+            // The entry's own mistake first.
+            (
+                r#"[{"metric": "ise_pos"}, {"metric": "ise_pos", "alpha": 0.3}]"#,
+                "objectives[1].alpha",
+            ),
         ] {
             let e = with(repeat).unwrap_err();
-            assert!(
-                e.field.starts_with("objectives[") && e.field.ends_with("].metric"),
-                "{repeat}: {e}"
-            );
-            assert!(e.message.contains("repeats objectives["), "{repeat}: {e}");
+            assert_eq!(e.field, field, "{repeat}: {e}");
         }
-        for differ in [
-            r#"[{"metric": "ise_pos"}, {"metric": "ise_pos", "combine": "max"}]"#,
-            r#"[{"metric": "ise_pos", "combine": "cvar", "alpha": 0.5}, {"metric": "ise_pos", "combine": "cvar", "alpha": 0.25}]"#,
-            r#"[{"metric": "ise_pos"}, {"metric": "tv_att"}]"#,
-        ] {
-            assert!(with(differ).is_ok(), "{differ}: {:?}", with(differ).err());
-        }
+        let e = with(r#"[{"metric": "ise_pos"}, {"metric": "ise_pos", "combine": "max"}]"#)
+            .unwrap_err();
+        assert!(
+            e.message.contains("ise_pos is objectives[0] already"),
+            "{e}"
+        );
+        assert!(with(r#"[{"metric": "ise_pos"}, {"metric": "tv_att", "combine": "max"}]"#).is_ok());
     }
 
     #[test]

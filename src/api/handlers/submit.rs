@@ -28,8 +28,10 @@ pub(crate) struct SubmitBody {
     objective: Value,
     #[serde(default)]
     optimizer: Option<String>,
-    #[serde(default, deserialize_with = "crate::tune::whole::opt_u64")]
-    budget: Option<u64>,
+    /// Any JSON number, checked by [`budget_of`]: a budget past what a u64
+    /// holds is told the service's range too, not the type's.
+    #[serde(default)]
+    budget: Option<f64>,
     #[serde(default, deserialize_with = "crate::tune::whole::opt_u64")]
     seed: Option<u64>,
     /// The id of a succeeded job to warm-start from.
@@ -103,6 +105,30 @@ pub(super) fn objective_ref(v: Value) -> Result<ObjectiveRef, ApiError> {
 
 fn limit_exceeded(field: &str, message: String) -> ApiError {
     ApiError::unprocessable("limit_exceeded", message).with_field(field)
+}
+
+/// The request's `budget`: a whole number from 1 to the limit.
+fn budget_of(v: f64) -> Result<u64, ApiError> {
+    if !(v.is_finite() && v.fract() == 0.0 && v >= 1.0) {
+        return Err(ApiError::unprocessable(
+            "invalid_budget",
+            format!(
+                "budget is {v}, must be a whole number from 1 to {}",
+                limits::MAX_BUDGET
+            ),
+        )
+        .with_field("budget"));
+    }
+    if v > limits::MAX_BUDGET as f64 {
+        return Err(limit_exceeded(
+            "budget",
+            format!(
+                "budget {v} is over the limit of {} evaluations",
+                limits::MAX_BUDGET
+            ),
+        ));
+    }
+    Ok(v as u64)
 }
 
 /// `field` names where the budget came from: the request's `budget`, or the
@@ -191,10 +217,8 @@ pub(crate) async fn submit_job(
     ApiJson(body): ApiJson<SubmitBody>,
 ) -> Result<Response, ApiError> {
     let key = idempotency_key(&headers)?;
-    if let Some(b) = body.budget {
-        check_budget(b, "budget")?;
-    }
-    let budget_field = if body.budget.is_some() {
+    let budget = body.budget.map(budget_of).transpose()?;
+    let budget_field = if budget.is_some() {
         "budget"
     } else {
         "objective.optimizer.budget"
@@ -231,7 +255,7 @@ pub(crate) async fn submit_job(
     let request = JobRequest {
         objective,
         optimizer,
-        budget: body.budget,
+        budget,
         seed: body.seed,
         warm_start,
         cmaes_strategy,
