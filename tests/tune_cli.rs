@@ -1817,17 +1817,7 @@ fn a_signal_after_the_search_still_exits_stopped_and_a_second_ends_it() {
             assert!(kill.success(), "kill -INT {pid}: the run ended too soon");
         }
         let sent = Instant::now();
-        let (tx, rx) = std::sync::mpsc::channel();
-        std::thread::spawn(move || {
-            let _ = tx.send(child.wait_with_output());
-        });
-        let out = match rx.recv_timeout(Duration::from_secs(120)) {
-            Ok(out) => out.expect("wait for tune"),
-            Err(_) => {
-                let _ = Command::new("kill").args(["-KILL", &pid]).status();
-                panic!("tune did not end within 120 s of SIGINT");
-            }
-        };
+        let out = wait_at_most(child, Duration::from_secs(120), "SIGINT");
         (out, sent.elapsed())
     };
 
@@ -1853,6 +1843,23 @@ fn a_signal_after_the_search_still_exits_stopped_and_a_second_ends_it() {
         "took {took:?} after the second SIGINT"
     );
     assert!(!dir.join("summary.json").exists());
+}
+
+/// The output of `child`, which must end within `limit` of `after` (the
+/// signal sent); killed, and the test failed, if it does not.
+fn wait_at_most(child: std::process::Child, limit: Duration, after: &str) -> Output {
+    let pid = child.id().to_string();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let _ = tx.send(child.wait_with_output());
+    });
+    match rx.recv_timeout(limit) {
+        Ok(out) => out.expect("wait for tune"),
+        Err(_) => {
+            let _ = Command::new("kill").args(["-KILL", &pid]).status();
+            panic!("tune did not end within {limit:?} of {after}");
+        }
+    }
 }
 
 /// Starts a long run (under `nohup` and sent SIGHUP first, if `nohup`),
@@ -1911,17 +1918,7 @@ fn stops_cleanly_on(signal: &str, nohup: bool) {
     let sent = Instant::now();
 
     // Wait (bounded) for the process to finish writing.
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        let _ = tx.send(child.wait_with_output());
-    });
-    let out = match rx.recv_timeout(Duration::from_secs(20)) {
-        Ok(out) => out.expect("wait for tune"),
-        Err(_) => {
-            let _ = Command::new("kill").args(["-KILL", &pid]).status();
-            panic!("tune did not stop within 20 s of SIG{signal}");
-        }
-    };
+    let out = wait_at_most(child, Duration::from_secs(20), &format!("SIG{signal}"));
     let took = sent.elapsed();
     let err = String::from_utf8_lossy(&out.stderr);
     // A shell's status for a command a signal stopped: 128 + its number.
