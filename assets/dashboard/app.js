@@ -36,7 +36,7 @@ function num(v) {
   if (v === 0) return '0';
   const a = Math.abs(v);
   if (a >= 1e-4 && a < 1e6) return String(Number(v.toPrecision(6)));
-  return v.toExponential(4).replace(/\.?0+e/, 'e');
+  return v.toExponential(5).replace(/\.?0+e/, 'e').replace('e+', 'e');
 }
 
 function change(tuned, start) {
@@ -275,16 +275,30 @@ function decades(u, vals) {
 const charts = new Set();
 window.addEventListener('resize', () => {
   for (const c of charts) {
-    if (!c.root.isConnected) { charts.delete(c); continue; }
+    if (!c.root.isConnected) { c.destroy(); charts.delete(c); continue; }
     c.setSize({ width: chartWidth(c.root.parentElement), height: c.height });
   }
 });
+
+/**
+ * Destroys the charts inside `within` (every chart without it): uPlot
+ * keeps a chart, and its data, until it is destroyed.
+ */
+function releaseCharts(within) {
+  for (const c of charts) {
+    if (!within || within.contains(c.root)) { c.destroy(); charts.delete(c); }
+  }
+}
+
+/** Object URLs of the figures shown, revoked when their view goes. */
+const figureUrls = new Set();
 
 /**
  * A uPlot chart in `el`. series: [{label, points?, dash?, stroke?}], data:
  * [xs, ys1, ys2, …]. Log y by default.
  */
 function chart(el, { xLabel, yLabel, series, data, logY = true, logX = false, height = 300 }) {
+  releaseCharts(el);
   el.textContent = '';
   const opts = {
     width: chartWidth(el), height,
@@ -349,12 +363,65 @@ function setView(name, title) {
   return main;
 }
 
+/** Appends the error to `main`; returns its element. */
 function showError(main, e) {
-  main.append(h('p', { class: 'error-box', role: 'alert' }, e instanceof ApiError ? e.code + ': ' + e.message : String(e)));
+  const box = h('p', { class: 'error-box', role: 'alert' }, e instanceof ApiError ? e.code + ': ' + e.message : String(e));
+  main.append(box);
+  return box;
 }
 
 function statusBadge(status) {
   return h('span', { class: 'status status-' + status, 'data-status': status }, status);
+}
+
+/**
+ * The live convergence plot's points, `pts` = [evaluations, their costs,
+ * the best so far], from the progress events: `add(recent, evaluations,
+ * bestCost)` takes an event's listed evaluations ([n, cost] pairs) and
+ * its counts, and says whether a point was added.
+ */
+function liveSeries() {
+  const pts = [[], [], []];
+  const positive = (c) => (c > 0 && Number.isFinite(c) ? c : null);
+  // The best so far at evaluation n: the best of the evaluations shown,
+  // and of each best cost the server reported at an evaluation count up
+  // to n (`floors`: [count, best]; reached by then, at an evaluation this
+  // page may not have been shown). A best reported at a later count is
+  // not drawn under an earlier evaluation.
+  let seenBest = Infinity;
+  const floors = [];
+  const bestAt = (n) => {
+    let b = seenBest;
+    for (const [e, c] of floors) if (e <= n && c < b) b = c;
+    return b;
+  };
+  // Trailing points that only mark a best cost (no evaluation listed):
+  // they give way to the evaluations they stood for when those arrive.
+  let placeholders = 0;
+  const last = () => pts[0][pts[0].length - 1];
+  function add(recent, evals, bestCost) {
+    let added = false;
+    for (const [n, c] of recent || []) {
+      while (placeholders > 0 && last() >= n) {
+        pts[0].pop(); pts[1].pop(); pts[2].pop(); placeholders -= 1;
+      }
+      if (pts[0].length && n <= last()) continue;
+      if (Number.isFinite(c) && c < seenBest) seenBest = c;
+      pts[0].push(n); pts[1].push(positive(c)); pts[2].push(positive(bestAt(n)));
+      placeholders = 0;
+      added = true;
+    }
+    // No evaluations listed (the first event, or a re-read after lagging):
+    // still show where the best cost stands.
+    if (!added && evals > 0 && bestCost > 0 && !(pts[0].length && evals <= last())) {
+      floors.push([evals, bestCost]);
+      pts[0].push(evals); pts[1].push(null); pts[2].push(positive(bestAt(evals)));
+      placeholders += 1;
+      added = true;
+    }
+    return added;
+  }
+  return { pts, add };
 }
 
 // ---------------------------------------------------------------- job list
@@ -475,7 +542,10 @@ function jobsView(params) {
     for (const [id, row] of rows) {
       if (!seen.has(id)) { row.tr.remove(); rows.delete(id); selected.delete(id); }
     }
-    count.textContent = jobs.length + (jobs.length === 1 ? ' job' : ' jobs');
+    compareBtn.disabled = selected.size < 2;
+    count.textContent = jobs.length >= LIST_MAX
+      ? 'the newest ' + LIST_MAX + ' jobs'
+      : jobs.length + (jobs.length === 1 ? ' job' : ' jobs');
     table.dataset.count = String(jobs.length);
     if (!jobs.length && !tbody.firstChild) {
       tbody.append(h('tr', { class: 'empty' }, h('td', { colspan: 10, class: 'muted' }, 'No jobs' + (status ? ' with status ' + status : '') + '.')));
@@ -487,16 +557,24 @@ function jobsView(params) {
   const ctl = new AbortController();
   let timer = null;
   let stopped = false;
+  // The error of the last re-read, shown until one succeeds: a server
+  // restarting or a network blip must not end the live list.
+  let failure = null;
   async function refresh() {
+    let wait = document.hidden ? 5000 : 2000;
     try {
       const jobs = await fetchAllJobs(status, ctl.signal);
       if (stopped) return;
+      if (failure) { failure.remove(); failure = null; }
       render(jobs);
     } catch (e) {
-      if (!stopped && e.name !== 'AbortError') { showError(main, e); stopped = true; }
+      if (stopped || e.name === 'AbortError') return;
+      if (failure) failure.remove();
+      failure = showError(main, e);
+      wait = 5000;
     }
     // Live without a reload: re-read while the view is open.
-    if (!stopped) timer = setTimeout(refresh, document.hidden ? 5000 : 2000);
+    if (!stopped) timer = setTimeout(refresh, wait);
   }
   refresh();
   return { stop() { stopped = true; ctl.abort(); clearTimeout(timer); } };
@@ -556,11 +634,15 @@ function newJobView() {
   });
 
   const showObjective = async () => {
+    const name = nameSel.value;
     info.replaceChildren(h('p', { class: 'muted' }, 'Loading…'));
     try {
-      const o = await api.get('/v1/objectives/' + encodeURIComponent(nameSel.value));
-      info.replaceChildren(objectiveInfo(o));
-    } catch (e) { info.replaceChildren(h('p', { class: 'error-box' }, e.message)); }
+      const o = await api.get('/v1/objectives/' + encodeURIComponent(name));
+      // An answer for an objective no longer selected is dropped.
+      if (nameSel.value === name) info.replaceChildren(objectiveInfo(o));
+    } catch (e) {
+      if (nameSel.value === name) info.replaceChildren(h('p', { class: 'error-box' }, e.message));
+    }
   };
   nameSel.addEventListener('change', showObjective);
   api.get('/v1/objectives').then((r) => {
@@ -693,9 +775,8 @@ function jobView(id) {
     const p = job.progress || {};
     const prog = h('progress', { id: 'job-progress', max: 1, value: p.fraction || 0, 'aria-label': 'progress' });
     const cancel = h('button', { type: 'button', class: 'danger', id: 'cancel' }, 'Cancel job');
-    // [evaluation, its cost, best so far]: every evaluation rides on the
-    // progress events (`recent`), so the plot is the finished job's one, live.
-    const pts = [[], [], []];
+    // Every evaluation rides on the progress events (`recent`), so the plot
+    // is the finished job's one, live.
     const chartEl = h('div', { class: 'chart', id: 'live-chart', 'data-points': '0' });
     body.replaceChildren(
       h('div', { class: 'bar' }, prog),
@@ -709,32 +790,10 @@ function jobView(id) {
       h('h2', {}, 'Convergence (live)'), chartEl,
       h('p', { class: 'muted' }, 'Evaluations made before this page was opened are not shown until the job has finished.'));
     let u = null;
-    let best = Infinity;
-    const positive = (c) => (c > 0 && Number.isFinite(c) ? c : null);
-    // Trailing points that only mark a best cost (no evaluation listed):
-    // they give way to the evaluations they stood for when those arrive.
-    let placeholders = 0;
+    const series = liveSeries();
+    const pts = series.pts;
     const addPoints = (recent, evals, bestCost) => {
-      let added = false;
-      for (const [n, c] of recent || []) {
-        while (placeholders > 0 && pts[0][pts[0].length - 1] >= n) {
-          pts[0].pop(); pts[1].pop(); pts[2].pop(); placeholders -= 1;
-        }
-        if (pts[0].length && n <= pts[0][pts[0].length - 1]) continue;
-        if (Number.isFinite(c) && c < best) best = c;
-        pts[0].push(n); pts[1].push(positive(c)); pts[2].push(positive(best));
-        placeholders = 0;
-        added = true;
-      }
-      // No evaluations listed (the first event, or a re-read after lagging):
-      // still show where the best cost stands.
-      if (!added && evals > 0 && bestCost > 0 && !(pts[0].length && evals <= pts[0][pts[0].length - 1])) {
-        best = Math.min(best, bestCost);
-        pts[0].push(evals); pts[1].push(null); pts[2].push(positive(best));
-        placeholders += 1;
-        added = true;
-      }
-      if (!added) return;
+      if (!series.add(recent, evals, bestCost)) return;
       if (!u) {
         u = chart(chartEl, {
           xLabel: 'evaluation', yLabel: 'cost',
@@ -775,6 +834,12 @@ function jobView(id) {
         }, ctl.signal, at);
       } catch (e) {
         if (stopped || e.name === 'AbortError') return;
+        // The job is gone (deleted, swept) or the request is refused:
+        // reconnecting cannot help; read the job again, which says so.
+        if (e instanceof ApiError && e.status >= 400 && e.status < 500) {
+          load();
+          return;
+        }
       }
       if (!ended && !stopped) await new Promise((r) => setTimeout(r, 1000));
     }
@@ -970,7 +1035,7 @@ function figureSection(id, scenarios) {
   const grid = h('div', { class: 'figures', id: 'figures' });
   const urls = [];
   const load = async () => {
-    urls.splice(0).forEach((u) => URL.revokeObjectURL(u));
+    urls.splice(0).forEach((u) => { URL.revokeObjectURL(u); figureUrls.delete(u); });
     grid.replaceChildren();
     const scenario = sel.value;
     for (const [name, caption] of PLOTS) {
@@ -982,6 +1047,7 @@ function figureSection(id, scenarios) {
           if (sel.value !== scenario) return;
           const url = URL.createObjectURL(b);
           urls.push(url);
+          figureUrls.add(url);
           fig.append(h('img', { src: url, alt: caption + ' on ' + scenario + ': start gains against tuned gains' }), h('figcaption', {}, caption));
           fig.hidden = false;
         })
@@ -1144,6 +1210,9 @@ function compareView(ids) {
 
 function route() {
   current.stop();
+  releaseCharts();
+  for (const u of figureUrls) URL.revokeObjectURL(u);
+  figureUrls.clear();
   const hash = location.hash.replace(/^#\/?/, '');
   const [path, query] = hash.split('?');
   const params = new URLSearchParams(query || '');

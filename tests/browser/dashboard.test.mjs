@@ -334,6 +334,42 @@ test('a finished job: its tuned tables show the numbers of GET /v1/jobs/{id}/res
   const overflow = await page.evaluate(() => document.documentElement.scrollWidth - document.documentElement.clientWidth);
   assert.ok(overflow <= 1, 'page wider than a phone by ' + overflow + ' px');
   await shot(page, '06-finished-job-phone', false);
+  // Leaving the page frees its charts and its figures' object URLs.
+  assert.ok(await page.evaluate(() => charts.size > 0 && figureUrls.size > 0), 'charts and figures were shown');
+  await page.evaluate(() => { location.hash = '#/jobs'; });
+  await page.waitForSelector('#jobs-table');
+  assert.deepEqual(await page.evaluate(() => [charts.size, figureUrls.size, document.querySelectorAll('.uplot').length]), [0, 0, 0]);
+  await page.close();
+});
+
+test('the live plot never draws a best cost below what was reached by then', async () => {
+  const page = await newPage();
+  await page.goto(base + '/#/jobs');
+  await page.waitForSelector('#jobs-table');
+  // A status event (or a re-read) says the best is 0.1 after 30 evaluations;
+  // the next progress event lists evaluations 11 to 20, each above 0.8, then
+  // 21 to 40, with 0.1 at 25; then a re-read with nothing listed.
+  const pts = await page.evaluate(() => {
+    const s = liveSeries();
+    s.add([], 30, 0.1);
+    s.add(Array.from({ length: 10 }, (_, i) => [11 + i, 0.8 + i / 100]), 20, 0.8);
+    s.add(Array.from({ length: 20 }, (_, i) => [21 + i, 21 + i === 25 ? 0.1 : 0.9]), 40, 0.1);
+    s.add([], 60, 0.05);
+    s.add([[61, 0.7]], 61, 0.05);
+    return s.pts;
+  });
+  const [ns, costs, best] = pts;
+  assert.deepEqual(ns, [...Array.from({ length: 30 }, (_, i) => 11 + i), 60, 61]);
+  // Evaluations 11 to 24: the best of those shown, never the later 0.1.
+  for (let i = 0; i < 14; i += 1) {
+    const want = Math.min(...costs.slice(0, i + 1));
+    assert.equal(best[i], want, 'evaluation ' + ns[i]);
+  }
+  assert.equal(best[ns.indexOf(25)], 0.1);
+  // After a count the server reported, its best holds even unseen.
+  assert.equal(costs[ns.indexOf(60)], null);
+  assert.equal(best[ns.indexOf(60)], 0.05);
+  assert.equal(best[ns.indexOf(61)], 0.05);
   await page.close();
 });
 
@@ -532,7 +568,7 @@ test('compare two finished jobs', async () => {
   assert.ok(heads.some((t) => t.includes(a.json.id.slice(0, 8))) && heads.some((t) => t.includes(b.json.id.slice(0, 8))));
   const ra = (await apiCall(base, 'GET', '/v1/jobs/' + a.json.id + '/result')).json;
   const best = await page.$$eval('#compare-summary tbody tr', (rows) => rows.find((r) => r.cells[0].textContent === 'best cost').textContent);
-  assert.ok(best.includes(String(Number(ra.best_cost.toPrecision(6))).replace(/e-0?/, 'e-')) || best.includes(ra.best_cost.toExponential(4).replace(/\.?0+e/, 'e')), best);
+  assert.ok(best.includes(String(Number(ra.best_cost.toPrecision(6))).replace(/e-0?/, 'e-')) || best.includes(ra.best_cost.toExponential(5).replace(/\.?0+e/, 'e')), best);
   await shot(page, '10-compare');
   await page.close();
 });
