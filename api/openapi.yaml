@@ -226,8 +226,10 @@ paths:
         EventSource does by itself) gets, after the first `status` event,
         `progress` events whose `recent` lists the costs of the evaluations
         after it that the store holds (those up to the job's last
-        checkpoint, if the checkpoint is of the same attempt); then the
-        stream goes on as usual.
+        checkpoint; an id of an earlier attempt is answered the same, since
+        a job's evaluations are the same in every attempt, and one of a
+        later attempt than the job's gets none); then the stream goes on
+        as usual.
       parameters:
         - $ref: '#/components/parameters/JobId'
         - name: Last-Event-ID

@@ -1233,6 +1233,25 @@ fn sigterm_exits_quickly_and_requeues_the_running_job() {
     // It runs again (from its last checkpoint).
     let j = s.wait_evaluating(&id);
     assert_eq!(j["attempt"], 2, "{j}");
+    // A client that followed attempt 1 and reconnects gets the evaluations
+    // it missed: the same in every attempt.
+    let deadline = Instant::now() + JOB_WAIT;
+    loop {
+        let events = events_to_first_progress(&s, &id, "1.1");
+        let numbers = match events.last() {
+            Some((name, _, data)) if name == "progress" => recent_numbers(data),
+            _ => Vec::new(),
+        };
+        if numbers.first() == Some(&2) {
+            assert!(numbers.windows(2).all(|w| w[1] == w[0] + 1), "{numbers:?}");
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "attempt 1's evaluations were not replayed: {events:?}"
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
     // Done with it: a user cancel is what makes it `cancelled`.
     let r = s.post(&format!("/v1/jobs/{id}/cancel"), &json!({}));
     assert!(r.status().is_success(), "{:?}", r.text());

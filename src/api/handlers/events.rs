@@ -102,9 +102,9 @@ pub(crate) async fn job_events(
 /// which the stream closes. Ends early (without `end`) on server shutdown.
 ///
 /// With `resume` (the client's `Last-Event-ID`) of the job's current
-/// attempt, the costs the client has not been sent and the store holds
-/// (the history up to the job's last checkpoint) come first, in `progress`
-/// events after the `status` one.
+/// attempt or an earlier one, the costs the client has not been sent and
+/// the store holds (the history up to the job's last checkpoint) come
+/// first, in `progress` events after the `status` one.
 async fn pump_events(
     state: Arc<AppState>,
     mut sub: Subscription,
@@ -123,7 +123,12 @@ async fn pump_events(
     if tx.send(sse_event("status", &first)).await.is_err() {
         return;
     }
-    if let Some(from) = resume.filter(|r| r.attempt == job.attempt)
+    // An id of an earlier attempt too: a job's evaluations are the same in
+    // every attempt (the engine is deterministic, and a resumed attempt
+    // continues its checkpoint), so a client that followed attempt 1 and
+    // reconnects after a restart gets what it missed. An id of a later
+    // attempt than the job's is no id of this job's.
+    if let Some(from) = resume.filter(|r| r.attempt <= job.attempt)
         && !replay(&state, &job, from.evaluations, &tx).await
     {
         return;
@@ -258,8 +263,8 @@ fn stored_progress(
 const REPLAY_CHUNK: usize = 1000;
 
 /// Sends the costs of evaluations `after + 1 ..` that the job's checkpoint
-/// holds, if the checkpoint is of the job's attempt (one that started again
-/// from scratch has another history). False when the client left.
+/// holds, of whichever attempt wrote it (each attempt's evaluations are
+/// the same). False when the client left.
 async fn replay(
     state: &Arc<AppState>,
     job: &JobRecord,
@@ -270,9 +275,6 @@ async fn replay(
     let Ok(Some(checkpoint)) = db(state, move |s| s.load_checkpoint(&key)).await else {
         return true;
     };
-    if checkpoint.attempt != job.attempt {
-        return true;
-    }
     let costs: Vec<(u64, f64)> = checkpoint
         .history
         .iter()
