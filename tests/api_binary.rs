@@ -1746,22 +1746,20 @@ fn bad_input_to_the_real_engine_is_a_4xx_naming_the_field() {
     body["seed"] = json!(7e0);
     let id = s.submit(&body);
     assert_eq!(s.job(&id)["budget"], 6);
-    let r = s
-        .req(reqwest::Method::POST, "/v1/jobs")
-        .header("content-type", "application/json")
-        .body(r#"{"objective": "paper", "budget": 1.5}"#)
-        .send()
-        .unwrap();
-    let text = r.text().unwrap();
+    // Bodies as written (serde_json would write 1e30 otherwise).
+    let answer = |body: &'static str| {
+        s.req(reqwest::Method::POST, "/v1/jobs")
+            .header("content-type", "application/json")
+            .body(body)
+            .send()
+            .unwrap()
+            .text()
+            .unwrap()
+    };
+    let text = answer(r#"{"objective": "paper", "budget": 1.5}"#);
     assert!(text.contains("a whole number from 1 to 100000"), "{text}");
     // Past what a u64 holds: the service's limit, not the type's range.
-    let r = s
-        .req(reqwest::Method::POST, "/v1/jobs")
-        .header("content-type", "application/json")
-        .body(r#"{"objective": "paper", "budget": 1e30}"#)
-        .send()
-        .unwrap();
-    let text = r.text().unwrap();
+    let text = answer(r#"{"objective": "paper", "budget": 1e30}"#);
     assert!(text.contains("over the limit of 100000"), "{text}");
     assert!(!s.stderr().contains("panicked"), "{}", s.stderr());
 }

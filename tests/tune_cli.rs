@@ -1671,18 +1671,7 @@ fn quadtune_within(args: &[&str], limit: Duration) -> Output {
         .stderr(Stdio::piped())
         .spawn()
         .expect("spawn quadtune");
-    let pid = child.id().to_string();
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        let _ = tx.send(child.wait_with_output());
-    });
-    match rx.recv_timeout(limit) {
-        Ok(out) => out.expect("wait for quadtune"),
-        Err(_) => {
-            let _ = Command::new("kill").args(["-KILL", &pid]).status();
-            panic!("{args:?} did not end within {limit:?}");
-        }
-    }
+    wait_at_most(child, limit, &format!("{args:?}"))
 }
 
 #[test]
@@ -1817,7 +1806,7 @@ fn a_signal_after_the_search_still_exits_stopped_and_a_second_ends_it() {
             assert!(kill.success(), "kill -INT {pid}: the run ended too soon");
         }
         let sent = Instant::now();
-        let out = wait_at_most(child, Duration::from_secs(120), "SIGINT");
+        let out = wait_at_most(child, Duration::from_secs(120), "tune after SIGINT");
         (out, sent.elapsed())
     };
 
@@ -1845,19 +1834,19 @@ fn a_signal_after_the_search_still_exits_stopped_and_a_second_ends_it() {
     assert!(!dir.join("summary.json").exists());
 }
 
-/// The output of `child`, which must end within `limit` of `after` (the
-/// signal sent); killed, and the test failed, if it does not.
-fn wait_at_most(child: std::process::Child, limit: Duration, after: &str) -> Output {
+/// The output of `child` (`what`, for the message), which must end within
+/// `limit`; killed, and the test failed, if it does not.
+fn wait_at_most(child: std::process::Child, limit: Duration, what: &str) -> Output {
     let pid = child.id().to_string();
     let (tx, rx) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
         let _ = tx.send(child.wait_with_output());
     });
     match rx.recv_timeout(limit) {
-        Ok(out) => out.expect("wait for tune"),
+        Ok(out) => out.expect("wait for quadtune"),
         Err(_) => {
             let _ = Command::new("kill").args(["-KILL", &pid]).status();
-            panic!("tune did not end within {limit:?} of {after}");
+            panic!("{what} did not end within {limit:?}");
         }
     }
 }
@@ -1918,7 +1907,11 @@ fn stops_cleanly_on(signal: &str, nohup: bool) {
     let sent = Instant::now();
 
     // Wait (bounded) for the process to finish writing.
-    let out = wait_at_most(child, Duration::from_secs(20), &format!("SIG{signal}"));
+    let out = wait_at_most(
+        child,
+        Duration::from_secs(20),
+        &format!("tune after SIG{signal}"),
+    );
     let took = sent.elapsed();
     let err = String::from_utf8_lossy(&out.stderr);
     // A shell's status for a command a signal stopped: 128 + its number.

@@ -255,14 +255,14 @@ pub fn draw_flights(entries: &[Value], seed: u64, field: &str) -> Result<Vec<Fli
                 *seed = Value::from(x as u64);
             }
             let spec: ScenarioSpec = serde_path_to_error::deserialize(&drawn).map_err(|e| {
-                let p = e.path().to_string();
+                let (p, message) = super::objective::field_and_message(&e);
                 derr(
-                    if p == "." {
+                    if p.is_empty() {
                         at.clone()
                     } else {
                         format!("{at}.{p}")
                     },
-                    e.inner().to_string(),
+                    message,
                 )
             })?;
             let scenario = spec

@@ -190,6 +190,34 @@ impl Default for OptimizerDefaults {
     }
 }
 
+/// The field a serde error names (its path, `""` for the top level) and
+/// its message. Every object of an objective is a struct with named
+/// fields, so a key `""` is an unknown field, the path's last segment, and
+/// names nothing (the path read "" or "optimizer."): the object holding it
+/// is named instead, as for gains files.
+pub(super) fn field_and_message(
+    e: &serde_path_to_error::Error<serde_json::Error>,
+) -> (String, String) {
+    let path = e.path().to_string();
+    let message = e.inner().to_string();
+    let empty_key = matches!(
+        e.path().iter().next_back(),
+        Some(serde_path_to_error::Segment::Map { key }) if key.is_empty()
+    );
+    let (field, message) = if empty_key {
+        let holder = path.strip_suffix('.').unwrap_or(&path).to_owned();
+        let message = match message.strip_prefix("unknown field ``, ") {
+            Some(expected) => format!("has a field with an empty name; {expected}"),
+            None => format!("has a field with an empty name: {message}"),
+        };
+        (holder, message)
+    } else {
+        (path, message)
+    };
+    let field = if field == "." { String::new() } else { field };
+    (field, message)
+}
+
 /// `optimizer.budget`: from 1 to [`MAX_BUDGET`] evaluations.
 fn budget<'de, D: serde::Deserializer<'de>>(d: D) -> Result<usize, D::Error> {
     super::whole::usize_in(d, 1, MAX_BUDGET)
@@ -484,28 +512,9 @@ impl Objective {
             ));
         }
         let file: ObjectiveFile = serde_path_to_error::deserialize(value).map_err(|e| {
-            let path = e.path().to_string();
-            let message = e.inner().to_string();
-            // Every object of the file is a struct with named fields, so a
-            // key "" is an unknown field, the path's last segment, and names
-            // nothing (the path read "" or "optimizer."): the object holding
-            // it is named instead, as for gains files.
-            let empty_key = matches!(
-                e.path().iter().next_back(),
-                Some(serde_path_to_error::Segment::Map { key }) if key.is_empty()
-            );
-            let (field, message) = if empty_key {
-                let holder = path.strip_suffix('.').unwrap_or(&path).to_owned();
-                let message = match message.strip_prefix("unknown field ``, ") {
-                    Some(expected) => format!("has a field with an empty name; {expected}"),
-                    None => format!("has a field with an empty name: {message}"),
-                };
-                (holder, message)
-            } else {
-                (path, message)
-            };
+            let (field, message) = field_and_message(&e);
             oerr(
-                if field == "." || field.is_empty() {
+                if field.is_empty() {
                     "objective".into()
                 } else {
                     field
@@ -1474,6 +1483,10 @@ mod tests {
             (
                 r#"{"name": "x", "scenarios": [{"name": "nominal"}], "space": [{"path": "fpid.kp", "low": 1, "high": 20, "": 0}]}"#.to_owned(),
                 "space[0]",
+            ),
+            (
+                r#"{"name": "x", "scenarios": [{"name": "nominal", "": 0}], "space": [{"path": "fpid.kp", "low": 1, "high": 20}]}"#.to_owned(),
+                "scenarios[0]",
             ),
         ] {
             let e = err(&text);
