@@ -1189,16 +1189,18 @@ function compareView(ids) {
         series: items.map((it, k) => ({ label: label(it, k) })),
         data: [xs, ...curves.map((c) => xs.map((x, i) => (i < c[2].length ? c[2][i] : null)))],
       });
-      const fronts = items.map((it) => frontPoints(it.front)).filter((f) => f && f.length);
+      // Each front keeps its job's column (label and colour), also when
+      // some of the jobs have none.
+      const fronts = items.map((it, k) => ({ it, k, pts: frontPoints(it.front) })).filter((f) => f.pts && f.pts.length);
       if (fronts.length) {
-        const names = Object.keys(fronts[0][0].objectives);
-        const all = [...new Set(fronts.flat().map((p) => p.objectives[names[0]]))].sort((a, b) => a - b);
+        const names = Object.keys(fronts[0].pts[0].objectives);
+        const all = [...new Set(fronts.flatMap((f) => f.pts.map((p) => p.objectives[names[0]])))].sort((a, b) => a - b);
         const fEl = h('div', { class: 'chart', id: 'compare-fronts' });
         main.append(h('h2', {}, 'Pareto fronts'), fEl);
         chart(fEl, {
           xLabel: names[0], yLabel: names[1], logX: true,
-          series: fronts.map((f, k) => ({ label: 'front ' + (k + 1), points: true, stroke: STYLES[k % STYLES.length].stroke, fill: k % 2 ? STYLES[k % STYLES.length].stroke : 'transparent' })),
-          data: [all, ...fronts.map((f) => { const m = new Map(f.map((p) => [p.objectives[names[0]], p.objectives[names[1]]])); return all.map((x) => (m.has(x) ? m.get(x) : null)); })],
+          series: fronts.map(({ it, k }) => ({ label: label(it, k), points: true, stroke: STYLES[k % STYLES.length].stroke, fill: k % 2 ? STYLES[k % STYLES.length].stroke : 'transparent' })),
+          data: [all, ...fronts.map((f) => { const m = new Map(f.pts.map((p) => [p.objectives[names[0]], p.objectives[names[1]]])); return all.map((x) => (m.has(x) ? m.get(x) : null)); })],
         });
       }
     } catch (e) { if (!stopped) showError(main, e); }

@@ -404,6 +404,13 @@ test('a trade-off job shows its Pareto front; a picked point shows its gains', a
   const kpz = await page.$eval('#pareto-picked tr[data-path="fpid.kp[2]"] td.tuned', (td) => Number(td.dataset.value));
   assert.equal(kpz, front.points[first].gains.fpid.kp[2]);
   await shot(page, '05b-pareto-front');
+  // Beside a single-cost job in the compare view, the front is labelled
+  // by its own job's column (2), not by its rank among the fronts (1).
+  assert.ok(finishedJob, 'the form test made a job');
+  await page.goto(base + '/#/compare/' + finishedJob + ',' + sub.json.id);
+  await page.waitForSelector('#compare-fronts .u-over');
+  const legend = await page.$$eval('#compare-fronts .u-legend .u-label', (l) => l.map((x) => x.textContent));
+  assert.ok(legend.includes('2: ' + sub.json.id.slice(0, 8) + ' front'), JSON.stringify(legend));
   await page.close();
 });
 
