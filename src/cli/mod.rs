@@ -156,8 +156,9 @@ fn one_line(text: &str) -> String {
 }
 
 /// Which argument is not UTF-8, and after what: clap says only that one
-/// is. Paths may be any bytes, so where several are not UTF-8 each is
-/// listed; where none is, it was an environment variable.
+/// is. `QUADTUNE_STORE`, the one variable clap reads, is named first;
+/// paths may be any bytes, so where several arguments are not UTF-8 each is
+/// listed.
 fn non_utf8_argument() -> String {
     // The only variable clap reads (the others are read, and named, where
     // they are used); a path argument may be any bytes, so a bad variable

@@ -547,6 +547,15 @@ impl Objective {
                 ));
             }
         }
+        // Read from JSON, `budget` already checked this; an ObjectiveFile
+        // built in code has not been read.
+        let budget = file.optimizer.budget;
+        if !(1..=MAX_BUDGET).contains(&budget) {
+            return Err(oerr(
+                "optimizer.budget",
+                format!("is {budget}, must be a whole number from 1 to {MAX_BUDGET}"),
+            ));
+        }
         let kind = default_optimizer(&file);
         if let Some(strategy) = file.optimizer.cmaes_strategy
             && kind.restarts().is_none()
@@ -1304,6 +1313,19 @@ mod tests {
             "{e}"
         );
         assert!(with(r#"[{"metric": "ise_pos"}, {"metric": "tv_att", "combine": "max"}]"#).is_ok());
+    }
+
+    /// The budget's range holds for an objective built in code too, which
+    /// the JSON reader's check never sees.
+    #[test]
+    fn a_file_built_in_code_gets_the_budget_range_too() {
+        for budget in [0, MAX_BUDGET + 1] {
+            let mut file = Objective::from_json(SMALL).unwrap().file;
+            file.optimizer.budget = budget;
+            let e = Objective::from_file(file).unwrap_err();
+            assert_eq!(e.field, "optimizer.budget", "{budget}: {e}");
+            assert!(e.message.contains("from 1 to 1000000000"), "{e}");
+        }
     }
 
     #[test]
