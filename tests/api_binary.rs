@@ -404,20 +404,37 @@ fn assert_png(r: Response, what: &str) {
     );
 }
 
-/// Reads server-sent events until the stream ends: (event, data) pairs.
-fn read_events(r: Response) -> Vec<(String, Value)> {
+/// Reads server-sent events until the stream ends: `(event, id, data)`,
+/// the id `""` where the event has none.
+fn read_events(r: Response) -> Vec<(String, String, Value)> {
+    sse_events(r, false)
+}
+
+/// Server-sent events of `r`, `(event, id, data)`, until the stream ends
+/// or, with `to_first_progress`, up to the first `progress` event.
+fn sse_events(r: Response, to_first_progress: bool) -> Vec<(String, String, Value)> {
     let mut events = Vec::new();
-    let (mut name, mut data) = (String::new(), String::new());
+    let (mut name, mut event_id, mut data) = (String::new(), String::new(), String::new());
     for line in BufReader::new(r).lines() {
         let line = line.expect("event stream");
         if let Some(v) = line.strip_prefix("event:") {
             name = v.trim().to_owned();
+        } else if let Some(v) = line.strip_prefix("id:") {
+            event_id = v.trim().to_owned();
         } else if let Some(v) = line.strip_prefix("data:") {
             data.push_str(v.trim_start());
         } else if line.is_empty() && !name.is_empty() {
             let value = serde_json::from_str(&data).expect("event data is JSON");
-            events.push((std::mem::take(&mut name), value));
+            let progress = name == "progress";
+            events.push((
+                std::mem::take(&mut name),
+                std::mem::take(&mut event_id),
+                value,
+            ));
             data.clear();
+            if progress && to_first_progress {
+                break;
+            }
         }
     }
     events
@@ -477,7 +494,7 @@ fn submit_poll_and_fetch_every_artefact() {
     assert_eq!(events.status(), StatusCode::OK);
     assert!(header(&events, "content-type").starts_with("text/event-stream"));
     let events = read_events(events);
-    let (last, end) = events.last().expect("some events");
+    let (last, _, end) = events.last().expect("some events");
     assert_eq!(last, "end", "{events:?}");
     assert_eq!(end["status"], "succeeded");
     assert_eq!(events[0].0, "status");
@@ -2425,8 +2442,8 @@ fn a_trade_off_job_serves_its_front_its_plots_and_picked_exports() {
     let events = read_events(s.get(&format!("/v1/jobs/{id}/events")));
     let hv: Vec<f64> = events
         .iter()
-        .filter(|(name, _)| name == "progress")
-        .filter_map(|(_, d)| d["hypervolume"].as_f64())
+        .filter(|(name, _, _)| name == "progress")
+        .filter_map(|(_, _, d)| d["hypervolume"].as_f64())
         .collect();
     assert!(!hv.is_empty(), "{events:?}");
     assert!(hv.windows(2).all(|w| w[1] >= w[0]), "{hv:?}");
@@ -2689,22 +2706,45 @@ fn an_api_node_and_a_worker_share_the_store(dir: &TestDir, store: &[&str]) {
     let done = s.wait_status(&id, "succeeded");
     assert_eq!(done["progress"]["evaluations"], n, "{done}");
     let events = reader.join().unwrap();
-    let names: Vec<&str> = events.iter().map(|(e, _)| e.as_str()).collect();
+    let names: Vec<&str> = events.iter().map(|(e, _, _)| e.as_str()).collect();
     assert_eq!(names.first(), Some(&"status"), "{names:?}");
     assert_eq!(names.last(), Some(&"end"), "{names:?}");
     assert!(
         events
             .iter()
-            .any(|(e, d)| e == "status" && d["status"] == "running"),
+            .any(|(e, _, d)| e == "status" && d["status"] == "running"),
         "{names:?}"
     );
-    let progress: Vec<u64> = events
+    let progress: Vec<(&str, u64, Vec<u64>)> = events
         .iter()
-        .filter(|(e, _)| e == "progress")
-        .map(|(_, d)| d["evaluations"].as_u64().unwrap())
+        .filter(|(e, _, _)| e == "progress")
+        .map(|(_, at, d)| {
+            (
+                at.as_str(),
+                d["evaluations"].as_u64().unwrap(),
+                recent_numbers(d),
+            )
+        })
         .collect();
     assert!(!progress.is_empty(), "no progress events: {names:?}");
-    assert!(progress.windows(2).all(|w| w[0] < w[1]), "{progress:?}");
+    assert!(
+        progress.windows(2).all(|w| w[0].1 <= w[1].1),
+        "{progress:?}"
+    );
+    // The costs came along, as the worker checkpointed them: every
+    // evaluation once, in order, each event's id the last one it sent
+    // (what a reconnect resumes after).
+    let mut sent = 0;
+    for (at, _, numbers) in &progress {
+        assert_eq!(
+            *numbers,
+            (sent + 1..=sent + numbers.len() as u64).collect::<Vec<_>>(),
+            "{at}"
+        );
+        sent += numbers.len() as u64;
+        assert_eq!(*at, format!("1.{sent}"));
+    }
+    assert!(sent >= n / 2, "{sent} of {n} costs streamed");
     // The result, written by the worker, served by the API node.
     let result = s.get_json(&format!("/v1/jobs/{id}/result"));
     assert_eq!(result["best_cost"], done["best_cost"], "{result}");
@@ -2804,31 +2844,7 @@ fn events_to_first_progress(s: &Server, id: &str, last: &str) -> Vec<(String, St
         .send()
         .unwrap();
     assert_eq!(r.status(), StatusCode::OK);
-    let mut events = Vec::new();
-    let (mut name, mut event_id, mut data) = (String::new(), String::new(), String::new());
-    for line in BufReader::new(r).lines() {
-        let line = line.expect("event stream");
-        if let Some(v) = line.strip_prefix("event:") {
-            name = v.trim().to_owned();
-        } else if let Some(v) = line.strip_prefix("id:") {
-            event_id = v.trim().to_owned();
-        } else if let Some(v) = line.strip_prefix("data:") {
-            data.push_str(v.trim_start());
-        } else if line.is_empty() && !name.is_empty() {
-            let value = serde_json::from_str(&data).expect("event data is JSON");
-            let progress = name == "progress";
-            events.push((
-                std::mem::take(&mut name),
-                std::mem::take(&mut event_id),
-                value,
-            ));
-            data.clear();
-            if progress {
-                break;
-            }
-        }
-    }
-    events
+    sse_events(r, true)
 }
 
 /// The evaluation numbers of a progress event's `recent` costs.
@@ -2872,10 +2888,17 @@ fn resumes_after_the_last_event_id(s: &Server, id: &str) {
     let numbers = recent_numbers(&events.last().unwrap().2);
     assert_eq!(numbers.first(), Some(&(k / 2 + 1)), "{numbers:?}");
     assert!(numbers.windows(2).all(|w| w[1] == w[0] + 1), "{numbers:?}");
-    // An id of another attempt replays nothing; a malformed one is refused.
+    // An id of another attempt replays nothing: the stream goes on from
+    // the evaluations the job had (its first event says how many), as a
+    // new one does, with the costs checkpointed after them; a malformed
+    // id is refused.
     let events = events_to_first_progress(s, id, "7.0");
+    let had = events[0].2["progress"]["evaluations"].as_u64().unwrap();
     let numbers = recent_numbers(&events.last().unwrap().2);
-    assert!(numbers.first().is_none_or(|&n| n > k), "{numbers:?}");
+    assert!(
+        numbers.first().is_none_or(|&n| n == had + 1),
+        "{had}: {numbers:?}"
+    );
     let r = s
         .req(reqwest::Method::GET, &format!("/v1/jobs/{id}/events"))
         .header("last-event-id", "one")

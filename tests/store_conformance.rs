@@ -106,6 +106,7 @@ conformance!(
     a_stale_attempt_cannot_write_a_checkpoint_or_history,
     a_fresh_start_replaces_the_rows_of_an_earlier_attempt,
     deleting_a_job_deletes_its_checkpoint_and_history,
+    checkpointed_rows_page_through_the_rows_the_checkpoint_follows,
     run_files_come_with_the_finish_of_the_current_attempt_only,
     a_change_feed_announces_every_change_of_a_job,
 );
@@ -1228,6 +1229,64 @@ fn deleting_a_job_deletes_its_checkpoint_and_history(f: Fixture) {
     assert_eq!(
         store.load_checkpoint("a").unwrap().unwrap().history,
         texts(&rows(0, 2, "y"))
+    );
+}
+
+/// A reader following a job pages through the rows its last checkpoint
+/// follows, from any row on, and gets none beyond them: not those of a
+/// later generation whose checkpoint was not written, nor any of a job
+/// without a checkpoint.
+fn checkpointed_rows_page_through_the_rows_the_checkpoint_follows(f: Fixture) {
+    let store = f.open();
+    created(store.create(new_job("a", None), None).unwrap());
+    assert_eq!(store.checkpointed_rows("a", 0, 100).unwrap(), []);
+    // Claimed under a lease that is over already, to start again below.
+    let job = claim_expired(store.as_ref(), "gone");
+    assert_eq!(store.checkpointed_rows("a", 0, 100).unwrap(), []);
+    assert!(save(store.as_ref(), job.attempt, "s1", &rows(0, 5, "x"), 5));
+    assert!(save(
+        store.as_ref(),
+        job.attempt,
+        "s2",
+        &rows(5, 12, "x"),
+        12
+    ));
+    for reader in [store.clone(), f.open()] {
+        assert_eq!(
+            reader.checkpointed_rows("a", 0, 100).unwrap(),
+            rows(0, 12, "x")
+        );
+        assert_eq!(
+            reader.checkpointed_rows("a", 3, 4).unwrap(),
+            rows(3, 7, "x")
+        );
+        assert_eq!(
+            reader.checkpointed_rows("a", 10, 4).unwrap(),
+            rows(10, 12, "x")
+        );
+        for past in [12, 13, u64::MAX] {
+            assert_eq!(
+                reader.checkpointed_rows("a", past, 4).unwrap(),
+                [],
+                "{past}"
+            );
+        }
+        assert_eq!(reader.checkpointed_rows("a", 0, 0).unwrap(), []);
+        assert_eq!(reader.checkpointed_rows("other", 0, 100).unwrap(), []);
+    }
+    // An attempt that starts again: its rows, as far as its checkpoint.
+    assert_eq!(store.reclaim_expired(5).unwrap().requeued, ["a"]);
+    let new = store.claim_next(W, LONG).unwrap().unwrap();
+    assert!(save(
+        store.as_ref(),
+        new.attempt,
+        "n",
+        &rows(0, 3, "new"),
+        3
+    ));
+    assert_eq!(
+        store.checkpointed_rows("a", 0, 100).unwrap(),
+        rows(0, 3, "new")
     );
 }
 

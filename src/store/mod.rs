@@ -644,6 +644,18 @@ pub trait JobStore: Send + Sync + 'static {
     /// The job's last checkpoint, with its history rows; `None` if it has
     /// none.
     fn load_checkpoint(&self, id: &str) -> Result<Option<StoredCheckpoint>, StoreError>;
+    /// At most `limit` of the history rows that the job's last checkpoint
+    /// follows, from row `from` on (rows `from..evaluations` of
+    /// [`StoredCheckpoint`]), as `(index, row)` in index order, read in one
+    /// statement and without the checkpoint's state: what a reader that
+    /// follows a job another process runs fetches as it goes. Empty when
+    /// the job has no checkpoint.
+    fn checkpointed_rows(
+        &self,
+        id: &str,
+        from: u64,
+        limit: usize,
+    ) -> Result<Vec<(u64, String)>, StoreError>;
     fn cancel(&self, id: &str) -> Result<CancelOutcome, StoreError>;
     /// Remove a finished (succeeded, failed or cancelled) job's row, its
     /// checkpoint and history rows; a queued or running one is kept.

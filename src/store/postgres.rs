@@ -725,6 +725,25 @@ impl JobStore for PostgresStore {
         }))
     }
 
+    fn checkpointed_rows(
+        &self,
+        id: &str,
+        from: u64,
+        limit: usize,
+    ) -> Result<Vec<(u64, String)>, StoreError> {
+        let mut conn = self.conn()?;
+        let rows = conn.query(
+            "SELECT h.idx, h.row FROM job_history h \
+             JOIN job_checkpoints c ON c.job_id = h.job_id \
+             WHERE h.job_id = $1 AND h.idx >= $2 AND h.idx < c.evaluations \
+             ORDER BY h.idx LIMIT $3",
+            &[&id, &to_i64(from), &to_i64(limit as u64)],
+        )?;
+        rows.iter()
+            .map(|r| Ok((r.try_get::<_, i64>(0)?.max(0) as u64, r.try_get(1)?)))
+            .collect()
+    }
+
     fn delete(&self, id: &str) -> Result<DeleteOutcome, StoreError> {
         let mut conn = self.conn()?;
         let mut tx = conn.transaction()?;

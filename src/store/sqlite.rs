@@ -714,6 +714,27 @@ impl JobStore for SqliteStore {
         }))
     }
 
+    fn checkpointed_rows(
+        &self,
+        id: &str,
+        from: u64,
+        limit: usize,
+    ) -> Result<Vec<(u64, String)>, StoreError> {
+        let conn = lock(&self.reader);
+        let mut stmt = conn.prepare_cached(
+            "SELECT h.idx, h.row FROM job_history h \
+             JOIN job_checkpoints c ON c.job_id = h.job_id \
+             WHERE h.job_id = ?1 AND h.idx >= ?2 AND h.idx < c.evaluations \
+             ORDER BY h.idx LIMIT ?3",
+        )?;
+        let rows = stmt
+            .query_map(params![id, to_i64(from), to_i64(limit as u64)], |r| {
+                Ok((r.get::<_, i64>(0)?.max(0) as u64, r.get::<_, String>(1)?))
+            })?
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(rows)
+    }
+
     fn delete(&self, id: &str) -> Result<DeleteOutcome, StoreError> {
         let mut conn = lock(&self.writer);
         let tx = conn.transaction_with_behavior(TransactionBehavior::Immediate)?;

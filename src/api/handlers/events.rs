@@ -105,6 +105,11 @@ pub(crate) async fn job_events(
 /// attempt or an earlier one, the costs the client has not been sent and
 /// the store holds (the history up to the job's last checkpoint) come
 /// first, in `progress` events after the `status` one.
+///
+/// A job that this process runs comes with its costs in its events. Of a
+/// job that another process runs the store is the only source: its costs
+/// reach the stream as that process checkpoints them, a little behind its
+/// progress, and each `progress` event's id says how far they go.
 async fn pump_events(
     state: Arc<AppState>,
     mut sub: Subscription,
@@ -128,10 +133,14 @@ async fn pump_events(
     // continues its checkpoint), so a client that followed attempt 1 and
     // reconnects after a restart gets what it missed. An id of a later
     // attempt than the job's is no id of this job's.
-    if let Some(from) = resume.filter(|r| r.attempt <= job.attempt)
-        && !replay(&state, &job, from.evaluations, &tx).await
-    {
-        return;
+    // The last evaluation whose cost the client has (or, on a fresh
+    // connection, is not asking for): the id of the next progress event.
+    let mut sent = job.evaluations;
+    if let Some(from) = resume.filter(|r| r.attempt <= job.attempt) {
+        sent = from.evaluations;
+        if !send_stored(&state, &job, &mut sent, false, &tx).await {
+            return;
+        }
     }
     let mut attempt = job.attempt;
     let mut last_status = job.status;
@@ -160,6 +169,7 @@ async fn pump_events(
             ev = sub.recv() => match ev {
                 Ok(JobEvent::Progress { evaluations, budget, best_cost, hypervolume, restart, proposals, elapsed_seconds, recent }) => {
                     let at = EventId { attempt, evaluations };
+                    sent = sent.max(evaluations);
                     let data = ProgressEvent {
                         id: &id,
                         progress: ProgressView::new(
@@ -213,8 +223,7 @@ async fn pump_events(
         if job.status == JobStatus::Running && progress != last_progress && !state.workers.runs(&id)
         {
             last_progress = progress;
-            let event = stored_progress(&job, now, &[], job.evaluations);
-            if tx.send(event).await.is_err() {
+            if !send_stored(&state, &job, &mut sent, true, &tx).await {
                 return;
             }
         }
@@ -259,40 +268,59 @@ fn stored_progress(
     progress_event(at, &data)
 }
 
-/// Costs per replayed `progress` event: a long history goes in several.
+/// Costs per `progress` event of stored ones: a long history goes in
+/// several.
 const REPLAY_CHUNK: usize = 1000;
 
-/// Sends the costs of evaluations `after + 1 ..` that the job's checkpoint
-/// holds, of whichever attempt wrote it (each attempt's evaluations are
-/// the same). False when the client left.
-async fn replay(
+/// Sends the costs of evaluations `*sent + 1 ..` that the job's last
+/// checkpoint holds (of whichever attempt wrote it: each attempt's
+/// evaluations are the same), in `progress` events with the job's
+/// progress as stored, and moves `*sent` past them. With none to send,
+/// `always` still sends one such event, with no costs. False when the
+/// client left.
+///
+/// A store error sends nothing more now: the next re-read tries again
+/// from the same place, so no cost is skipped.
+async fn send_stored(
     state: &Arc<AppState>,
     job: &JobRecord,
-    after: u64,
+    sent: &mut u64,
+    always: bool,
     tx: &mpsc::Sender<Result<Event, Infallible>>,
 ) -> bool {
-    let key = job.id.clone();
-    let Ok(Some(checkpoint)) = db(state, move |s| s.load_checkpoint(&key)).await else {
-        return true;
-    };
-    let costs: Vec<(u64, f64)> = checkpoint
-        .history
-        .iter()
-        .skip(usize::try_from(after).unwrap_or(usize::MAX))
-        .filter_map(|row| history_cost(row))
-        .collect();
-    let now = now_ms();
-    for chunk in costs.chunks(REPLAY_CHUNK) {
-        let Some(&(last, _)) = chunk.last() else {
-            continue;
+    let mut any = false;
+    loop {
+        let (key, from) = (job.id.clone(), *sent);
+        let Ok(rows) = db(state, move |s| {
+            s.checkpointed_rows(&key, from, REPLAY_CHUNK)
+        })
+        .await
+        else {
+            break;
         };
+        let Some(&(last, _)) = rows.last() else {
+            break;
+        };
+        let costs: Vec<(u64, f64)> = rows.iter().filter_map(|(_, r)| history_cost(r)).collect();
+        // Row `last` is evaluation `last + 1`, its cost a number or not.
+        *sent = last + 1;
         if tx
-            .send(stored_progress(job, now, chunk, last))
+            .send(stored_progress(job, now_ms(), &costs, *sent))
             .await
             .is_err()
         {
             return false;
         }
+        any = true;
+        if rows.len() < REPLAY_CHUNK {
+            break;
+        }
+    }
+    if always && !any {
+        return tx
+            .send(stored_progress(job, now_ms(), &[], *sent))
+            .await
+            .is_ok();
     }
     true
 }
