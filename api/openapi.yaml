@@ -491,7 +491,10 @@ paths:
         finished job keeps no figures: the first request of one of a
         succeeded job's plots draws them all (a second or so; concurrent
         first requests wait for the same drawing) and they are kept in the
-        job's directory, so later requests read them.
+        job's directory, so later requests read them. A job that has not
+        succeeded has none: `409`, `job_not_finished` while it is queued or
+        running, `no_result` once it failed or was cancelled (as for its
+        result).
       parameters:
         - $ref: '#/components/parameters/JobId'
         - name: name
@@ -513,6 +516,7 @@ paths:
         '400': {$ref: '#/components/responses/BadRequest'}
         '401': {$ref: '#/components/responses/Unauthorized'}
         '404': {$ref: '#/components/responses/NotFound'}
+        '409': {$ref: '#/components/responses/Conflict'}
 
   /v1/objectives:
     get:

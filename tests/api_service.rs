@@ -438,9 +438,11 @@ async fn cancel_queued_and_running_jobs() {
     // Cancelling again is fine; a cancelled job has no result.
     let r = s.post(&format!("/v1/jobs/{a}/cancel"), &json!({})).await;
     assert_eq!(r.status(), StatusCode::OK);
-    let r = s.get(&format!("/v1/jobs/{a}/result")).await;
-    assert_eq!(r.status(), StatusCode::CONFLICT);
-    assert_error(&r.json().await.unwrap(), "no_result");
+    for what in ["result", "plots/convergence.png"] {
+        let r = s.get(&format!("/v1/jobs/{a}/{what}")).await;
+        assert_eq!(r.status(), StatusCode::CONFLICT, "{what}");
+        assert_error(&r.json().await.unwrap(), "no_result");
+    }
     // b never ran.
     assert_eq!(e.runs_started(), 1);
 
@@ -1084,9 +1086,15 @@ async fn queued_jobs_have_no_history_or_result_yet() {
     let a = s.submit(json!({"objective": "long"})).await;
     let b = s.submit(json!({"objective": "long"})).await;
     s.wait_status(&a, "running").await;
-    // History, result and export agree: 409 until the job has finished.
+    // History, result, export and plots agree: 409 until the job has
+    // finished.
     for id in [&a, &b] {
-        for what in ["history", "result", "export?format=c"] {
+        for what in [
+            "history",
+            "result",
+            "export?format=c",
+            "plots/convergence.png",
+        ] {
             let r = s.get(&format!("/v1/jobs/{id}/{what}")).await;
             assert_eq!(r.status(), StatusCode::CONFLICT, "{what}");
             assert_error(&r.json().await.unwrap(), "job_not_finished");
@@ -1095,9 +1103,6 @@ async fn queued_jobs_have_no_history_or_result_yet() {
     let r = s.get(&format!("/v1/jobs/{b}/export?format=c")).await;
     assert_eq!(r.status(), StatusCode::CONFLICT);
     assert_error(&r.json().await.unwrap(), "job_not_finished");
-    let r = s.get(&format!("/v1/jobs/{b}/plots/convergence.png")).await;
-    assert_eq!(r.status(), StatusCode::NOT_FOUND);
-    assert_error(&r.json().await.unwrap(), "not_available");
     s.shutdown().await;
 }
 

@@ -219,15 +219,15 @@ pub(crate) async fn job_plot(
         .find(|n| *n == stem && is_identifier(n))
         .ok_or_else(unknown)?;
     let job = load_job(&state, &id).await?;
+    // Plots are a succeeded job's, as its result is: the same 409 otherwise.
+    require_succeeded(&job)?;
     let dir = job_dir(&state, &job).await?;
-    if job.status == JobStatus::Succeeded {
-        let engine = state.engine.clone();
-        let at = dir.clone();
-        // A run directory that cannot be drawn from (tampered with, or
-        // deleted meanwhile) has no such plot: the read below says so.
-        if let Err(e) = blocking("drawing plots", move || engine.render_plots(&at)).await? {
-            tracing::warn!("job {id}: cannot draw its plots: {e}");
-        }
+    let engine = state.engine.clone();
+    let at = dir.clone();
+    // A run directory that cannot be drawn from (tampered with, or
+    // deleted meanwhile) has no such plot: the read below says so.
+    if let Err(e) = blocking("drawing plots", move || engine.render_plots(&at)).await? {
+        tracing::warn!("job {id}: cannot draw its plots: {e}");
     }
     let file = format!("{name}.png");
     let rel: Vec<String> = match q.get("scenario") {
@@ -256,7 +256,7 @@ pub(crate) async fn job_plot(
         Ok(bytes) => Ok(([(header::CONTENT_TYPE, "image/png")], bytes).into_response()),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Err(ApiError::not_found(
             "not_available",
-            format!("job {id} ({}) has no such plot", job.status),
+            format!("job {id} has no such plot"),
         )),
         // Not a regular file inside the job's directory (a planted link).
         Err(e) => Err(ApiError::engine(
