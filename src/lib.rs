@@ -15,9 +15,13 @@
 //! - [`export`]: tuned gains as C, Rust, MATLAB, JSON, TOML, YAML, Markdown, CSV.
 //! - [`report`]: trace CSV and PNG plots.
 //! - [`tune`]: objective files, search spaces, tuning runs, run directories.
-//! - [`store`]: the durable job store (SQLite).
+//! - [`store`]: the durable job store (SQLite, PostgreSQL).
 //! - [`api`]: the HTTP service (axum) over the tuning engine.
 //! - [`cli`]: the command line.
+//!
+//! Beside the layers, used by any of them: [`names`] (the fixed names of
+//! enum variants) and [`json`] (JSON that people write, each key once per
+//! object).
 //!
 //! The simulation core (`lanes`, `model`, `control`, `sim`, `metrics`) does no I/O,
 //! reads no clock and uses no global random generator.
@@ -26,6 +30,7 @@ pub mod api;
 pub mod cli;
 pub mod control;
 pub mod export;
+pub mod json;
 pub mod lanes;
 pub mod metrics;
 pub mod model;

@@ -1730,6 +1730,47 @@ fn bad_input_to_the_real_engine_is_a_4xx_naming_the_field() {
     ] {
         cases.push(get_case(what, path, 404, "job_not_found", Some("id")));
     }
+    // A key given twice: which value was meant is not guessed (serde_json
+    // would keep the last), wherever in the body it is.
+    for (what, path, body, field) in [
+        (
+            "a budget given twice",
+            "/v1/jobs",
+            r#"{"objective": "paper", "budget": 5, "budget": 50000}"#.to_owned(),
+            "budget",
+        ),
+        (
+            "a key given twice in an inline objective",
+            "/v1/jobs",
+            {
+                let text = small_objective("twice", false).to_string();
+                let i = text.find(r#""scenarios""#).unwrap();
+                format!(
+                    r#"{{"objective": {}"name": "again", {}}}"#,
+                    &text[..i],
+                    &text[i..]
+                )
+            },
+            "objective.name",
+        ),
+        (
+            "a gain given twice",
+            "/v1/evaluate",
+            r#"{"objective": "paper", "gains": {"fpid": {"kp": [1, 1, 1], "kp": [2, 2, 2]}}}"#
+                .to_owned(),
+            "gains.fpid.kp",
+        ),
+    ] {
+        cases.push(Case {
+            what,
+            method: reqwest::Method::POST,
+            path: path.into(),
+            body: Some(body.into_bytes()),
+            status: 422,
+            code: "invalid_request",
+            field: Some(field),
+        });
+    }
     cases.push(Case {
         what: "cancel of an unknown job",
         method: reqwest::Method::POST,

@@ -116,8 +116,17 @@ fn is_json(value: Option<&axum::http::HeaderValue>) -> bool {
 /// Every body of the API is an object: another value is refused as such,
 /// since serde would read a struct from an array too, positionally.
 pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
-    let value: serde_json::Value =
-        serde_json::from_slice(bytes).map_err(|e| json_error(".", &e))?;
+    let value = crate::json::from_slice(bytes).map_err(|e| match e {
+        crate::json::Error::Syntax(e) => json_error(".", &e),
+        crate::json::Error::DuplicateKey { path, empty } => {
+            let message = crate::json::Error::duplicate_message(empty);
+            if path.is_empty() {
+                ApiError::unprocessable("invalid_request", format!("the body {message}"))
+            } else {
+                ApiError::unprocessable("invalid_request", message).with_field(path)
+            }
+        }
+    })?;
     if !value.is_object() {
         return Err(ApiError::unprocessable(
             "invalid_request",

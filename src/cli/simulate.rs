@@ -71,8 +71,10 @@ fn scenario_file(arg: &str) -> CliResult<(Scenario, u64)> {
     };
     let text =
         std::fs::read_to_string(path).map_err(|e| usage(format!("--scenario {path}: {e}")))?;
-    let value: serde_json::Value = serde_json::from_str(&text)
-        .map_err(|e| usage(format!("--scenario {path}: not valid JSON: {e}")))?;
+    let value = crate::json::from_str(&text).map_err(|e| match e {
+        crate::json::Error::Syntax(e) => usage(format!("--scenario {path}: not valid JSON: {e}")),
+        dup => usage(format!("--scenario {path}: {dup}")),
+    })?;
     let (value, at) = match (value, index) {
         (serde_json::Value::Array(mut a), Some(n)) => {
             if a.is_empty() {

@@ -253,9 +253,19 @@ impl Gains {
     /// A top-level `"provenance"` object (written by `quadtune export`) is
     /// metadata, not a gain: it is accepted and ignored.
     pub fn from_json(text: &str) -> Result<Self, GainsError> {
-        let mut value: serde_json::Value = serde_json::from_str(text).map_err(|e| GainsError {
-            field: "gains".into(),
-            message: format!("not valid JSON: {}", strip_position(&e.to_string())),
+        let mut value = crate::json::from_str(text).map_err(|e| match e {
+            crate::json::Error::Syntax(e) => GainsError {
+                field: "gains".into(),
+                message: format!("not valid JSON: {}", strip_position(&e.to_string())),
+            },
+            crate::json::Error::DuplicateKey { path, empty } => GainsError {
+                field: if path.is_empty() {
+                    "gains".into()
+                } else {
+                    path
+                },
+                message: crate::json::Error::duplicate_message(empty).into(),
+            },
         })?;
         Self::from_value_owned(&mut value)
     }
@@ -399,6 +409,17 @@ mod tests {
         assert!(!e.to_string().contains('\n'), "{e}");
         let e = Gains::from_json("{\"fpid\": {\"k\\rp\": [1, 1, 1]}}").unwrap_err();
         assert!(!e.to_string().contains('\r'), "{e}");
+    }
+
+    /// A gain given twice is refused by its path: which one to fly is not
+    /// a guess.
+    #[test]
+    fn a_gain_given_twice_is_named() {
+        let e = Gains::from_json(r#"{"fpid": {"kp": [1, 1, 1], "kp": [2, 2, 2]}}"#).unwrap_err();
+        assert_eq!(e.field, "fpid.kp", "{e}");
+        assert!(e.message.contains("twice"), "{e}");
+        let e = Gains::from_json(r#"{"": {}, "": {}}"#).unwrap_err();
+        assert_eq!(e.field, "gains", "{e}");
     }
 
     #[test]

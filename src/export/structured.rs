@@ -177,7 +177,7 @@ pub enum ParseError {
 pub fn parse(text: &str, format: Format) -> Result<GainsFile, ParseError> {
     let syntax = |message: String| ParseError::Syntax { format, message };
     let value: serde_json::Value = match format {
-        Format::Json => serde_json::from_str(text).map_err(|e| syntax(e.to_string()))?,
+        Format::Json => crate::json::from_str(text).map_err(|e| syntax(e.to_string()))?,
         Format::Toml => ::toml::from_str(text).map_err(|e| syntax(e.to_string()))?,
         other => return Err(ParseError::Unsupported(other)),
     };

@@ -496,8 +496,17 @@ impl Objective {
 
     /// Parse and validate an objective file's text.
     pub fn from_json(text: &str) -> Result<Self, ObjectiveError> {
-        let value: serde_json::Value = serde_json::from_str(text)
-            .map_err(|e| oerr("objective", format!("not valid JSON: {e}")))?;
+        let value = crate::json::from_str(text).map_err(|e| match e {
+            crate::json::Error::Syntax(e) => oerr("objective", format!("not valid JSON: {e}")),
+            crate::json::Error::DuplicateKey { path, empty } => oerr(
+                if path.is_empty() {
+                    "objective".into()
+                } else {
+                    path
+                },
+                crate::json::Error::duplicate_message(empty),
+            ),
+        })?;
         Self::from_value(&value)
     }
 
@@ -1268,6 +1277,25 @@ mod tests {
 
     fn err(text: &str) -> ObjectiveError {
         Objective::from_json(text).unwrap_err()
+    }
+
+    /// A key given twice is refused by its path: serde_json alone would
+    /// fly the last value.
+    #[test]
+    fn a_key_given_twice_is_named_not_read_as_its_last_value() {
+        let twice = SMALL.replace(
+            r#""duration": 2}, {"#,
+            r#""duration": 2, "duration": 30}, {"#,
+        );
+        assert_ne!(twice, SMALL);
+        let e = err(&twice);
+        assert_eq!(e.field, "scenarios[0].duration", "{e}");
+        assert!(e.message.contains("twice"), "{e}");
+        let e = err(r#"{"name": "a", "name": "b"}"#);
+        assert_eq!(e.field, "name", "{e}");
+        let e = err(r#"{"": 1, "": 2}"#);
+        assert_eq!(e.field, "objective", "{e}");
+        assert!(e.message.contains(r#"key "" twice"#), "{e}");
     }
 
     /// A metric appears once among a trade-off's objectives, however the

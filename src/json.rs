@@ -1,0 +1,294 @@
+//! JSON that people write (objective, gains and scenario files, request
+//! bodies), read into a [`serde_json::Value`] with one rule more than
+//! `serde_json`'s: an object may name each key once.
+//!
+//! `serde_json` keeps the last of two equal keys, so
+//! `{"budget": 500, "budget": 50000}` would tune with the second budget,
+//! and a gains file that sets a gain twice would fly its later value:
+//! which one the author meant is not for the reader to guess. Files that
+//! quadtune writes itself (checkpoints, run directories) are read with
+//! `serde_json` directly.
+
+use std::cell::RefCell;
+use std::fmt;
+
+use serde::de::{self, DeserializeSeed, MapAccess, SeqAccess, Visitor};
+use serde_json::{Map, Number, Value};
+
+use crate::names::one_line;
+
+/// Why a text is not a JSON document this module accepts.
+#[derive(Debug)]
+pub enum Error {
+    /// Not JSON (`serde_json`'s error, with its line and column).
+    Syntax(serde_json::Error),
+    /// An object names key `path`'s last part twice.
+    DuplicateKey {
+        /// Where, as the field paths of quadtune's messages spell it:
+        /// `optimizer.budget`, `scenarios[1].name`, with control characters
+        /// escaped. A key `""` names nothing, so `path` is then the object
+        /// holding it (`""` for the top-level one, the document).
+        path: String,
+        /// Whether the key is `""`.
+        empty: bool,
+    },
+}
+
+impl Error {
+    /// What to say of the path of a [`Error::DuplicateKey`].
+    pub fn duplicate_message(empty: bool) -> &'static str {
+        if empty {
+            "has the key \"\" twice; each key may appear once in an object, so that which value counts is not a guess"
+        } else {
+            "is given twice in its object; each key may appear once, so that which value counts is not a guess"
+        }
+    }
+}
+
+impl fmt::Display for Error {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Error::Syntax(e) => write!(f, "{e}"),
+            Error::DuplicateKey { path, empty } => {
+                let message = Error::duplicate_message(*empty);
+                if path.is_empty() {
+                    write!(f, "the document {message}")
+                } else {
+                    write!(f, "{path}: {message}")
+                }
+            }
+        }
+    }
+}
+
+impl std::error::Error for Error {}
+
+/// Parses `text` as one JSON document whose objects name each key once.
+///
+/// # Errors
+///
+/// [`Error::Syntax`] as `serde_json::from_str` would give it (nesting
+/// deeper than its 128 levels included), [`Error::DuplicateKey`] for the
+/// first repeated key in document order.
+pub fn from_str(text: &str) -> Result<Value, Error> {
+    from_slice(text.as_bytes())
+}
+
+/// [`from_str`] of bytes (which must be UTF-8, as for `serde_json`).
+///
+/// # Errors
+///
+/// As [`from_str`].
+pub fn from_slice(bytes: &[u8]) -> Result<Value, Error> {
+    let duplicate: RefCell<Option<(String, bool)>> = RefCell::new(None);
+    let mut de = serde_json::Deserializer::from_slice(bytes);
+    let node = Node {
+        at: &Path::Root,
+        duplicate: &duplicate,
+    };
+    match node.deserialize(&mut de) {
+        Ok(value) => {
+            de.end().map_err(Error::Syntax)?;
+            Ok(value)
+        }
+        Err(e) => Err(match duplicate.into_inner() {
+            Some((path, empty)) => Error::DuplicateKey { path, empty },
+            None => Error::Syntax(e),
+        }),
+    }
+}
+
+/// Where a value sits in the document, built only as deep as the reader
+/// has gone and spelt out only for an error.
+enum Path<'a> {
+    Root,
+    Key(&'a Path<'a>, &'a str),
+    Index(&'a Path<'a>, usize),
+}
+
+impl fmt::Display for Path<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Path::Root => Ok(()),
+            Path::Key(parent, "") => write!(f, "{parent}"),
+            Path::Key(Path::Root, key) => f.write_str(&one_line((*key).to_owned())),
+            Path::Key(parent, key) => write!(f, "{parent}.{}", one_line((*key).to_owned())),
+            Path::Index(parent, i) => write!(f, "{parent}[{i}]"),
+        }
+    }
+}
+
+/// One value being read, at `at`. A repeated key is written to `duplicate`
+/// and ends the parse with a bare error, which [`from_slice`] replaces.
+#[derive(Clone, Copy)]
+struct Node<'a> {
+    at: &'a Path<'a>,
+    duplicate: &'a RefCell<Option<(String, bool)>>,
+}
+
+impl<'de> DeserializeSeed<'de> for Node<'_> {
+    type Value = Value;
+
+    fn deserialize<D: de::Deserializer<'de>>(self, d: D) -> Result<Value, D::Error> {
+        d.deserialize_any(self)
+    }
+}
+
+impl<'de> Visitor<'de> for Node<'_> {
+    type Value = Value;
+
+    fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("any JSON value")
+    }
+
+    fn visit_bool<E>(self, v: bool) -> Result<Value, E> {
+        Ok(Value::Bool(v))
+    }
+
+    fn visit_i64<E>(self, v: i64) -> Result<Value, E> {
+        Ok(Value::Number(v.into()))
+    }
+
+    fn visit_u64<E>(self, v: u64) -> Result<Value, E> {
+        Ok(Value::Number(v.into()))
+    }
+
+    fn visit_f64<E>(self, v: f64) -> Result<Value, E> {
+        // JSON has no non-finite numbers; serde_json's own `Value` maps
+        // them to null the same way.
+        Ok(Number::from_f64(v).map_or(Value::Null, Value::Number))
+    }
+
+    fn visit_str<E>(self, v: &str) -> Result<Value, E> {
+        Ok(Value::String(v.to_owned()))
+    }
+
+    fn visit_string<E>(self, v: String) -> Result<Value, E> {
+        Ok(Value::String(v))
+    }
+
+    fn visit_unit<E>(self) -> Result<Value, E> {
+        Ok(Value::Null)
+    }
+
+    fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Value, A::Error> {
+        let mut items = Vec::new();
+        loop {
+            let at = Path::Index(self.at, items.len());
+            let node = Node { at: &at, ..self };
+            match seq.next_element_seed(node)? {
+                Some(v) => items.push(v),
+                None => return Ok(Value::Array(items)),
+            }
+        }
+    }
+
+    fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Value, A::Error> {
+        let mut object = Map::new();
+        while let Some(key) = map.next_key::<String>()? {
+            let value = {
+                let at = Path::Key(self.at, &key);
+                if object.contains_key(&key) {
+                    *self.duplicate.borrow_mut() = Some((at.to_string(), key.is_empty()));
+                    return Err(de::Error::custom("duplicate key"));
+                }
+                map.next_value_seed(Node { at: &at, ..self })?
+            };
+            object.insert(key, value);
+        }
+        Ok(Value::Object(object))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn duplicate(text: &str) -> Option<String> {
+        match from_str(text) {
+            Err(Error::DuplicateKey { path, empty }) => {
+                assert_eq!(empty, text.contains(r#""": 2"#), "{text}");
+                Some(path)
+            }
+            _ => None,
+        }
+    }
+
+    #[test]
+    fn documents_read_as_serde_json_reads_them() {
+        for text in [
+            r#"{"a": 1, "b": [1, -2, 3.5, 1e300, 18446744073709551615, -9223372036854775808]}"#,
+            r#"{"s": "\u00e9\n", "t": true, "f": false, "n": null, "o": {}, "e": []}"#,
+            "[1, 2, [3, {\"x\": 0.1}]]",
+            "  42 ",
+            r#""text""#,
+            "0.30000000000000004",
+        ] {
+            let ours = from_str(text).unwrap();
+            let theirs: Value = serde_json::from_str(text).unwrap();
+            assert_eq!(ours, theirs, "{text}");
+        }
+    }
+
+    #[test]
+    fn a_repeated_key_is_named_by_its_path() {
+        assert_eq!(
+            duplicate(r#"{"budget": 5, "budget": 6}"#).as_deref(),
+            Some("budget")
+        );
+        assert_eq!(
+            duplicate(r#"{"optimizer": {"name": "cmaes", "budget": 1, "budget": 1}}"#).as_deref(),
+            Some("optimizer.budget"),
+            "the same value twice is refused too"
+        );
+        assert_eq!(
+            duplicate(r#"{"scenarios": [{"name": "a"}, {"name": "b", "mass": 1, "name": "c"}]}"#)
+                .as_deref(),
+            Some("scenarios[1].name")
+        );
+        assert_eq!(
+            duplicate(r#"[[{"k": 1}], [{"k": 1, "k": 2}]]"#).as_deref(),
+            Some("[1][0].k")
+        );
+        // Keys are written one line; a key "" names its object.
+        assert_eq!(
+            duplicate("{\"a\": {\"x\\ny\": 1, \"x\\ny\": 2}}").as_deref(),
+            Some("a.x\\ny")
+        );
+        assert_eq!(duplicate(r#"{"a": {"": 1, "": 2}}"#).as_deref(), Some("a"));
+        assert_eq!(duplicate(r#"{"": 1, "": 2}"#).as_deref(), Some(""));
+        // The same key in two objects is two keys.
+        assert!(from_str(r#"{"a": {"k": 1}, "b": {"k": 1}}"#).is_ok());
+        // The first repeat in document order is the one named.
+        assert_eq!(
+            duplicate(r#"{"a": {"x": 1, "x": 2}, "a": 3}"#).as_deref(),
+            Some("a.x")
+        );
+        let e = from_str(r#"{"budget": 5, "budget": 6}"#).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "budget: is given twice in its object; each key may appear once, so that which value counts is not a guess"
+        );
+        let e = from_str(r#"{"": 1, "": 2}"#).unwrap_err();
+        assert!(
+            e.to_string()
+                .starts_with("the document has the key \"\" twice"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn syntax_errors_are_serde_jsons_own() {
+        for text in ["", "{", "{\"a\": 1,}", "[1] [2]", "{\"a\": 1} x", "nul"] {
+            let ours = from_str(text).unwrap_err();
+            let theirs = serde_json::from_str::<Value>(text).unwrap_err();
+            match ours {
+                Error::Syntax(e) => assert_eq!(e.to_string(), theirs.to_string(), "{text:?}"),
+                other => panic!("{text:?}: {other:?}"),
+            }
+        }
+        // Past serde_json's recursion limit: its error, not a stack overflow.
+        let deep = "[".repeat(100_000);
+        assert!(matches!(from_str(&deep), Err(Error::Syntax(_))));
+    }
+}
