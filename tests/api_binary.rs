@@ -1113,6 +1113,9 @@ fn killed_job_resumes(optimizer: &str) {
          resumed from {from}"
     );
     assert_eq!(from, reached, "the job resumes from its last checkpoint");
+    // This process made the evaluations after the checkpoint, and its
+    // metrics count those only (they counted the checkpoint's too).
+    assert_eq!(gauge(&s, "quadtune_evaluations_total"), n - reached);
     let j = s.get_json(&format!("/v1/jobs/{id}"));
     assert_eq!(j["optimizer"], optimizer, "{j}");
     let run = |id: &str| dir.data().join("jobs").join(id);

@@ -193,6 +193,11 @@ pub struct RunProgress {
     /// CMA-ES's model proposals so far, once there is one (for the
     /// `progress` events).
     pub proposals: Option<u64>,
+    /// Where this attempt stands before its first evaluation, not work it
+    /// did: the evaluations of the checkpoint it resumes (made by an
+    /// earlier attempt), or 0 when a refused checkpoint makes it start
+    /// again. Watchers see it at once; the evaluation metrics count from it.
+    pub restored: bool,
 }
 
 impl RunProgress {

@@ -284,8 +284,29 @@ impl Engine for TuningEngine {
                 cost: p.cost.is_finite().then_some(p.cost),
                 restart: (p.restart.index > 0).then_some(p.restart),
                 proposals: (p.proposals > 0).then_some(p.proposals as u64),
+                restored: false,
             })
         };
+        // Where the job stands, at once: its progress was reset when it was
+        // queued again, and the first evaluation of the resumed generation
+        // can be a while away.
+        let restored = |evaluations: usize, history: &[HistoryRow]| {
+            let best = history.iter().map(|r| r.cost).fold(f64::INFINITY, f64::min);
+            let proposals = history.iter().filter(|r| r.proposal).count() as u64;
+            progress(RunProgress {
+                evaluations: evaluations as u64,
+                budget: options.budget as u64,
+                best_cost: best.is_finite().then_some(best),
+                hypervolume: None,
+                cost: None,
+                restart: history.last().map(|r| r.restart).filter(|r| r.index > 0),
+                proposals: (proposals > 0).then_some(proposals),
+                restored: true,
+            })
+        };
+        if let Some(r) = &resume {
+            restored(r.checkpoint.evaluations(), &r.history);
+        }
         let resuming = resume.is_some();
         let outcome = match tune_from(&objective, &options, &mut report, cancel, resume, &mut save)
         {
@@ -296,6 +317,7 @@ impl Engine for TuningEngine {
                 tracing::warn!(
                     "cannot resume from the checkpoint ({why}): starting again from the first evaluation"
                 );
+                restored(0, &[]);
                 tune_from(&objective, &options, &mut report, cancel, None, &mut save)
             }
             other => other,

@@ -484,7 +484,11 @@ fn run_job(state: &AppState, job: JobRecord, handle: &RunningJob) {
         let now = Instant::now();
         let mut t = lock(&tracker);
         let delta = p.evaluations.saturating_sub(t.last_evaluations);
-        if delta > 0 {
+        if p.restored {
+            // An earlier attempt's evaluations: the count starts there.
+            t.last_evaluations = p.evaluations;
+            t.last_report = now;
+        } else if delta > 0 {
             let each = now.duration_since(t.last_report).as_secs_f64() / delta as f64;
             state
                 .metrics
@@ -501,8 +505,9 @@ fn run_job(state: &AppState, job: JobRecord, handle: &RunningJob) {
         {
             t.recent.push((p.evaluations, c));
         }
-        if t.last_write
-            .is_none_or(|w| now.duration_since(w) >= write_interval)
+        if (p.restored
+            || t.last_write
+                .is_none_or(|w| now.duration_since(w) >= write_interval))
             && !handle.lost.load(Ordering::SeqCst)
         {
             t.last_write = Some(now);
@@ -511,7 +516,8 @@ fn run_job(state: &AppState, job: JobRecord, handle: &RunningJob) {
             }
         }
         // Engines may report every evaluation; watchers need a few a second.
-        let publish = jp.evaluations >= jp.budget
+        let publish = p.restored
+            || jp.evaluations >= jp.budget
             || t.last_publish
                 .is_none_or(|w| now.duration_since(w) >= PUBLISH_INTERVAL);
         let recent = if publish {

@@ -390,6 +390,7 @@ impl Engine for FakeEngine {
                 hypervolume: None,
                 restart: None,
                 proposals: None,
+                restored: false,
             });
             if fail_at.is_some_and(|n| evaluations >= n) {
                 return Err(EngineError::Failed(format!(
