@@ -689,9 +689,11 @@ function newJobView() {
     try {
       // One key per submission: a double click or a retry cannot make two jobs.
       const key = 'dash-' + (crypto.randomUUID ? crypto.randomUUID() : String(Math.random()).slice(2));
+      const from = location.hash;
       const job = await api.post('/v1/jobs', body, { headers: { 'Idempotency-Key': key } });
       say('Job ' + job.id.slice(0, 8) + ' submitted');
-      location.hash = '#/job/' + job.id;
+      // Not if the user went elsewhere while it was on its way.
+      if (location.hash === from) location.hash = '#/job/' + job.id;
     } catch (e) {
       if (e instanceof ApiError) {
         const target = fieldTarget(e.field);
@@ -755,6 +757,7 @@ function jobView(id) {
         ')? Its result, history, plots and exports are removed from the server; this cannot be undone.';
       if (!window.confirm(what)) return;
       btn.disabled = true;
+      const from = location.hash;
       try {
         await api.del('/v1/jobs/' + id);
       } catch (e) {
@@ -766,7 +769,7 @@ function jobView(id) {
         }
       }
       say('Deleted job ' + id.slice(0, 8));
-      location.hash = '#/jobs';
+      if (location.hash === from) location.hash = '#/jobs';
     });
     return btn;
   }

@@ -617,6 +617,36 @@ test('delete a finished job from its page: asked first, then gone from the list 
   await page.close();
 });
 
+test('a submission that answers after the user left the form does not pull them back', async () => {
+  const page = await newPage();
+  // The POST is held until the user has moved on to the list.
+  let release;
+  const held = new Promise((r) => { release = r; });
+  let posted = null;
+  await page.route('**/v1/jobs', async (route) => {
+    if (route.request().method() !== 'POST') return route.continue();
+    await held;
+    const r = await route.fetch();
+    posted = await r.json();
+    await route.fulfill({ response: r });
+  });
+  await page.goto(base + '/#/new');
+  await page.waitForSelector('#objective-description');
+  await page.selectOption('#objective-name', 'paper');
+  await page.fill('#budget', '5');
+  await page.click('#submit');
+  // In the same document, so the submission stays on its way.
+  await page.evaluate(() => { location.hash = '#/jobs'; });
+  await page.waitForSelector('#jobs-table');
+  release();
+  await waitFor('the submission', () => posted !== null, 10000, 20);
+  await page.waitForTimeout(300);
+  assert.ok(page.url().endsWith('#/jobs'), 'still on the list: ' + page.url());
+  assert.match(posted.id, /^[0-9a-f]{32}$/, 'the job was submitted all the same');
+  await page.unroute('**/v1/jobs');
+  await page.close();
+});
+
 test('keyboard alone: reach the form, submit, and land on the job', async () => {
   const page = await newPage();
   await page.goto(base + '/#/jobs');
