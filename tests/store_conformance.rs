@@ -107,6 +107,7 @@ conformance!(
     a_fresh_start_replaces_the_rows_of_an_earlier_attempt,
     deleting_a_job_deletes_its_checkpoint_and_history,
     checkpointed_rows_page_through_the_rows_the_checkpoint_follows,
+    a_job_that_ends_keeps_no_checkpoint_however_it_ends,
     run_files_come_with_the_finish_of_the_current_attempt_only,
     a_change_feed_announces_every_change_of_a_job,
 );
@@ -1162,7 +1163,9 @@ fn a_stale_attempt_cannot_write_a_checkpoint_or_history(f: Fixture) {
         &rows(8, 9, "after"),
         9
     ));
-    assert_eq!(store.load_checkpoint("a").unwrap().unwrap().state, "new");
+    // The job has ended: its checkpoint went with it, and the late write
+    // made none.
+    assert_eq!(store.load_checkpoint("a").unwrap(), None);
 }
 
 /// An attempt that starts again from the first evaluation (its checkpoint
@@ -1288,6 +1291,77 @@ fn checkpointed_rows_page_through_the_rows_the_checkpoint_follows(f: Fixture) {
         store.checkpointed_rows("a", 0, 100).unwrap(),
         rows(0, 3, "new")
     );
+}
+
+/// A job's checkpoint and history rows go when it ends, whichever way:
+/// its run files keep its history, and nothing resumes an ended job. A
+/// job still queued or running keeps them.
+fn a_job_that_ends_keeps_no_checkpoint_however_it_ends(f: Fixture) {
+    let store = f.open();
+    let has = |id: &str| {
+        let c = store.load_checkpoint(id).unwrap();
+        assert_eq!(
+            c.is_some(),
+            !store.checkpointed_rows(id, 0, 10).unwrap().is_empty(),
+            "{id}: the rows go with the checkpoint"
+        );
+        c.is_some()
+    };
+    let checkpointed = |id: &str, worker: &str, lease: Duration| {
+        let job = store.claim_next(worker, lease).unwrap().unwrap();
+        assert_eq!(job.id, id);
+        let new = NewCheckpoint {
+            format: 7,
+            evaluations: 3,
+            state: "s",
+            rows: &rows(0, 3, id),
+        };
+        assert!(store.save_checkpoint(id, job.attempt, &new).unwrap());
+        assert!(has(id));
+        job
+    };
+    for id in ["done", "queued-cancel", "failed", "requeue-cancel", "live"] {
+        created(store.create(new_job(id, None), None).unwrap());
+    }
+    // Finished by its worker.
+    let done = checkpointed("done", W, LONG);
+    store
+        .finish(
+            "done",
+            done.attempt,
+            Finish::Succeeded { best_cost: 1.0 },
+            None,
+        )
+        .unwrap();
+    assert!(!has("done"));
+    // Interrupted, back in the queue with its checkpoint, then cancelled
+    // there.
+    let q = checkpointed("queued-cancel", W, LONG);
+    assert_eq!(
+        store.requeue("queued-cancel", q.attempt).unwrap(),
+        Some(JobStatus::Queued)
+    );
+    assert!(has("queued-cancel"), "a queued job resumes from it");
+    assert!(matches!(
+        store.cancel("queued-cancel").unwrap(),
+        CancelOutcome::Cancelled(_)
+    ));
+    assert!(!has("queued-cancel"));
+    // Interrupted on its last attempt: failed by the reclaim.
+    checkpointed("failed", "gone", Duration::ZERO);
+    assert_eq!(store.reclaim_expired(1).unwrap().failed, ["failed"]);
+    assert!(!has("failed"));
+    // Cancelled while running, then handed back: cancelled.
+    let r = checkpointed("requeue-cancel", W, LONG);
+    store.cancel("requeue-cancel").unwrap();
+    assert_eq!(
+        store.requeue("requeue-cancel", r.attempt).unwrap(),
+        Some(JobStatus::Cancelled)
+    );
+    assert!(!has("requeue-cancel"));
+    // Still running: kept.
+    checkpointed("live", W, LONG);
+    assert!(has("live"));
 }
 
 fn run_file(name: &str, body: &[u8]) -> RunFile {

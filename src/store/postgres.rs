@@ -62,6 +62,11 @@ pub const POSTGRES_MIGRATIONS: &[Migration] = &[
         name: "0005_notify",
         sql: include_str!("../../migrations/postgres/0005_notify.sql"),
     },
+    Migration {
+        version: 6,
+        name: "0006_finished_checkpoints",
+        sql: include_str!("../../migrations/postgres/0006_finished_checkpoints.sql"),
+    },
 ];
 
 /// The channels `migrations/postgres/0005_notify.sql` announces job changes

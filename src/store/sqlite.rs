@@ -58,6 +58,11 @@ pub const SQLITE_MIGRATIONS: &[Migration] = &[
         name: "0005_notify",
         sql: include_str!("../../migrations/sqlite/0005_notify.sql"),
     },
+    Migration {
+        version: 6,
+        name: "0006_finished_checkpoints",
+        sql: include_str!("../../migrations/sqlite/0006_finished_checkpoints.sql"),
+    },
 ];
 
 const COLUMNS: &str = "seq, id, idempotency_key, request, status, created_at, started_at, \
