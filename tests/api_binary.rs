@@ -1842,6 +1842,59 @@ fn budget_limit_in_an_inline_objective_names_its_field() {
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
 
+/// An objective file of `--objectives` is read as `quadtune tune` reads
+/// one: a key it gives twice is refused by its path when the objective is
+/// named, and the file is neither listed nor served.
+#[test]
+fn a_served_objective_file_with_a_key_given_twice_is_refused() {
+    let dir = TestDir::new();
+    let objectives = dir.root.path().join("objectives");
+    std::fs::create_dir(&objectives).unwrap();
+    let text = small_objective("twice", false).to_string();
+    let once = text.replace(r#""budget":20"#, r#""budget":20000"#);
+    let twice = text.replace(r#""budget":20"#, r#""budget":20000,"budget":5"#);
+    assert_ne!(twice, text);
+    std::fs::write(objectives.join("once.json"), &once).unwrap();
+    std::fs::write(objectives.join("twice.json"), &twice).unwrap();
+    let s = Server::start_with(
+        &dir,
+        &Opts {
+            args: vec!["--objectives".into(), objectives.display().to_string()],
+            ..Opts::default()
+        },
+    );
+    let cases = [
+        post_case(
+            "a named objective with a key given twice",
+            json!({"objective": "twice"}),
+            422,
+            "invalid_objective",
+            Some("objective.optimizer.budget"),
+        ),
+        get_case(
+            "the file itself",
+            "/v1/objectives/twice".into(),
+            404,
+            "objective_not_found",
+            Some("name"),
+        ),
+    ];
+    let failures = run_cases(&s, &cases);
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+    let names: Vec<String> = s.get_json("/v1/objectives")["objectives"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|o| o["name"].as_str().unwrap().to_owned())
+        .collect();
+    assert!(names.contains(&"once".to_owned()), "{names:?}");
+    assert!(!names.contains(&"twice".to_owned()), "{names:?}");
+    assert_eq!(
+        s.get_json("/v1/objectives/once")["optimizer"]["budget"],
+        20000
+    );
+}
+
 // ------------------------------------------------------------------ slow clients
 
 /// A raw HTTP answer: status line, lowercased headers, body.

@@ -98,6 +98,17 @@ fn invalid(e: impl std::fmt::Display, field: String) -> EngineError {
     EngineError::invalid("invalid_objective", e.to_string(), Some(&field))
 }
 
+/// An objective's error as the engine's, its field under `prefix` (where
+/// the objective is in the request).
+fn objective_error(e: crate::tune::objective::ObjectiveError, prefix: &str) -> EngineError {
+    let field = if e.field == "objective" {
+        prefix.to_string()
+    } else {
+        format!("{prefix}.{}", e.field)
+    };
+    invalid(e.message, field)
+}
+
 impl TuningEngine {
     fn objective_text(&self, name: &str) -> Option<String> {
         if !is_identifier(name) {
@@ -111,26 +122,21 @@ impl TuningEngine {
         builtin(name).map(str::to_string)
     }
 
+    /// An objective named in a request: its file read as `quadtune tune`
+    /// reads one (a key given twice is refused, not read as its last value).
     fn named_objective(&self, name: &str) -> Result<Objective, EngineError> {
-        let value = self.objective(name).ok_or_else(|| {
+        let text = self.objective_text(name).ok_or_else(|| {
             EngineError::invalid(
                 "unknown_objective",
                 format!("no objective named {name:?}"),
                 Some("objective"),
             )
         })?;
-        Self::parse_objective(&value, "objective")
+        Objective::from_json(&text).map_err(|e| objective_error(e, "objective"))
     }
 
     fn parse_objective(value: &serde_json::Value, prefix: &str) -> Result<Objective, EngineError> {
-        Objective::from_value(value).map_err(|e| {
-            let field = if e.field == "objective" {
-                prefix.to_string()
-            } else {
-                format!("{prefix}.{}", e.field)
-            };
-            invalid(e.message, field)
-        })
+        Objective::from_value(value).map_err(|e| objective_error(e, prefix))
     }
 }
 
@@ -165,7 +171,7 @@ impl Engine for TuningEngine {
     }
 
     fn objective(&self, name: &str) -> Option<serde_json::Value> {
-        serde_json::from_str(&self.objective_text(name)?).ok()
+        crate::json::from_str(&self.objective_text(name)?).ok()
     }
 
     fn prepare(&self, req: &JobRequest) -> Result<PreparedJob, EngineError> {
