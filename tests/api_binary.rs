@@ -407,12 +407,13 @@ fn assert_png(r: Response, what: &str) {
 /// Reads server-sent events until the stream ends: `(event, id, data)`,
 /// the id `""` where the event has none.
 fn read_events(r: Response) -> Vec<(String, String, Value)> {
-    sse_events(r, false)
+    sse_events(r, usize::MAX)
 }
 
 /// Server-sent events of `r`, `(event, id, data)`, until the stream ends
-/// or, with `to_first_progress`, up to the first `progress` event.
-fn sse_events(r: Response, to_first_progress: bool) -> Vec<(String, String, Value)> {
+/// or up to its `progress_events`-th `progress` event.
+fn sse_events(r: Response, progress_events: usize) -> Vec<(String, String, Value)> {
+    let mut progress_seen = 0;
     let mut events = Vec::new();
     let (mut name, mut event_id, mut data) = (String::new(), String::new(), String::new());
     for line in BufReader::new(r).lines() {
@@ -432,7 +433,8 @@ fn sse_events(r: Response, to_first_progress: bool) -> Vec<(String, String, Valu
                 value,
             ));
             data.clear();
-            if progress && to_first_progress {
+            progress_seen += usize::from(progress);
+            if progress_seen == progress_events {
                 break;
             }
         }
@@ -2941,7 +2943,43 @@ fn events_to_first_progress(s: &Server, id: &str, last: &str) -> Vec<(String, St
         .send()
         .unwrap();
     assert_eq!(r.status(), StatusCode::OK);
-    sse_events(r, true)
+    sse_events(r, 1)
+}
+
+/// A client that reconnects to the stream of a job this node runs gets
+/// each cost once and none skipped: the store's up to the checkpoint, then
+/// what the running job publishes after them (which began before the
+/// checkpoint's end, or after it).
+#[test]
+fn a_resumed_stream_of_a_local_job_gets_each_cost_once() {
+    let dir = TestDir::new();
+    let s = Server::start(&dir);
+    let id = s.submit(&long_job("resumed", 100_000, 5));
+    s.wait_job(&id, "40 evaluations", |j| {
+        j["progress"]["evaluations"].as_u64() >= Some(40)
+    });
+    let r = s
+        .req(reqwest::Method::GET, &format!("/v1/jobs/{id}/events"))
+        .header("last-event-id", "1.5")
+        .timeout(JOB_WAIT)
+        .send()
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::OK);
+    let events = sse_events(r, 12);
+    let mut sent = 5;
+    for (name, at, data) in events.iter().filter(|e| e.0 == "progress") {
+        let numbers = recent_numbers(data);
+        assert_eq!(
+            numbers,
+            (sent + 1..=sent + numbers.len() as u64).collect::<Vec<_>>(),
+            "{name} {at}: after {sent}"
+        );
+        sent += numbers.len() as u64;
+        assert_eq!(*at, format!("1.{sent}"), "{data}");
+    }
+    assert!(sent > 40, "costs through {sent} in 12 events");
+    s.post(&format!("/v1/jobs/{id}/cancel"), &json!({}));
+    s.wait_status(&id, "cancelled");
 }
 
 /// The evaluation numbers of a progress event's `recent` costs.

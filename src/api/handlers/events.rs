@@ -135,10 +135,14 @@ async fn pump_events(
     // attempt than the job's is no id of this job's.
     // The last evaluation whose cost the client has (or, on a fresh
     // connection, is not asking for): the id of the next progress event.
+    // An id beyond the job's budget is no id of this job's either.
     let mut sent = job.evaluations;
-    if let Some(from) = resume.filter(|r| r.attempt <= job.attempt) {
+    let resumed = resume.is_some_and(|r| r.attempt <= job.attempt && r.evaluations <= job.budget);
+    if let Some(from) = resume.filter(|r| r.attempt <= job.attempt && r.evaluations <= job.budget) {
         sent = from.evaluations;
-        if !send_stored(&state, &job, &mut sent, false, &tx).await {
+        let stored =
+            |costs: &[(u64, f64)], through| stored_progress(&job, now_ms(), costs, through);
+        if !send_stored(&state, &id, &mut sent, false, &tx, stored).await {
             return;
         }
     }
@@ -168,19 +172,20 @@ async fn pump_events(
                 || last_read.elapsed() >= LOCAL_POLL,
             ev = sub.recv() => match ev {
                 Ok(JobEvent::Progress { evaluations, budget, best_cost, hypervolume, restart, proposals, elapsed_seconds, recent }) => {
-                    let at = EventId { attempt, evaluations };
-                    sent = sent.max(evaluations);
-                    let data = ProgressEvent {
-                        id: &id,
-                        progress: ProgressView::new(
-                            JobStatus::Running, evaluations, budget, best_cost, Some(elapsed_seconds),
-                        ),
-                        hypervolume,
-                        restart,
-                        proposals,
-                        recent: &recent,
+                    let live = |costs: &[(u64, f64)], through| {
+                        let data = ProgressEvent {
+                            id: &id,
+                            progress: ProgressView::new(
+                                JobStatus::Running, evaluations, budget, best_cost, Some(elapsed_seconds),
+                            ),
+                            hypervolume,
+                            restart,
+                            proposals,
+                            recent: costs,
+                        };
+                        progress_event(EventId { attempt, evaluations: through }, &data)
                     };
-                    if tx.send(progress_event(at, &data)).await.is_err() {
+                    if !forward_live(&state, &id, &mut sent, resumed, (evaluations, &recent), &tx, live).await {
                         return;
                     }
                     false
@@ -223,7 +228,8 @@ async fn pump_events(
         if job.status == JobStatus::Running && progress != last_progress && !state.workers.runs(&id)
         {
             last_progress = progress;
-            if !send_stored(&state, &job, &mut sent, true, &tx).await {
+            let stored = |costs: &[(u64, f64)], through| stored_progress(&job, now, costs, through);
+            if !send_stored(&state, &id, &mut sent, true, &tx, stored).await {
                 return;
             }
         }
@@ -274,23 +280,23 @@ const REPLAY_CHUNK: usize = 1000;
 
 /// Sends the costs of evaluations `*sent + 1 ..` that the job's last
 /// checkpoint holds (of whichever attempt wrote it: each attempt's
-/// evaluations are the same), in `progress` events with the job's
-/// progress as stored, and moves `*sent` past them. With none to send,
-/// `always` still sends one such event, with no costs. False when the
-/// client left.
+/// evaluations are the same), in `progress` events made by `event(costs,
+/// through)`, and moves `*sent` past them. With none to send, `always`
+/// still sends one such event, with no costs. False when the client left.
 ///
-/// A store error sends nothing more now: the next re-read tries again
-/// from the same place, so no cost is skipped.
+/// A store error sends nothing more now; `*sent` stays, so a later call
+/// starts from the same place and no cost is skipped.
 async fn send_stored(
     state: &Arc<AppState>,
-    job: &JobRecord,
+    id: &str,
     sent: &mut u64,
     always: bool,
     tx: &mpsc::Sender<Result<Event, Infallible>>,
+    event: impl Fn(&[(u64, f64)], u64) -> Result<Event, Infallible>,
 ) -> bool {
     let mut any = false;
     loop {
-        let (key, from) = (job.id.clone(), *sent);
+        let (key, from) = (id.to_owned(), *sent);
         let Ok(rows) = db(state, move |s| {
             s.checkpointed_rows(&key, from, REPLAY_CHUNK)
         })
@@ -304,11 +310,7 @@ async fn send_stored(
         let costs: Vec<(u64, f64)> = rows.iter().filter_map(|(_, r)| history_cost(r)).collect();
         // Row `last` is evaluation `last + 1`, its cost a number or not.
         *sent = last + 1;
-        if tx
-            .send(stored_progress(job, now_ms(), &costs, *sent))
-            .await
-            .is_err()
-        {
+        if tx.send(event(&costs, *sent)).await.is_err() {
             return false;
         }
         any = true;
@@ -317,12 +319,49 @@ async fn send_stored(
         }
     }
     if always && !any {
-        return tx
-            .send(stored_progress(job, now_ms(), &[], *sent))
-            .await
-            .is_ok();
+        return tx.send(event(&[], *sent)).await.is_ok();
     }
     true
+}
+
+/// Forwards a progress event of a job this process runs, its evaluation
+/// count and its `recent` costs (those since the event before), to the
+/// client, which has the costs through `*sent`.
+///
+/// A stream that began without `Last-Event-ID` asked for no earlier cost:
+/// it gets each event as it is, with the event's count as its id. One that
+/// `resumed` gets the costs it lacks, each once: where `recent` begins
+/// after `*sent + 1` (what it was sent from the store ends before what this
+/// process published since), the store's rows come first, as far as they
+/// go, and a gap they cannot fill yet leaves this event's costs out (and
+/// `*sent` where it was), so that a later event fills it from a later
+/// checkpoint. False when the client left.
+async fn forward_live(
+    state: &Arc<AppState>,
+    id: &str,
+    sent: &mut u64,
+    resumed: bool,
+    (evaluations, recent): (u64, &[(u64, f64)]),
+    tx: &mpsc::Sender<Result<Event, Infallible>>,
+    event: impl Fn(&[(u64, f64)], u64) -> Result<Event, Infallible>,
+) -> bool {
+    if !resumed {
+        *sent = (*sent).max(evaluations);
+        return tx.send(event(recent, evaluations)).await.is_ok();
+    }
+    let begins = |sent: u64| recent.first().is_none_or(|&(n, _)| n <= sent + 1);
+    if !begins(*sent) && !send_stored(state, id, sent, false, tx, &event).await {
+        return false;
+    }
+    let costs: Vec<(u64, f64)> = if begins(*sent) {
+        recent.iter().copied().filter(|&(n, _)| n > *sent).collect()
+    } else {
+        Vec::new()
+    };
+    if let Some(&(last, _)) = costs.last() {
+        *sent = last;
+    }
+    tx.send(event(&costs, *sent)).await.is_ok()
 }
 
 /// `(evaluation number, cost)` of a stored history row (a `HistoryRow` as
