@@ -224,7 +224,8 @@ paths:
         job's attempt and the last evaluation whose cost the stream has
         sent. (On a node that does not run the job, the costs in `recent`
         are those the running process has checkpointed, so they come a
-        little behind `evaluations`, and the id says how far they go.) A client that reconnects with that id as `Last-Event-ID` (as
+        little behind `evaluations`, and the id says how far they go; those
+        after its last checkpoint are in its history once it ends.) A client that reconnects with that id as `Last-Event-ID` (as
         EventSource does by itself) gets, after the first `status` event,
         `progress` events whose `recent` lists the costs of the evaluations
         after it that the store holds (those up to the job's last

@@ -26,8 +26,9 @@ pub enum Error {
     DuplicateKey {
         /// Where, as the field paths of quadtune's messages spell it:
         /// `optimizer.budget`, `scenarios[1].name`, with control characters
-        /// escaped. A key `""` names nothing, so `path` is then the object
-        /// holding it (`""` for the top-level one, the document).
+        /// one line; a key that is not a plain name is quoted (`"a.b"`,
+        /// `""`). A repeated key `""` is named by the object holding it
+        /// (`""` for the top-level one, the document).
         path: String,
         /// Whether the key is `""`.
         empty: bool,
@@ -110,11 +111,25 @@ impl fmt::Display for Path<'_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Path::Root => Ok(()),
-            Path::Key(parent, "") => write!(f, "{parent}"),
-            Path::Key(Path::Root, key) => f.write_str(&one_line((*key).to_owned())),
-            Path::Key(parent, key) => write!(f, "{parent}.{}", one_line((*key).to_owned())),
+            Path::Key(Path::Root, key) => f.write_str(&segment(key)),
+            Path::Key(parent, key) => write!(f, "{parent}.{}", segment(key)),
             Path::Index(parent, i) => write!(f, "{parent}[{i}]"),
         }
+    }
+}
+
+/// A key as a part of a path: as it is when it is a plain name (letters,
+/// digits, `_`, `-`), else quoted as a JSON string (`""`, `"a.b"`), so that
+/// a path names one place; one line either way.
+fn segment(key: &str) -> String {
+    let plain = !key.is_empty()
+        && key
+            .chars()
+            .all(|c| c.is_alphanumeric() || c == '_' || c == '-');
+    if plain {
+        key.to_owned()
+    } else {
+        one_line(serde_json::to_string(key).unwrap_or_default())
     }
 }
 
@@ -189,7 +204,13 @@ impl<'de> Visitor<'de> for Node<'_> {
             let value = {
                 let at = Path::Key(self.at, &key);
                 if object.contains_key(&key) {
-                    *self.duplicate.borrow_mut() = Some((at.to_string(), key.is_empty()));
+                    // A key "" is named by its object, as the message says.
+                    let path = if key.is_empty() {
+                        self.at.to_string()
+                    } else {
+                        at.to_string()
+                    };
+                    *self.duplicate.borrow_mut() = Some((path, key.is_empty()));
                     return Err(de::Error::custom("duplicate key"));
                 }
                 map.next_value_seed(Node { at: &at, ..self })?
@@ -250,10 +271,27 @@ mod tests {
             duplicate(r#"[[{"k": 1}], [{"k": 1, "k": 2}]]"#).as_deref(),
             Some("[1][0].k")
         );
-        // Keys are written one line; a key "" names its object.
+        // A key that is not a plain name is quoted, one line, so that the
+        // path names one place; a repeated "" is named by its object.
         assert_eq!(
             duplicate("{\"a\": {\"x\\ny\": 1, \"x\\ny\": 2}}").as_deref(),
-            Some("a.x\\ny")
+            Some(r#"a."x\ny""#)
+        );
+        assert_eq!(
+            duplicate(r#"{"a.b": {"c": 1, "c": 2}}"#).as_deref(),
+            Some(r#""a.b".c"#)
+        );
+        assert_eq!(
+            duplicate(r#"{"": {"x": 1, "x": 2}}"#).as_deref(),
+            Some(r#""".x"#)
+        );
+        assert_eq!(
+            duplicate(r#"{"a": {"": {"b": 1, "b": 2}}}"#).as_deref(),
+            Some(r#"a."".b"#)
+        );
+        assert_eq!(
+            duplicate(r#"{"k\u2028y": 1, "k\u2028y": 2}"#).as_deref(),
+            Some(r#""k\u{2028}y""#)
         );
         assert_eq!(duplicate(r#"{"a": {"": 1, "": 2}}"#).as_deref(), Some("a"));
         assert_eq!(duplicate(r#"{"": 1, "": 2}"#).as_deref(), Some(""));

@@ -75,14 +75,16 @@ macro_rules! named_enum {
 pub(crate) use named_enum;
 
 /// A message is one line even when it quotes the input (an unknown key
-/// holding a newline, say): control characters are written as escapes.
+/// holding a newline, say): control characters, and the line and
+/// paragraph separators U+2028 and U+2029, are written as escapes.
 pub fn one_line(s: String) -> String {
-    if !s.chars().any(char::is_control) {
+    let breaks = |c: char| c.is_control() || c == '\u{2028}' || c == '\u{2029}';
+    if !s.chars().any(breaks) {
         return s;
     }
     s.chars()
         .map(|c| {
-            if c.is_control() {
+            if breaks(c) {
                 c.escape_default().to_string()
             } else {
                 c.to_string()

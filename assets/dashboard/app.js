@@ -689,11 +689,12 @@ function newJobView() {
     try {
       // One key per submission: a double click or a retry cannot make two jobs.
       const key = 'dash-' + (crypto.randomUUID ? crypto.randomUUID() : String(Math.random()).slice(2));
-      const from = location.hash;
+      const view = current;
       const job = await api.post('/v1/jobs', body, { headers: { 'Idempotency-Key': key } });
       say('Job ' + job.id.slice(0, 8) + ' submitted');
-      // Not if the user went elsewhere while it was on its way.
-      if (location.hash === from) location.hash = '#/job/' + job.id;
+      // Not if the user went elsewhere while it was on its way (or came
+      // back to a new form).
+      if (current === view) location.hash = '#/job/' + job.id;
     } catch (e) {
       if (e instanceof ApiError) {
         const target = fieldTarget(e.field);
@@ -757,7 +758,7 @@ function jobView(id) {
         ')? Its result, history, plots and exports are removed from the server; this cannot be undone.';
       if (!window.confirm(what)) return;
       btn.disabled = true;
-      const from = location.hash;
+      const view = current;
       try {
         await api.del('/v1/jobs/' + id);
       } catch (e) {
@@ -769,7 +770,7 @@ function jobView(id) {
         }
       }
       say('Deleted job ' + id.slice(0, 8));
-      if (location.hash === from) location.hash = '#/jobs';
+      if (current === view) location.hash = '#/jobs';
     });
     return btn;
   }

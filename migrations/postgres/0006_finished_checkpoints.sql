@@ -1,7 +1,7 @@
 -- A job's checkpoint and history rows serve only while it can still run:
 -- to resume it, and to stream its costs to API nodes that do not run it.
--- Once it has ended (succeeded, failed, cancelled) its run files hold its
--- history (history.csv, gzipped when long), so the rows go when the
+-- Once it has ended (succeeded, failed, cancelled) nothing reads them (a
+-- job that ran to its end has its history in its run files), so they go when the
 -- job ends, in the same transaction, whichever way it ends (a finish, a
 -- cancel of a queued job, a reclaim that fails it, a requeue that cancels
 -- it), and those of jobs that had already ended go now.

@@ -635,13 +635,16 @@ test('a submission that answers after the user left the form does not pull them 
   await page.selectOption('#objective-name', 'paper');
   await page.fill('#budget', '5');
   await page.click('#submit');
-  // In the same document, so the submission stays on its way.
+  // In the same document, so the submission stays on its way: to the
+  // list, and back to a new, empty form.
   await page.evaluate(() => { location.hash = '#/jobs'; });
   await page.waitForSelector('#jobs-table');
+  await page.evaluate(() => { location.hash = '#/new'; });
+  await page.waitForSelector('#objective-description');
   release();
   await waitFor('the submission', () => posted !== null, 10000, 20);
   await page.waitForTimeout(300);
-  assert.ok(page.url().endsWith('#/jobs'), 'still on the list: ' + page.url());
+  assert.ok(page.url().endsWith('#/new'), 'still on the new form: ' + page.url());
   assert.match(posted.id, /^[0-9a-f]{32}$/, 'the job was submitted all the same');
   await page.unroute('**/v1/jobs');
   await page.close();
