@@ -24,11 +24,11 @@ pub enum Error {
     Syntax(serde_json::Error),
     /// An object names key `path`'s last part twice.
     DuplicateKey {
-        /// Where, as the field paths of quadtune's messages spell it:
-        /// `optimizer.budget`, `scenarios[1].name`, with control characters
-        /// one line; a key that is not a plain name is quoted (`"a.b"`,
-        /// `""`). A repeated key `""` is named by the object holding it
-        /// (`""` for the top-level one, the document).
+        /// Where, as the field paths of quadtune's messages spell it
+        /// (`optimizer.budget`, `scenarios[1].name`), on one line; a key
+        /// that is not a plain name is quoted (`"a.b"`, `""`). A repeated
+        /// key `""` is named by the object holding it (`""` for the
+        /// top-level one, the document).
         path: String,
         /// Whether the key is `""`.
         empty: bool,
