@@ -89,6 +89,7 @@ conformance!(
     progress_is_recorded_only_for_the_current_attempt,
     finish_records_each_ending_once,
     requeue_keeps_the_place_and_resets_the_progress,
+    the_attempt_base_comes_with_the_progress_and_a_claim_resets_it,
     cancel_queued_running_and_finished,
     delete_takes_finished_jobs_only_and_finished_lists_oldest_first,
     reclaim_requeues_expired_leases_only_and_keeps_order,
@@ -138,6 +139,7 @@ fn progress(evaluations: u64, best_cost: Option<f64>) -> JobProgress {
         evaluations,
         budget: 100,
         best_cost,
+        attempt_base_evaluations: 0,
     }
 }
 
@@ -451,6 +453,7 @@ fn progress_is_recorded_only_for_the_current_attempt(f: Fixture) {
         evaluations: 42,
         budget: 120,
         best_cost: Some(0.25),
+        attempt_base_evaluations: 0,
     };
     assert!(store.update_progress("a", a.attempt, p).unwrap());
     let got = store.get("a").unwrap().unwrap();
@@ -594,6 +597,101 @@ fn requeue_keeps_the_place_and_resets_the_progress(f: Fixture) {
     // A queued job or an unknown one is not requeued.
     assert_eq!(store.requeue("b", 0).unwrap(), None);
     assert_eq!(store.requeue("zzz", 1).unwrap(), None);
+}
+
+/// The evaluations an attempt started from (those of the checkpoint it
+/// resumed), which its rate does not count: written with its progress and
+/// its finish, read back by every reader, reset with the progress by a
+/// requeue and by a claim.
+fn the_attempt_base_comes_with_the_progress_and_a_claim_resets_it(f: Fixture) {
+    let store = f.open();
+    for id in ["a", "b"] {
+        created(store.create(new_job(id, None), None).unwrap());
+    }
+    assert_eq!(store.get("a").unwrap().unwrap().attempt_base_evaluations, 0);
+    let a = store.claim_next(W, LONG).unwrap().unwrap();
+    assert_eq!((a.id.as_str(), a.attempt_base_evaluations), ("a", 0));
+    // Resumed from a checkpoint of 40 evaluations, then 15 of its own.
+    let resumed = |evaluations| JobProgress {
+        attempt_base_evaluations: 40,
+        ..progress(evaluations, Some(1.0))
+    };
+    assert!(store.update_progress("a", a.attempt, resumed(40)).unwrap());
+    assert!(store.update_progress("a", a.attempt, resumed(55)).unwrap());
+    let got = store.get("a").unwrap().unwrap();
+    assert_eq!((got.evaluations, got.attempt_base_evaluations), (55, 40));
+    let listed = store
+        .list(&ListQuery {
+            status: Some(JobStatus::Running),
+            limit: 10,
+            before_seq: None,
+        })
+        .unwrap();
+    assert_eq!(listed.jobs, [got]);
+    // A stale attempt writes none.
+    let stale = JobProgress {
+        attempt_base_evaluations: 7,
+        ..progress(9, None)
+    };
+    assert!(!store.update_progress("a", a.attempt + 1, stale).unwrap());
+    assert_eq!(
+        store.get("a").unwrap().unwrap().attempt_base_evaluations,
+        40
+    );
+    // A requeue resets it with the progress.
+    assert_eq!(
+        store.requeue("a", a.attempt).unwrap(),
+        Some(JobStatus::Queued)
+    );
+    let q = store.get("a").unwrap().unwrap();
+    assert_eq!((q.evaluations, q.attempt_base_evaluations), (0, 0));
+    // So does a claim, even of a row that kept one (queued again by hand).
+    let a2 = store.claim_next(W, LONG).unwrap().unwrap();
+    assert!(store.update_progress("a", a2.attempt, resumed(70)).unwrap());
+    f.execute("UPDATE jobs SET status = 'queued' WHERE id = 'a'");
+    assert_eq!(
+        store.get("a").unwrap().unwrap().attempt_base_evaluations,
+        40
+    );
+    let a3 = store.claim_next(W, LONG).unwrap().unwrap();
+    assert_eq!(
+        (
+            a3.id.as_str(),
+            a3.attempt,
+            a3.evaluations,
+            a3.attempt_base_evaluations
+        ),
+        ("a", 3, 0, 0)
+    );
+    assert_eq!(store.get("a").unwrap().unwrap(), a3);
+    // A finish writes its progress's base; without progress the recorded
+    // one stays.
+    assert!(store.update_progress("a", a3.attempt, resumed(60)).unwrap());
+    let last = JobProgress {
+        attempt_base_evaluations: 45,
+        ..progress(100, Some(0.5))
+    };
+    assert!(
+        store
+            .finish(
+                "a",
+                a3.attempt,
+                Finish::Succeeded { best_cost: 0.5 },
+                Some(last)
+            )
+            .unwrap()
+    );
+    let done = store.get("a").unwrap().unwrap();
+    assert_eq!((done.evaluations, done.attempt_base_evaluations), (100, 45));
+    let b = store.claim_next(W, LONG).unwrap().unwrap();
+    assert!(store.update_progress("b", b.attempt, resumed(50)).unwrap());
+    assert!(
+        store
+            .finish("b", b.attempt, Finish::Failed { error: "x".into() }, None)
+            .unwrap()
+    );
+    let b = store.get("b").unwrap().unwrap();
+    assert_eq!((b.evaluations, b.attempt_base_evaluations), (50, 40));
 }
 
 fn cancel_queued_running_and_finished(f: Fixture) {

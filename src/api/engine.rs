@@ -196,16 +196,21 @@ pub struct RunProgress {
     /// Where this attempt stands before its first evaluation, not work it
     /// did: the evaluations of the checkpoint it resumes (made by an
     /// earlier attempt), or 0 when a refused checkpoint makes it start
-    /// again. Watchers see it at once; the evaluation metrics count from it.
+    /// again. Watchers see it at once; the evaluation metrics count from it,
+    /// and so do the job's rate and time left (its attempt's base, kept by
+    /// the worker: [`JobProgress::attempt_base_evaluations`]).
     pub restored: bool,
 }
 
 impl RunProgress {
-    pub fn job_progress(&self) -> JobProgress {
+    /// What the store keeps of it, for an attempt that started from
+    /// `attempt_base_evaluations` (the last restored count, else 0).
+    pub fn job_progress(&self, attempt_base_evaluations: u64) -> JobProgress {
         JobProgress {
             evaluations: self.evaluations,
             budget: self.budget,
             best_cost: self.best_cost.filter(|c| c.is_finite()),
+            attempt_base_evaluations,
         }
     }
 }

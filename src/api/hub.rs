@@ -18,6 +18,9 @@ use tokio::sync::broadcast;
 pub(crate) enum JobEvent {
     Progress {
         evaluations: u64,
+        /// Where the attempt started (the evaluations of the checkpoint it
+        /// resumed): the rate counts the evaluations after it.
+        attempt_base_evaluations: u64,
         budget: u64,
         best_cost: Option<f64>,
         /// A trade-off job's hypervolume so far.

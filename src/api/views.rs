@@ -28,21 +28,30 @@ pub(crate) struct ProgressView {
     /// `evaluations / budget`, at most 1.
     pub fraction: f64,
     pub best_cost: Option<f64>,
+    /// Since the current (or last) attempt started.
     pub elapsed_seconds: Option<f64>,
+    /// The attempt's own evaluations over `elapsed_seconds`: not those of
+    /// the checkpoint it resumed, which an earlier attempt made.
     pub evaluations_per_second: Option<f64>,
     pub seconds_left: Option<f64>,
 }
 
 impl ProgressView {
+    /// The progress of a job at `evaluations` whose attempt started from
+    /// `attempt_base` (the evaluations of the checkpoint it resumed, else 0)
+    /// `elapsed_seconds` ago (or ran that long). No rate while the attempt
+    /// has made no evaluation of its own.
     pub(crate) fn new(
         status: JobStatus,
         evaluations: u64,
+        attempt_base: u64,
         budget: u64,
         best_cost: Option<f64>,
         elapsed_seconds: Option<f64>,
     ) -> Self {
+        let own = evaluations.saturating_sub(attempt_base);
         let rate = match elapsed_seconds {
-            Some(t) if t > 0.0 && evaluations > 0 => Some(evaluations as f64 / t),
+            Some(t) if t > 0.0 && own > 0 => Some(own as f64 / t),
             _ => None,
         };
         let seconds_left = match status {
@@ -162,6 +171,7 @@ impl<'a> JobView<'a> {
             progress: ProgressView::new(
                 job.status,
                 job.evaluations,
+                job.attempt_base_evaluations,
                 job.budget,
                 job.best_cost,
                 elapsed,
@@ -204,18 +214,37 @@ mod tests {
 
     #[test]
     fn rates_and_time_left() {
-        let p = ProgressView::new(JobStatus::Running, 50, 200, Some(1.0), Some(10.0));
+        let p = ProgressView::new(JobStatus::Running, 50, 0, 200, Some(1.0), Some(10.0));
         assert_eq!(p.evaluations_per_second, Some(5.0));
         assert_eq!(p.seconds_left, Some(30.0));
         assert_eq!(p.fraction, 0.25);
-        let q = ProgressView::new(JobStatus::Queued, 0, 200, None, None);
+        let q = ProgressView::new(JobStatus::Queued, 0, 0, 200, None, None);
         assert_eq!((q.seconds_left, q.evaluations_per_second), (None, None));
-        let s = ProgressView::new(JobStatus::Succeeded, 200, 200, Some(0.5), Some(4.0));
+        let s = ProgressView::new(JobStatus::Succeeded, 200, 0, 200, Some(0.5), Some(4.0));
         assert_eq!(s.seconds_left, Some(0.0));
         // A cost that is not finite is no cost; the wire has null for it.
-        let n = ProgressView::new(JobStatus::Running, 1, 2, Some(f64::INFINITY), Some(1.0));
+        let n = ProgressView::new(JobStatus::Running, 1, 0, 2, Some(f64::INFINITY), Some(1.0));
         let v = serde_json::to_value(&n).unwrap();
         assert!(v["best_cost"].is_null() && v["seconds_left"] == 1.0, "{v}");
+    }
+
+    #[test]
+    fn a_resumed_attempt_counts_its_own_evaluations_only() {
+        // Resumed from a checkpoint of 600 evaluations, 50 more in 10 s: 5/s,
+        // not 65/s, and the 350 left take 70 s.
+        let p = ProgressView::new(JobStatus::Running, 650, 600, 1000, Some(1.0), Some(10.0));
+        assert_eq!(p.evaluations_per_second, Some(5.0));
+        assert_eq!(p.seconds_left, Some(70.0));
+        assert_eq!((p.evaluations, p.fraction), (650, 0.65));
+        // Nothing of its own yet (just restored): no rate, no time left.
+        let r = ProgressView::new(JobStatus::Running, 600, 600, 1000, None, Some(0.2));
+        assert_eq!((r.evaluations_per_second, r.seconds_left), (None, None));
+        // Ended: the rate is still the last attempt's own.
+        let s = ProgressView::new(JobStatus::Succeeded, 1000, 600, 1000, Some(0.5), Some(80.0));
+        assert_eq!(
+            (s.evaluations_per_second, s.seconds_left),
+            (Some(5.0), Some(0.0))
+        );
     }
 
     #[test]
@@ -223,7 +252,7 @@ mod tests {
         let recent = [(3, 0.5), (4, 0.25)];
         let ev = ProgressEvent {
             id: "ab",
-            progress: ProgressView::new(JobStatus::Running, 4, 8, Some(0.25), Some(2.0)),
+            progress: ProgressView::new(JobStatus::Running, 4, 0, 8, Some(0.25), Some(2.0)),
             hypervolume: None,
             restart: None,
             proposals: None,

@@ -381,6 +381,9 @@ async fn start(state: Arc<AppState>, job: JobRecord, permit: OwnedSemaphorePermi
 /// Throttles database progress writes and feeds the metrics.
 struct Tracker {
     last_evaluations: u64,
+    /// The evaluations this attempt started from (the last restored
+    /// count): its rate counts those after it.
+    base: u64,
     last_report: Instant,
     last_write: Option<Instant>,
     last_publish: Option<Instant>,
@@ -474,6 +477,7 @@ fn run_job(state: &AppState, job: JobRecord, handle: &RunningJob) {
     let write_interval = Duration::from_secs(1) / PROGRESS_WRITES_PER_SECOND.max(1);
     let tracker = Mutex::new(Tracker {
         last_evaluations: 0,
+        base: 0,
         last_report: started,
         last_write: None,
         last_publish: None,
@@ -487,6 +491,7 @@ fn run_job(state: &AppState, job: JobRecord, handle: &RunningJob) {
         if p.restored {
             // An earlier attempt's evaluations: the count starts there.
             t.last_evaluations = p.evaluations;
+            t.base = p.evaluations;
             t.last_report = now;
         } else if delta > 0 {
             let each = now.duration_since(t.last_report).as_secs_f64() / delta as f64;
@@ -498,7 +503,7 @@ fn run_job(state: &AppState, job: JobRecord, handle: &RunningJob) {
             t.last_evaluations = p.evaluations;
             t.last_report = now;
         }
-        let jp = p.job_progress();
+        let jp = p.job_progress(t.base);
         t.last = Some(jp);
         if let Some(c) = p.cost.filter(|c| c.is_finite())
             && t.recent.len() < MAX_RECENT
@@ -532,6 +537,7 @@ fn run_job(state: &AppState, job: JobRecord, handle: &RunningJob) {
                 id,
                 JobEvent::Progress {
                     evaluations: jp.evaluations,
+                    attempt_base_evaluations: jp.attempt_base_evaluations,
                     budget: jp.budget,
                     best_cost: jp.best_cost,
                     hypervolume: p.hypervolume.filter(|h| h.is_finite()),

@@ -232,6 +232,10 @@ pub struct JobRecord {
     /// How many times the job was claimed; 0 while never run.
     pub attempt: u32,
     pub evaluations: u64,
+    /// Where the current (or last) attempt started: the evaluations of the
+    /// checkpoint it resumed, made by an earlier attempt; 0 when it started
+    /// from the first evaluation. Its rate counts the evaluations after it.
+    pub attempt_base_evaluations: u64,
     pub budget: u64,
     pub best_cost: Option<f64>,
     /// A cancel was asked for while the job ran; it becomes `cancelled` when
@@ -290,6 +294,9 @@ pub struct JobProgress {
     pub evaluations: u64,
     pub budget: u64,
     pub best_cost: Option<f64>,
+    /// The evaluations the attempt started from (those of the checkpoint it
+    /// resumed), stored as [`JobRecord::attempt_base_evaluations`].
+    pub attempt_base_evaluations: u64,
 }
 
 /// One file of a job's run directory, as the store keeps it.

@@ -67,6 +67,11 @@ pub const POSTGRES_MIGRATIONS: &[Migration] = &[
         name: "0006_finished_checkpoints",
         sql: include_str!("../../migrations/postgres/0006_finished_checkpoints.sql"),
     },
+    Migration {
+        version: 7,
+        name: "0007_attempt_base",
+        sql: include_str!("../../migrations/postgres/0007_attempt_base.sql"),
+    },
 ];
 
 /// The channels `migrations/postgres/0005_notify.sql` announces job changes
@@ -76,7 +81,7 @@ const QUEUE_CHANNEL: &str = "quadtune_queue";
 
 const COLUMNS: &str = "seq, id, idempotency_key, request, status, created_at, started_at, \
      finished_at, updated_at, attempt, evaluations, budget, best_cost, cancel_requested, error, \
-     worker, lease_until";
+     worker, lease_until, attempt_base_evaluations";
 
 /// A running job's lease has run out (a job from before leases has none).
 const EXPIRED: &str =
@@ -156,6 +161,7 @@ fn row_to_job(row: &postgres::Row) -> Result<JobRecord, StoreError> {
     let attempt: i32 = row.try_get(9)?;
     let evaluations: i64 = row.try_get(10)?;
     let budget: i64 = row.try_get(11)?;
+    let attempt_base: i64 = row.try_get(17)?;
     Ok(JobRecord {
         seq: row.try_get(0)?,
         id,
@@ -168,6 +174,7 @@ fn row_to_job(row: &postgres::Row) -> Result<JobRecord, StoreError> {
         updated_at_ms: row.try_get(8)?,
         attempt: attempt.max(0) as u32,
         evaluations: evaluations.max(0) as u64,
+        attempt_base_evaluations: attempt_base.max(0) as u64,
         budget: budget.max(0) as u64,
         best_cost: row.try_get(12)?,
         cancel_requested: row.try_get(13)?,
@@ -201,6 +208,8 @@ fn requeue_sql(condition: &str, returning: &str) -> String {
             finished_at = CASE WHEN cancel_requested THEN {NOW_MS} ELSE NULL END,
             started_at = CASE WHEN cancel_requested THEN started_at ELSE NULL END,
             evaluations = CASE WHEN cancel_requested THEN evaluations ELSE 0 END,
+            attempt_base_evaluations =
+                CASE WHEN cancel_requested THEN attempt_base_evaluations ELSE 0 END,
             best_cost = CASE WHEN cancel_requested THEN best_cost ELSE NULL END,
             worker = CASE WHEN cancel_requested THEN worker ELSE NULL END,
             lease_until = NULL,
@@ -376,7 +385,8 @@ impl JobStore for PostgresStore {
                 &format!(
                     "UPDATE jobs SET status = 'running', started_at = {NOW_MS},
                          updated_at = {NOW_MS}, attempt = attempt + 1, evaluations = 0,
-                         best_cost = NULL, finished_at = NULL, error = NULL,
+                         best_cost = NULL, attempt_base_evaluations = 0,
+                         finished_at = NULL, error = NULL,
                          worker = $1, lease_until = {NOW_MS} + $2::bigint
                      WHERE seq = (SELECT seq FROM jobs WHERE status = 'queued'
                                   ORDER BY seq LIMIT 1 FOR UPDATE SKIP LOCKED)
@@ -427,7 +437,7 @@ impl JobStore for PostgresStore {
         let n = self.conn()?.execute(
             &format!(
                 "UPDATE jobs SET evaluations = $1, budget = $2, best_cost = $3,
-                     updated_at = {NOW_MS}
+                     attempt_base_evaluations = $6, updated_at = {NOW_MS}
                  WHERE id = $4 AND attempt = $5 AND status = 'running'"
             ),
             &[
@@ -436,6 +446,7 @@ impl JobStore for PostgresStore {
                 &progress.best_cost,
                 &id,
                 &to_i32(attempt),
+                &to_i64(progress.attempt_base_evaluations),
             ],
         )?;
         Ok(n == 1)
@@ -450,7 +461,7 @@ impl JobStore for PostgresStore {
         files: &[RunFile],
     ) -> Result<bool, StoreError> {
         let (status, error, final_cost) = finish.parts();
-        let params: [&(dyn ToSql + Sync); 8] = [
+        let params: [&(dyn ToSql + Sync); 9] = [
             &status.as_str(),
             &error,
             &progress.map(|p| to_i64(p.evaluations)),
@@ -459,6 +470,7 @@ impl JobStore for PostgresStore {
             &progress.and_then(|p| p.best_cost),
             &id,
             &to_i32(attempt),
+            &progress.map(|p| to_i64(p.attempt_base_evaluations)),
         ];
         let mut conn = self.conn()?;
         let mut tx = conn.transaction()?;
@@ -468,7 +480,8 @@ impl JobStore for PostgresStore {
                      updated_at = {NOW_MS}, lease_until = NULL,
                      evaluations = COALESCE($3::bigint, evaluations),
                      budget = COALESCE($4::bigint, budget),
-                     best_cost = COALESCE($5::double precision, $6::double precision, best_cost)
+                     best_cost = COALESCE($5::double precision, $6::double precision, best_cost),
+                     attempt_base_evaluations = COALESCE($9::bigint, attempt_base_evaluations)
                  WHERE id = $7 AND attempt = $8 AND status = 'running'"
             ),
             &params,

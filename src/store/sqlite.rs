@@ -63,11 +63,16 @@ pub const SQLITE_MIGRATIONS: &[Migration] = &[
         name: "0006_finished_checkpoints",
         sql: include_str!("../../migrations/sqlite/0006_finished_checkpoints.sql"),
     },
+    Migration {
+        version: 7,
+        name: "0007_attempt_base",
+        sql: include_str!("../../migrations/sqlite/0007_attempt_base.sql"),
+    },
 ];
 
 const COLUMNS: &str = "seq, id, idempotency_key, request, status, created_at, started_at, \
      finished_at, updated_at, attempt, evaluations, budget, best_cost, cancel_requested, error, \
-     worker, lease_until";
+     worker, lease_until, attempt_base_evaluations";
 
 /// The SQLite job store. See the module docs.
 pub struct SqliteStore {
@@ -186,6 +191,7 @@ fn row_to_job(row: &Row<'_>) -> rusqlite::Result<JobRecord> {
     let evaluations: i64 = row.get(10)?;
     let budget: i64 = row.get(11)?;
     let cancel_requested: i64 = row.get(13)?;
+    let attempt_base: i64 = row.get(17)?;
     Ok(JobRecord {
         seq: row.get(0)?,
         id,
@@ -198,6 +204,7 @@ fn row_to_job(row: &Row<'_>) -> rusqlite::Result<JobRecord> {
         updated_at_ms: row.get(8)?,
         attempt: attempt.clamp(0, u32::MAX as i64) as u32,
         evaluations: evaluations.max(0) as u64,
+        attempt_base_evaluations: attempt_base.max(0) as u64,
         budget: budget.max(0) as u64,
         best_cost: row.get(12)?,
         cancel_requested: cancel_requested != 0,
@@ -227,6 +234,8 @@ const REQUEUE_SQL: &str = "UPDATE jobs SET
         finished_at = CASE WHEN cancel_requested THEN ?1 ELSE NULL END,
         started_at = CASE WHEN cancel_requested THEN started_at ELSE NULL END,
         evaluations = CASE WHEN cancel_requested THEN evaluations ELSE 0 END,
+        attempt_base_evaluations =
+            CASE WHEN cancel_requested THEN attempt_base_evaluations ELSE 0 END,
         best_cost = CASE WHEN cancel_requested THEN best_cost ELSE NULL END,
         worker = CASE WHEN cancel_requested THEN worker ELSE NULL END,
         lease_until = NULL,
@@ -379,6 +388,7 @@ impl JobStore for SqliteStore {
                 &format!(
                     "UPDATE jobs SET status = 'running', started_at = ?1, updated_at = ?1,
                          attempt = attempt + 1, evaluations = 0, best_cost = NULL,
+                         attempt_base_evaluations = 0,
                          finished_at = NULL, error = NULL, worker = ?2, lease_until = ?3
                      WHERE seq = (SELECT seq FROM jobs WHERE status = 'queued' ORDER BY seq LIMIT 1)
                      RETURNING {COLUMNS}"
@@ -428,7 +438,8 @@ impl JobStore for SqliteStore {
     ) -> Result<bool, StoreError> {
         let conn = lock(&self.writer);
         let n = conn.execute(
-            "UPDATE jobs SET evaluations = ?1, budget = ?2, best_cost = ?3, updated_at = ?4
+            "UPDATE jobs SET evaluations = ?1, budget = ?2, best_cost = ?3, updated_at = ?4,
+                 attempt_base_evaluations = ?7
              WHERE id = ?5 AND attempt = ?6 AND status = 'running'",
             params![
                 to_i64(progress.evaluations),
@@ -436,7 +447,8 @@ impl JobStore for SqliteStore {
                 progress.best_cost,
                 now_ms(),
                 id,
-                attempt
+                attempt,
+                to_i64(progress.attempt_base_evaluations)
             ],
         )?;
         Ok(n == 1)
@@ -459,7 +471,8 @@ impl JobStore for SqliteStore {
                  lease_until = NULL,
                  evaluations = COALESCE(?4, evaluations),
                  budget = COALESCE(?5, budget),
-                 best_cost = COALESCE(?6, ?7, best_cost)
+                 best_cost = COALESCE(?6, ?7, best_cost),
+                 attempt_base_evaluations = COALESCE(?10, attempt_base_evaluations)
              WHERE id = ?8 AND attempt = ?9 AND status = 'running'",
             params![
                 status.as_str(),
@@ -470,7 +483,8 @@ impl JobStore for SqliteStore {
                 final_cost,
                 progress.and_then(|p| p.best_cost),
                 id,
-                attempt
+                attempt,
+                progress.map(|p| to_i64(p.attempt_base_evaluations))
             ],
         )?;
         if n != 1 {

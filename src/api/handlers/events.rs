@@ -171,12 +171,12 @@ async fn pump_events(
             _ = poll.tick() => (!state.workers.runs(&id) && !state.changes_live.load(Ordering::SeqCst))
                 || last_read.elapsed() >= LOCAL_POLL,
             ev = sub.recv() => match ev {
-                Ok(JobEvent::Progress { evaluations, budget, best_cost, hypervolume, restart, proposals, elapsed_seconds, recent }) => {
+                Ok(JobEvent::Progress { evaluations, attempt_base_evaluations, budget, best_cost, hypervolume, restart, proposals, elapsed_seconds, recent }) => {
                     let live = |costs: &[(u64, f64)], through| {
                         let data = ProgressEvent {
                             id: &id,
                             progress: ProgressView::new(
-                                JobStatus::Running, evaluations, budget, best_cost, Some(elapsed_seconds),
+                                JobStatus::Running, evaluations, attempt_base_evaluations, budget, best_cost, Some(elapsed_seconds),
                             ),
                             hypervolume,
                             restart,
@@ -256,6 +256,7 @@ fn stored_progress(
         progress: ProgressView::new(
             JobStatus::Running,
             job.evaluations,
+            job.attempt_base_evaluations,
             job.budget,
             job.best_cost,
             elapsed,
