@@ -1101,9 +1101,42 @@ fn killed_job_resumes(optimizer: &str) {
     drop(db);
 
     let s = Server::start_with(&dir, &opts);
+    // Soon after it resumed (unless it ended first): its rate counts this
+    // attempt's evaluations only, not the checkpoint's too, which made it
+    // thousands a second at first.
+    let early = s.wait_job(&id, "resumed and evaluating", |j| {
+        j["status"] == "succeeded"
+            || (j["attempt"] == 2
+                && j["status"] == "running"
+                && j["progress"]["evaluations"].as_u64() > Some(reached))
+    });
     let j = s.wait_status(&id, "succeeded");
     assert_eq!(j["attempt"], 2, "{j}");
     assert_eq!(j["progress"]["evaluations"], n);
+    let rate = |j: &Value| j["progress"]["evaluations_per_second"].as_f64();
+    let twin_rate = rate(&s.job(&twin)).expect("the twin's rate");
+    eprintln!(
+        "resume ({optimizer}): {twin_rate:.1}/s uninterrupted; resumed: {:?}/s at {}, {:?}/s at the end",
+        rate(&early),
+        early["progress"]["evaluations"],
+        rate(&j)
+    );
+    if early["status"] == "running" {
+        let r = rate(&early).expect("a rate once it evaluated");
+        assert!(
+            r <= 4.0 * twin_rate,
+            "{r}/s resumed, {twin_rate}/s uninterrupted: {early}"
+        );
+    }
+    // At the end: the rate times the attempt's time is its own evaluations.
+    let p = &j["progress"];
+    let own = rate(&j).expect("a rate") * p["elapsed_seconds"].as_f64().expect("elapsed");
+    assert!(
+        (own - (n - reached) as f64).abs() < 0.5,
+        "rate × elapsed = {own}, this attempt made {}: {j}",
+        n - reached
+    );
+    assert!(rate(&j).unwrap() <= 4.0 * twin_rate, "{j}");
     let log = s.stderr();
     let resumed = log
         .lines()
