@@ -871,11 +871,20 @@ components:
         budget: {type: integer}
         fraction: {type: number}
         best_cost: {type: [number, 'null']}
-        elapsed_seconds: {type: [number, 'null']}
-        evaluations_per_second: {type: [number, 'null']}
+        elapsed_seconds:
+          type: [number, 'null']
+          description: Since the job's current (or last) attempt started, to its end once finished; null before it started.
+        evaluations_per_second:
+          type: [number, 'null']
+          description: |
+            The evaluations the current attempt made itself over
+            `elapsed_seconds`: an attempt that resumed from a checkpoint
+            (`attempt` 2, …) does not count the checkpoint's evaluations,
+            made by an earlier one. Null while queued and until the attempt
+            has made an evaluation.
         seconds_left:
           type: [number, 'null']
-          description: Estimated from the rate so far; 0 once finished, null while queued.
+          description: Estimated from the rate so far; 0 once finished, null while queued or without a rate.
         hypervolume:
           type: number
           description: |
