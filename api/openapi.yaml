@@ -232,9 +232,7 @@ paths:
         checkpoint; an id of an earlier attempt is answered the same, since
         a job's evaluations are the same in every attempt, and one of a
         later attempt than the job's gets none); then the stream goes on
-        as usual. `0.0` (no evaluation, of an attempt no later than any)
-        asks for every cost from the first, as the dashboard does when it
-        opens a running job.
+        as usual.
       parameters:
         - $ref: '#/components/parameters/JobId'
         - name: Last-Event-ID
