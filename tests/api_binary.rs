@@ -3015,6 +3015,46 @@ fn a_resumed_stream_of_a_local_job_gets_each_cost_once() {
     s.wait_status(&id, "cancelled");
 }
 
+/// A resumed stream of a job that writes no checkpoint (pso) gets its
+/// live costs once the store has had time to fill the gap before them and
+/// has not: the gap stays, the costs after it come, each once, in order.
+#[test]
+fn a_resumed_stream_of_a_job_without_checkpoints_gets_its_live_costs() {
+    let dir = TestDir::new();
+    let s = Server::start(&dir);
+    let mut body = long_job("unsaved", 100_000, 3);
+    body["optimizer"] = "pso".into();
+    let id = s.submit(&body);
+    s.wait_job(&id, "20 evaluations", |j| {
+        j["progress"]["evaluations"].as_u64() >= Some(20)
+    });
+    let r = s
+        .req(reqwest::Method::GET, &format!("/v1/jobs/{id}/events"))
+        .header("last-event-id", "1.0")
+        .timeout(JOB_WAIT)
+        .send()
+        .unwrap();
+    assert_eq!(r.status(), StatusCode::OK);
+    // Events come every 100 ms while the job runs: 8 s of them, past the
+    // 5 s the stream waits for the store.
+    let events = sse_events(r, 80);
+    let numbers: Vec<u64> = events
+        .iter()
+        .filter(|e| e.0 == "progress")
+        .flat_map(|e| recent_numbers(&e.2))
+        .collect();
+    assert!(numbers.len() >= 20, "costs after the wait: {numbers:?}");
+    assert!(numbers[0] > 20, "the gap stays: {numbers:?}");
+    assert!(
+        numbers.windows(2).all(|w| w[1] == w[0] + 1),
+        "each once, in order: {numbers:?}"
+    );
+    let (_, last_id, _) = events.last().unwrap();
+    assert_eq!(*last_id, format!("1.{}", numbers.last().unwrap()));
+    s.post(&format!("/v1/jobs/{id}/cancel"), &json!({}));
+    s.wait_status(&id, "cancelled");
+}
+
 /// The evaluation numbers of a progress event's `recent` costs.
 fn recent_numbers(data: &Value) -> Vec<u64> {
     data["recent"]

@@ -137,6 +137,9 @@ async fn pump_events(
     // connection, is not asking for): the id of the next progress event.
     // An id beyond the job's budget is no id of this job's either.
     let mut sent = job.evaluations;
+    // Since when a resumed stream has waited for the store to fill the gap
+    // before the job's live costs ([`forward_live`]).
+    let mut gap = None;
     let resumed = resume.is_some_and(|r| r.attempt <= job.attempt && r.evaluations <= job.budget);
     if let Some(from) = resume.filter(|r| r.attempt <= job.attempt && r.evaluations <= job.budget) {
         sent = from.evaluations;
@@ -185,7 +188,7 @@ async fn pump_events(
                         };
                         progress_event(EventId { attempt, evaluations: through }, &data)
                     };
-                    if !forward_live(&state, &id, &mut sent, resumed, (evaluations, &recent), &tx, live).await {
+                    if !forward_live(&state, &id, (&mut sent, &mut gap), resumed, (evaluations, &recent), &tx, live).await {
                         return;
                     }
                     false
@@ -336,11 +339,14 @@ async fn send_stored(
 /// process published since), the store's rows come first, as far as they
 /// go, and a gap they cannot fill yet leaves this event's costs out (and
 /// `*sent` where it was), so that a later event fills it from a later
-/// checkpoint. False when the client left.
+/// checkpoint. A gap still open after [`GAP_GRACE`] (`*gap` is since
+/// when) is left open: the job writes no checkpoints (nelder-mead, pso,
+/// sa, a trade-off run) or cannot, and its later costs would otherwise
+/// never reach the client. False when the client left.
 async fn forward_live(
     state: &Arc<AppState>,
     id: &str,
-    sent: &mut u64,
+    (sent, gap): (&mut u64, &mut Option<tokio::time::Instant>),
     resumed: bool,
     (evaluations, recent): (u64, &[(u64, f64)]),
     tx: &mpsc::Sender<Result<Event, Infallible>>,
@@ -355,7 +361,11 @@ async fn forward_live(
         return false;
     }
     let costs: Vec<(u64, f64)> = if begins(*sent) {
+        *gap = None;
         recent.iter().copied().filter(|&(n, _)| n > *sent).collect()
+    } else if gap.get_or_insert_with(tokio::time::Instant::now).elapsed() >= GAP_GRACE {
+        *gap = None;
+        recent.to_vec()
     } else {
         Vec::new()
     };
@@ -376,6 +386,12 @@ fn history_cost(row: &str) -> Option<(u64, f64)> {
     let r: Row = serde_json::from_str(row).ok()?;
     Some((r.index + 1, r.cost.filter(|c| c.is_finite())?))
 }
+
+/// How long a resumed stream of a job this process runs waits for the
+/// store to fill the gap before the job's live costs. A job that writes
+/// checkpoints fills it within a generation (lq-CMA-ES within 0.3 s or
+/// so); the live costs of one that writes none begin this much late.
+const GAP_GRACE: Duration = Duration::from_secs(5);
 
 /// How often the stream re-reads a job that another process runs.
 const REMOTE_POLL: Duration = Duration::from_millis(250);
