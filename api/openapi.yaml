@@ -232,9 +232,12 @@ paths:
         checkpoint; an id of an earlier attempt is answered the same, since
         a job's evaluations are the same in every attempt, and one of a
         later attempt than the job's gets none); then the stream goes on
-        as usual. On the node that runs the job, a gap the store cannot
-        fill within 5 s (a job that writes no checkpoints: nelder-mead,
-        pso, sa, a trade-off run) is left, and the job's live costs follow.
+        as usual. `0.0` (no evaluation, of an attempt no later than any)
+        asks for every cost from the first, as the dashboard does when it
+        opens a running job. On the node that runs the job, a gap the store
+        cannot fill within 5 s (a job that writes no checkpoints:
+        nelder-mead, pso, sa, a trade-off run) is left, and the job's live
+        costs follow.
       parameters:
         - $ref: '#/components/parameters/JobId'
         - name: Last-Event-ID

@@ -791,8 +791,7 @@ function jobView(id) {
         ['Best cost', num(job.best_cost), 'progress-best'],
       ]),
       h('div', { class: 'toolbar' }, cancel),
-      h('h2', {}, 'Convergence (live)'), chartEl,
-      h('p', { class: 'muted' }, 'Evaluations made before this page was opened are not shown until the job has finished.'));
+      h('h2', {}, 'Convergence (live)'), chartEl);
     let u = null;
     const series = liveSeries();
     const pts = series.pts;
@@ -806,6 +805,7 @@ function jobView(id) {
         });
       } else u.setData(pts);
       chartEl.dataset.points = String(pts[0].length);
+      chartEl.dataset.first = String(pts[0][0]);
       chartEl.dataset.evaluations = String(pts[1].filter((c) => c !== null).length);
     };
     const show = (q) => {
@@ -826,9 +826,13 @@ function jobView(id) {
       } catch (e) { showError(body, e); cancel.disabled = false; }
     });
     let ended = null;
-    // A reconnect resumes after the last progress event (Last-Event-ID), so
-    // the plot gets the evaluations it missed that the store has.
-    const at = {};
+    // The first connection asks for every cost from the start (`0.0`: an
+    // id of no evaluation, of an attempt no later than any), so the plot
+    // also has the evaluations made before the page was opened; a
+    // reconnect resumes after the last progress event (Last-Event-ID), so
+    // it gets the evaluations it missed. Both come from the store's
+    // checkpointed history first, then from the job's events.
+    const at = { id: '0.0' };
     while (!stopped && !ended) {
       try {
         await streamEvents('/v1/jobs/' + id + '/events', (name, data) => {

@@ -200,16 +200,29 @@ test('submit a job through the form and see it appear', async () => {
   await page.close();
 });
 
-test('a running job: progress and the live plot move within 500 ms of each event; cancel', async () => {
+test('a running job: the live plot holds every evaluation, those made before the page opened too; progress and plot move within 500 ms of each event; cancel', async () => {
   // Long enough to watch (several seconds), cancelled before it ends.
   // Random search: it never converges, so it runs until cancelled.
   const sub = await apiCall(base, 'POST', '/v1/jobs', { objective: smallObjective('live', 4), budget: 100000, seed: 2, optimizer: 'random' });
   assert.equal(sub.status, 202, sub.text);
   const id = sub.json.id;
   await waitStatus(base, id, ['running']);
+  // Opened once the job has made evaluations, which the page did not see.
+  const atOpen = await waitFor('evaluations before the page opens', async () => {
+    const n = (await apiCall(base, 'GET', '/v1/jobs/' + id)).json.progress.evaluations;
+    return n >= 20 ? n : null;
+  }, 60000);
   const page = await newPage();
   await page.goto(base + '/#/job/' + id);
   await page.waitForSelector('#progress-evals');
+  // Those evaluations are points of the live plot too, from the first on:
+  // the plot catches up with the counter, from before the page opened.
+  const caughtUp = await waitFor('the live plot to hold every evaluation', () => page.evaluate(() => {
+    const el = document.querySelector('#live-chart');
+    const shown = Number(document.querySelector('#progress-evals').textContent.split(' / ')[0]);
+    return el.dataset.first === '1' && Number(el.dataset.evaluations || 0) === shown ? shown : null;
+  }), 15000);
+  assert.ok(caughtUp >= atOpen, `caught up at ${caughtUp}, opened at ${atOpen}`);
   // The page's side: when each new evaluation count reached the DOM.
   await page.evaluate(() => {
     window.__seen = [];
