@@ -831,7 +831,8 @@ function jobView(id) {
     // also has the evaluations made before the page was opened; a
     // reconnect resumes after the last progress event (Last-Event-ID), so
     // it gets the evaluations it missed. Both come from the store's
-    // checkpointed history first, then from the job's events.
+    // checkpointed history first, then from the job's events (a job that
+    // writes no checkpoint: its live costs, after the server's 5 s wait).
     const at = { id: '0.0' };
     while (!stopped && !ended) {
       try {

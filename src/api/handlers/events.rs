@@ -140,8 +140,9 @@ async fn pump_events(
     // Since when a resumed stream has waited for the store to fill the gap
     // before the job's live costs ([`forward_live`]).
     let mut gap = None;
-    let resumed = resume.is_some_and(|r| r.attempt <= job.attempt && r.evaluations <= job.budget);
-    if let Some(from) = resume.filter(|r| r.attempt <= job.attempt && r.evaluations <= job.budget) {
+    let resume = resume.filter(|r| r.attempt <= job.attempt && r.evaluations <= job.budget);
+    let resumed = resume.is_some();
+    if let Some(from) = resume {
         sent = from.evaluations;
         let stored =
             |costs: &[(u64, f64)], through| stored_progress(&job, now_ms(), costs, through);
