@@ -1134,7 +1134,16 @@ async fn raw_exchange(addr: &str, chunks: Vec<Vec<u8>>, pause: Duration) -> (Str
         let mut reader = sock.try_clone().unwrap();
         let read = std::thread::spawn(move || {
             let mut answer = Vec::new();
-            let closed = reader.read_to_end(&mut answer).is_ok();
+            // A server that drops a connection while a byte of ours sits
+            // unread in its socket closes with a reset, not a FIN: in the
+            // dripped head, one lands just before the timer fires now and
+            // then. Either way the connection was closed; a read timeout
+            // is the one error that means it was not.
+            let closed = match reader.read_to_end(&mut answer) {
+                Ok(_) => Ok(()),
+                Err(e) if e.kind() == std::io::ErrorKind::ConnectionReset => Ok(()),
+                Err(e) => Err(e),
+            };
             (answer, closed, started.elapsed())
         });
         for chunk in chunks {
@@ -1145,7 +1154,9 @@ async fn raw_exchange(addr: &str, chunks: Vec<Vec<u8>>, pause: Duration) -> (Str
         }
         let (answer, closed, took) = read.join().unwrap();
         let answer = String::from_utf8_lossy(&answer).into_owned();
-        assert!(closed, "still open after {WAIT:?}; got {answer:?}");
+        if let Err(e) = closed {
+            panic!("not closed within {WAIT:?} ({e}); got {answer:?}");
+        }
         (answer, took)
     })
     .await
