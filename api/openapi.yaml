@@ -770,7 +770,7 @@ components:
         application/json:
           schema: {$ref: '#/components/schemas/Error'}
     Unprocessable:
-      description: Wrong types, unknown or missing fields, values the engine refuses, or over a limit.
+      description: Wrong types, unknown or missing fields, a key given twice in an object, a number out of a double's range (such as 1e400), values the engine refuses, or over a limit; `field` names the value where one is at fault.
       content:
         application/json:
           schema: {$ref: '#/components/schemas/Error'}

@@ -5,8 +5,10 @@
 //! `serde_json` keeps the last of two equal keys, so
 //! `{"budget": 500, "budget": 50000}` would tune with the second budget,
 //! and a gains file that sets a gain twice would fly its later value:
-//! which one the author meant is not for the reader to guess. Files that
-//! quadtune writes itself (checkpoints, run directories) are read with
+//! which one the author meant is not for the reader to guess. And where
+//! `serde_json` refuses a number no double holds (`1e400`) with a line and
+//! a column, this names the field, as every other refused value is named.
+//! Files that quadtune writes itself (checkpoints, run directories) are read with
 //! `serde_json` directly.
 
 use std::cell::RefCell;
@@ -22,26 +24,47 @@ use crate::names::one_line;
 pub enum Error {
     /// Not JSON (`serde_json`'s error, with its line and column).
     Syntax(serde_json::Error),
-    /// An object names key `path`'s last part twice.
-    DuplicateKey {
+    /// JSON, but with a value at `path` that this module refuses.
+    Value {
         /// Where, as the field paths of quadtune's messages spell it
         /// (`optimizer.budget`, `scenarios[1].name`), on one line; a key
-        /// that is not a plain name is quoted (`"a.b"`, `""`). A repeated
-        /// key `""` is named by the object holding it (`""` for the
-        /// top-level one, the document).
+        /// that is not a plain name is quoted (`"a.b"`, `""`); `""` is the
+        /// document itself. A repeated key `""` is named by the object
+        /// holding it.
         path: String,
-        /// Whether the key is `""`.
-        empty: bool,
+        /// What is wrong there.
+        problem: Problem,
     },
 }
 
-impl Error {
-    /// What to say of the path of a [`Error::DuplicateKey`].
-    pub fn duplicate_message(empty: bool) -> &'static str {
-        if empty {
-            "has the key \"\" twice; each key may appear once in an object, so that which value counts is not a guess"
-        } else {
-            "is given twice in its object; each key may appear once, so that which value counts is not a guess"
+/// What is wrong with the value of an [`Error::Value`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Problem {
+    /// An object names the path's last key twice (`empty`: the key is
+    /// `""`, and the path names the object).
+    DuplicateKey {
+        /// Whether the key is `""`.
+        empty: bool,
+    },
+    /// A number no double holds (`1e400`): `serde_json` refuses it, and
+    /// its message gives a line and column but no field.
+    OutOfRange,
+}
+
+impl Problem {
+    /// What to say of the path, after it (`budget: ...`) or after "the
+    /// document" / "the body" where the path is empty.
+    pub fn message(self) -> &'static str {
+        match self {
+            Problem::DuplicateKey { empty: true } => {
+                "has the key \"\" twice; each key may appear once in an object, so that which value counts is not a guess"
+            }
+            Problem::DuplicateKey { empty: false } => {
+                "is given twice in its object; each key may appear once, so that which value counts is not a guess"
+            }
+            Problem::OutOfRange => {
+                "is a number out of range: it must be finite, within ±1.8e308 (a double's range)"
+            }
         }
     }
 }
@@ -50,8 +73,8 @@ impl fmt::Display for Error {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Error::Syntax(e) => write!(f, "{e}"),
-            Error::DuplicateKey { path, empty } => {
-                let message = Error::duplicate_message(*empty);
+            Error::Value { path, problem } => {
+                let message = problem.message();
                 if path.is_empty() {
                     write!(f, "the document {message}")
                 } else {
@@ -69,8 +92,10 @@ impl std::error::Error for Error {}
 /// # Errors
 ///
 /// [`Error::Syntax`] as `serde_json::from_str` would give it (nesting
-/// deeper than its 128 levels included), [`Error::DuplicateKey`] for the
-/// first repeated key in document order.
+/// deeper than its 128 levels included); [`Error::Value`] for the first
+/// repeated key in document order ([`Problem::DuplicateKey`]) or a number
+/// out of a double's range ([`Problem::OutOfRange`]), which `serde_json`
+/// refuses too but without saying which field holds it.
 pub fn from_str(text: &str) -> Result<Value, Error> {
     from_slice(text.as_bytes())
 }
@@ -81,21 +106,51 @@ pub fn from_str(text: &str) -> Result<Value, Error> {
 ///
 /// As [`from_str`].
 pub fn from_slice(bytes: &[u8]) -> Result<Value, Error> {
-    let duplicate: RefCell<Option<(String, bool)>> = RefCell::new(None);
+    let marks = Marks::default();
     let mut de = serde_json::Deserializer::from_slice(bytes);
     let node = Node {
         at: &Path::Root,
-        duplicate: &duplicate,
+        marks: &marks,
     };
     match node.deserialize(&mut de) {
         Ok(value) => {
             de.end().map_err(Error::Syntax)?;
             Ok(value)
         }
-        Err(e) => Err(match duplicate.into_inner() {
-            Some((path, empty)) => Error::DuplicateKey { path, empty },
+        Err(e) => Err(match marks.duplicate.into_inner() {
+            Some((path, empty)) => Error::Value {
+                path,
+                problem: Problem::DuplicateKey { empty },
+            },
+            // serde_json's `ErrorCode::NumberOutOfRange`, which it does not
+            // expose but by its text (pinned by a test).
+            None if e.to_string().starts_with("number out of range") => Error::Value {
+                path: marks.failed.into_inner().unwrap_or_default(),
+                problem: Problem::OutOfRange,
+            },
             None => Error::Syntax(e),
         }),
+    }
+}
+
+/// What the reader notes on its way out of a failed parse.
+#[derive(Default)]
+struct Marks {
+    /// A repeated key's path and whether the key is `""`: the parse ends
+    /// with a bare error, which [`from_slice`] replaces.
+    duplicate: RefCell<Option<(String, bool)>>,
+    /// The innermost value whose reading failed (the first to note it),
+    /// for an error that is about a value, not about the text's syntax.
+    failed: RefCell<Option<String>>,
+}
+
+impl Marks {
+    /// Notes `at` as the failed value unless one inside it was noted first.
+    fn fail<E>(&self, at: &Path<'_>, e: E) -> E {
+        self.failed
+            .borrow_mut()
+            .get_or_insert_with(|| at.to_string());
+        e
     }
 }
 
@@ -133,12 +188,11 @@ fn segment(key: &str) -> String {
     }
 }
 
-/// One value being read, at `at`. A repeated key is written to `duplicate`
-/// and ends the parse with a bare error, which [`from_slice`] replaces.
+/// One value being read, at `at`.
 #[derive(Clone, Copy)]
 struct Node<'a> {
     at: &'a Path<'a>,
-    duplicate: &'a RefCell<Option<(String, bool)>>,
+    marks: &'a Marks,
 }
 
 impl<'de> DeserializeSeed<'de> for Node<'_> {
@@ -191,7 +245,10 @@ impl<'de> Visitor<'de> for Node<'_> {
         loop {
             let at = Path::Index(self.at, items.len());
             let node = Node { at: &at, ..self };
-            match seq.next_element_seed(node)? {
+            match seq
+                .next_element_seed(node)
+                .map_err(|e| self.marks.fail(&at, e))?
+            {
                 Some(v) => items.push(v),
                 None => return Ok(Value::Array(items)),
             }
@@ -210,10 +267,11 @@ impl<'de> Visitor<'de> for Node<'_> {
                     } else {
                         at.to_string()
                     };
-                    *self.duplicate.borrow_mut() = Some((path, key.is_empty()));
+                    *self.marks.duplicate.borrow_mut() = Some((path, key.is_empty()));
                     return Err(de::Error::custom("duplicate key"));
                 }
-                map.next_value_seed(Node { at: &at, ..self })?
+                map.next_value_seed(Node { at: &at, ..self })
+                    .map_err(|e| self.marks.fail(&at, e))?
             };
             object.insert(key, value);
         }
@@ -227,7 +285,10 @@ mod tests {
 
     fn duplicate(text: &str) -> Option<String> {
         match from_str(text) {
-            Err(Error::DuplicateKey { path, empty }) => {
+            Err(Error::Value {
+                path,
+                problem: Problem::DuplicateKey { empty },
+            }) => {
                 assert_eq!(empty, text.contains(r#""": 2"#), "{text}");
                 Some(path)
             }
@@ -313,6 +374,38 @@ mod tests {
                 .starts_with("the document has the key \"\" twice"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn a_number_out_of_range_is_named_by_its_path() {
+        let at = |text: &str| match from_str(text) {
+            Err(Error::Value {
+                path,
+                problem: Problem::OutOfRange,
+            }) => Some(path),
+            other => panic!("{text}: {other:?}"),
+        };
+        assert_eq!(at(r#"{"budget": 1e400}"#).as_deref(), Some("budget"));
+        assert_eq!(
+            at(r#"{"a": 1, "optimizer": {"sigma0": -2e308}}"#).as_deref(),
+            Some("optimizer.sigma0")
+        );
+        assert_eq!(
+            at(r#"{"gains": {"kp": [1, 2, 1e999]}}"#).as_deref(),
+            Some("gains.kp[2]")
+        );
+        assert_eq!(at("[[0], [1, 1e400]]").as_deref(), Some("[1][1]"));
+        assert_eq!(at("1e400").as_deref(), Some(""));
+        let e = from_str(r#"{"budget": 1e400}"#).unwrap_err();
+        assert!(
+            e.to_string()
+                .starts_with("budget: is a number out of range"),
+            "{e}"
+        );
+        // The largest double and a number that rounds to 0 are numbers.
+        let v = from_str(r#"{"a": 1.7976931348623157e308, "b": 1e-400}"#).unwrap();
+        assert_eq!(v["a"], f64::MAX);
+        assert_eq!(v["b"], 0.0);
     }
 
     #[test]

@@ -1798,6 +1798,20 @@ fn bad_input_to_the_real_engine_is_a_4xx_naming_the_field() {
                 .to_owned(),
             "gains.fpid.kp",
         ),
+        // A number no double holds: serde_json refuses it with a line and
+        // a column; the answer names the field, as for any other value.
+        (
+            "a budget of 1e400",
+            "/v1/jobs",
+            r#"{"objective": "paper", "budget": 1e400}"#.to_owned(),
+            "budget",
+        ),
+        (
+            "a gain of -1e400",
+            "/v1/evaluate",
+            r#"{"objective": "paper", "gains": {"fpid": {"kp": [1, -1e400, 1]}}}"#.to_owned(),
+            "gains.fpid.kp[1]",
+        ),
     ] {
         cases.push(Case {
             what,

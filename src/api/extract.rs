@@ -118,8 +118,8 @@ fn is_json(value: Option<&axum::http::HeaderValue>) -> bool {
 pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
     let value = crate::json::from_slice(bytes).map_err(|e| match e {
         crate::json::Error::Syntax(e) => json_error(".", &e),
-        crate::json::Error::DuplicateKey { path, empty } => {
-            let message = crate::json::Error::duplicate_message(empty);
+        crate::json::Error::Value { path, problem } => {
+            let message = problem.message();
             if path.is_empty() {
                 ApiError::unprocessable("invalid_request", format!("the body {message}"))
             } else {

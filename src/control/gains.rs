@@ -258,13 +258,13 @@ impl Gains {
                 field: "gains".into(),
                 message: format!("not valid JSON: {}", strip_position(&e.to_string())),
             },
-            crate::json::Error::DuplicateKey { path, empty } => GainsError {
+            crate::json::Error::Value { path, problem } => GainsError {
                 field: if path.is_empty() {
                     "gains".into()
                 } else {
                     path
                 },
-                message: crate::json::Error::duplicate_message(empty).into(),
+                message: problem.message().into(),
             },
         })?;
         Self::from_value_owned(&mut value)

@@ -498,13 +498,13 @@ impl Objective {
     pub fn from_json(text: &str) -> Result<Self, ObjectiveError> {
         let value = crate::json::from_str(text).map_err(|e| match e {
             crate::json::Error::Syntax(e) => oerr("objective", format!("not valid JSON: {e}")),
-            crate::json::Error::DuplicateKey { path, empty } => oerr(
+            crate::json::Error::Value { path, problem } => oerr(
                 if path.is_empty() {
                     "objective".into()
                 } else {
                     path
                 },
-                crate::json::Error::duplicate_message(empty),
+                problem.message(),
             ),
         })?;
         Self::from_value(&value)
@@ -1296,6 +1296,17 @@ mod tests {
         let e = err(r#"{"": 1, "": 2}"#);
         assert_eq!(e.field, "objective", "{e}");
         assert!(e.message.contains(r#"key "" twice"#), "{e}");
+    }
+
+    /// So is a number no double holds, which serde_json names by its line
+    /// and column only.
+    #[test]
+    fn a_number_out_of_range_is_named_by_its_field() {
+        let huge = SMALL.replace(r#""high": 0.5"#, r#""high": 5e400"#);
+        assert_ne!(huge, SMALL);
+        let e = err(&huge);
+        assert_eq!(e.field, "space[0].high", "{e}");
+        assert!(e.message.contains("out of range"), "{e}");
     }
 
     /// A metric appears once among a trade-off's objectives, however the
