@@ -13,6 +13,8 @@
 //! failure the server's stderr is printed. Tests run in parallel, each on its
 //! own temporary directory and port 0.
 
+#[path = "common/net.rs"]
+mod net;
 #[path = "common/postgres.rs"]
 mod pg;
 
@@ -1996,8 +1998,8 @@ fn a_body_shorter_than_its_content_length_is_408_and_closed() {
     .unwrap();
     sock.write_all(body).unwrap();
     // Until the server closes the connection: a read timeout here is the bug.
-    let mut answer = Vec::new();
-    if let Err(e) = sock.read_to_end(&mut answer) {
+    let (answer, closed) = net::read_until_closed(&mut sock);
+    if let Err(e) = closed {
         panic!(
             "no answer and still open after {patience:?} ({e}); got {:?}",
             String::from_utf8_lossy(&answer)
@@ -2038,8 +2040,8 @@ fn raw_exchange(addr: &str, raw: &[u8]) -> RawAnswer {
         .unwrap();
     // A refused head may be answered before all of it is sent.
     let _ = sock.write_all(raw);
-    let mut answer = Vec::new();
-    if let Err(e) = sock.read_to_end(&mut answer) {
+    let (answer, closed) = net::read_until_closed(&mut sock);
+    if let Err(e) = closed {
         panic!(
             "no close within 20 s ({e}); got {:?}",
             String::from_utf8_lossy(&answer)
@@ -2158,9 +2160,8 @@ fn a_refused_request_head_gets_the_json_error_body() {
     sock.set_read_timeout(Some(Duration::from_secs(20)))
         .unwrap();
     std::io::Write::write_all(&mut sock, raw.as_bytes()).unwrap();
-    let mut answer = Vec::new();
-    sock.read_to_end(&mut answer)
-        .expect("closed after the refusal");
+    let (answer, closed) = net::read_until_closed(&mut sock);
+    closed.expect("closed after the refusal");
     let text = String::from_utf8_lossy(&answer);
     let second = text
         .find("HTTP/1.1 400 ")

@@ -1125,7 +1125,7 @@ async fn start_impatient(data: &Path, engine: Arc<FakeEngine>) -> Server {
 /// server closes the connection, at most [`WAIT`]. Returns what it read and
 /// how long after connecting the connection was closed.
 async fn raw_exchange(addr: &str, chunks: Vec<Vec<u8>>, pause: Duration) -> (String, Duration) {
-    use std::io::{Read as _, Write as _};
+    use std::io::Write as _;
     let addr = addr.to_owned();
     tokio::task::spawn_blocking(move || {
         let started = Instant::now();
@@ -1133,17 +1133,9 @@ async fn raw_exchange(addr: &str, chunks: Vec<Vec<u8>>, pause: Duration) -> (Str
         sock.set_read_timeout(Some(WAIT)).unwrap();
         let mut reader = sock.try_clone().unwrap();
         let read = std::thread::spawn(move || {
-            let mut answer = Vec::new();
-            // A server that drops a connection while a byte of ours sits
-            // unread in its socket closes with a reset, not a FIN: in the
-            // dripped head, one lands just before the timer fires now and
-            // then. Either way the connection was closed; a read timeout
-            // is the one error that means it was not.
-            let closed = match reader.read_to_end(&mut answer) {
-                Ok(_) => Ok(()),
-                Err(e) if e.kind() == std::io::ErrorKind::ConnectionReset => Ok(()),
-                Err(e) => Err(e),
-            };
+            // In the dripped head a byte lands just before the server's
+            // timer fires now and then: its close is a reset.
+            let (answer, closed) = common::net::read_until_closed(&mut reader);
             (answer, closed, started.elapsed())
         });
         for chunk in chunks {

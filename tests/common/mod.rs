@@ -4,3 +4,4 @@
 
 pub mod contract;
 pub mod fake;
+pub mod net;
