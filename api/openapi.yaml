@@ -30,7 +30,9 @@ info:
 
     **Errors.** Every error is a JSON body `{"error": {"code", "message",
     "field"}}`. Malformed JSON is `400`; a well-formed body of the wrong shape
-    (types, unknown or missing fields), a value the engine rejects (unknown
+    (types, unknown or missing fields; a key given twice in an object or a
+    number out of a double's range, anywhere in the body, an inline
+    objective included, is `invalid_request` with its path), a value the engine rejects (unknown
     objective or optimiser; `invalid_objective` for any objective it refuses,
     inverted bounds included) or a value over a limit is `422`; bodies over
     1 MiB are `413`; a full queue is `429` (at most `--max-queue` jobs,

@@ -63,7 +63,7 @@ impl Problem {
                 "is given twice in its object; each key may appear once, so that which value counts is not a guess"
             }
             Problem::OutOfRange => {
-                "is a number out of range: it must be finite, within ±1.8e308 (a double's range)"
+                "is a number out of range: beyond ±1.8e308, the most a double holds"
             }
         }
     }

@@ -1091,6 +1091,7 @@ fn evaluate_stdin_reads_points_of_the_unit_box() {
         n_coordinates,
         outside,
         "[{}, {}, {}, {}, {}]",
+        "[0.5, 0.5, 0.5, -1e400, 0.5]",
     ];
     let o = quadtune_stdin(
         &["evaluate", path_str(&obj), "--stdin"],
@@ -1127,6 +1128,7 @@ fn evaluate_stdin_reads_points_of_the_unit_box() {
         (3, "point", "has 2 coordinates"),
         (4, "point[2]", "must be in [0, 1], got 1.5"),
         (5, "point", "array of 5 numbers"),
+        (6, "point[3]", "is a number out of range"),
     ] {
         let a = &answers[i];
         assert_eq!(a["line"], i + 1, "{a}");

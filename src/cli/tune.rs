@@ -541,12 +541,20 @@ pub fn answer_line(objective: &Objective, n: usize, line: &str) -> serde_json::V
 fn unit_point(objective: &Objective, line: &str) -> Result<Vec<f64>, LineError> {
     let n = objective.space.len();
     let bad = |field: String, message: String| LineError { field, message };
-    let u: Vec<f64> = serde_json::from_str(line).map_err(|e| {
+    let shape = |e: &dyn std::fmt::Display| {
         bad(
             "point".into(),
             format!("must be an array of {n} numbers in [0, 1]: {e}"),
         )
+    };
+    let value = crate::json::from_str(line).map_err(|e| match e {
+        // A coordinate no double holds: named, as one out of [0, 1] is.
+        crate::json::Error::Value { path, problem } => {
+            bad(format!("point{path}"), problem.message().into())
+        }
+        crate::json::Error::Syntax(e) => shape(&e),
     })?;
+    let u: Vec<f64> = serde_json::from_value(value).map_err(|e| shape(&e))?;
     if u.len() != n {
         return Err(bad(
             "point".into(),

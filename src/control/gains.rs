@@ -175,6 +175,21 @@ pub struct GainsError {
     pub message: String,
 }
 
+impl GainsError {
+    /// A value of a gains document that [`crate::json`] refuses, named by
+    /// its path (the document itself: `gains`).
+    pub(crate) fn of_json(path: String, problem: crate::json::Problem) -> Self {
+        GainsError {
+            field: if path.is_empty() {
+                "gains".into()
+            } else {
+                path
+            },
+            message: problem.message().into(),
+        }
+    }
+}
+
 /// What values a gain may take.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Domain {
@@ -258,14 +273,7 @@ impl Gains {
                 field: "gains".into(),
                 message: format!("not valid JSON: {}", strip_position(&e.to_string())),
             },
-            crate::json::Error::Value { path, problem } => GainsError {
-                field: if path.is_empty() {
-                    "gains".into()
-                } else {
-                    path
-                },
-                message: problem.message().into(),
-            },
+            crate::json::Error::Value { path, problem } => GainsError::of_json(path, problem),
         })?;
         Self::from_value_owned(&mut value)
     }

@@ -177,7 +177,13 @@ pub enum ParseError {
 pub fn parse(text: &str, format: Format) -> Result<GainsFile, ParseError> {
     let syntax = |message: String| ParseError::Syntax { format, message };
     let value: serde_json::Value = match format {
-        Format::Json => crate::json::from_str(text).map_err(|e| syntax(e.to_string()))?,
+        Format::Json => crate::json::from_str(text).map_err(|e| match e {
+            crate::json::Error::Syntax(e) => syntax(e.to_string()),
+            // JSON all the same: a gain's value that is refused.
+            crate::json::Error::Value { path, problem } => {
+                ParseError::Gains(GainsError::of_json(path, problem))
+            }
+        })?,
         Format::Toml => ::toml::from_str(text).map_err(|e| syntax(e.to_string()))?,
         other => return Err(ParseError::Unsupported(other)),
     };

@@ -440,6 +440,21 @@ fn parse_refuses_write_only_formats_and_reports_bad_gains() {
         parse("[fpid", Format::Toml),
         Err(ParseError::Syntax { .. })
     ));
+    // JSON that holds a refused value is a gain's error, not a syntax one.
+    let e = parse(r#"{"fpid": {"kp": [1, 1e400, 1]}}"#, Format::Json).unwrap_err();
+    assert!(
+        matches!(&e, ParseError::Gains(g) if g.field == "fpid.kp[1]"),
+        "{e}"
+    );
+    let e = parse(
+        r#"{"fpid": {"kp": [1, 1, 1], "kp": [2, 2, 2]}}"#,
+        Format::Json,
+    )
+    .unwrap_err();
+    assert!(
+        matches!(&e, ParseError::Gains(g) if g.field == "fpid.kp"),
+        "{e}"
+    );
     let e = parse(r#"{"provenance": {"objective": 1}}"#, Format::Json).unwrap_err();
     assert!(
         matches!(&e, ParseError::Provenance { field, .. } if field == "objective"),
