@@ -8,8 +8,8 @@
 //! - [`model`]: the vehicle (parameters, rigid-body dynamics, rotor mixer).
 //! - [`control`]: the IT2 fuzzy PID, converter, command filter and the
 //!   sliding-mode attitude law; the gains-file schema.
-//! - [`sim`]: scenarios, references, and the RK4 loop streaming into a sink.
 //! - [`metrics`]: tracking and chattering metrics, the cost.
+//! - [`sim`]: scenarios, references, and the RK4 loop streaming into a sink.
 //! - [`optim`]: black-box optimisers on the unit box, knowing nothing of
 //!   quadcopters.
 //! - [`export`]: tuned gains as C, Rust, MATLAB, JSON, TOML, YAML, Markdown, CSV.
