@@ -2984,6 +2984,17 @@ fn an_api_node_and_a_worker_share_the_store(dir: &TestDir, store: &[&str]) {
 /// The events of `id` up to the first `progress` one, `(event, id, data)`,
 /// asking to resume after `last` (`Last-Event-ID`).
 fn events_to_first_progress(s: &Server, id: &str, last: &str) -> Vec<(String, String, Value)> {
+    resumed_events(s, id, last, 1)
+}
+
+/// The events of `id` resumed after `last` (`Last-Event-ID`), up to the
+/// `progress`-th `progress` one.
+fn resumed_events(
+    s: &Server,
+    id: &str,
+    last: &str,
+    progress: usize,
+) -> Vec<(String, String, Value)> {
     let r = s
         .req(reqwest::Method::GET, &format!("/v1/jobs/{id}/events"))
         .header("last-event-id", last)
@@ -2991,7 +3002,7 @@ fn events_to_first_progress(s: &Server, id: &str, last: &str) -> Vec<(String, St
         .send()
         .unwrap();
     assert_eq!(r.status(), StatusCode::OK);
-    sse_events(r, 1)
+    sse_events(r, progress)
 }
 
 /// A client that reconnects to the stream of a job this node runs gets
@@ -3006,14 +3017,7 @@ fn a_resumed_stream_of_a_local_job_gets_each_cost_once() {
     s.wait_job(&id, "40 evaluations", |j| {
         j["progress"]["evaluations"].as_u64() >= Some(40)
     });
-    let r = s
-        .req(reqwest::Method::GET, &format!("/v1/jobs/{id}/events"))
-        .header("last-event-id", "1.5")
-        .timeout(JOB_WAIT)
-        .send()
-        .unwrap();
-    assert_eq!(r.status(), StatusCode::OK);
-    let events = sse_events(r, 12);
+    let events = resumed_events(&s, &id, "1.5", 12);
     let mut sent = 5;
     for (name, at, data) in events.iter().filter(|e| e.0 == "progress") {
         let numbers = recent_numbers(data);
@@ -3043,16 +3047,9 @@ fn a_resumed_stream_of_a_job_without_checkpoints_gets_its_live_costs() {
     s.wait_job(&id, "20 evaluations", |j| {
         j["progress"]["evaluations"].as_u64() >= Some(20)
     });
-    let r = s
-        .req(reqwest::Method::GET, &format!("/v1/jobs/{id}/events"))
-        .header("last-event-id", "1.0")
-        .timeout(JOB_WAIT)
-        .send()
-        .unwrap();
-    assert_eq!(r.status(), StatusCode::OK);
     // Events come every 100 ms while the job runs: 8 s of them, past the
     // 5 s the stream waits for the store.
-    let events = sse_events(r, 80);
+    let events = resumed_events(&s, &id, "1.0", 80);
     let numbers: Vec<u64> = events
         .iter()
         .filter(|e| e.0 == "progress")
