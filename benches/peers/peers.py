@@ -72,7 +72,10 @@ def pycma_option(cma, key, value):
     if key == "AdaptSigma":
         return getattr(cma.sigma_adaptation, value)
     return value
-PEERS = ("optuna-cma", "ngopt", "optuna-tpe", "random", *PYCMA_VARIANTS)
+# Trust-region Bayesian optimisation (turbo.py), a screen: the transform of
+# the cost its Gaussian process fits.
+TURBO_VARIANTS = {"turbo": "log", "turbo-rank": "rank", "turbo-clip": "clip"}
+PEERS = ("optuna-cma", "ngopt", "optuna-tpe", "random", *PYCMA_VARIANTS, *TURBO_VARIANTS)
 
 
 @dataclass
@@ -216,6 +219,14 @@ def run_peer(quadtune, objective, method, seed, budget, x0):
             run_ngopt(ev, x0, budget, seed)
         elif method == "random":
             run_random(ev, x0, budget, seed)
+        elif method in TURBO_VARIANTS:
+            from threadpoolctl import threadpool_limits
+            from turbo import run_turbo
+
+            # One BLAS thread: a sum's order, and so the run, is then the
+            # seed's alone.
+            with threadpool_limits(1):
+                run_turbo(ev, x0, budget, seed, TURBO_VARIANTS[method])
         else:
             raise ValueError(method)
     finally:
