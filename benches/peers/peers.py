@@ -62,6 +62,10 @@ PYCMA_VARIANTS = {
     "pycma-damp": {"CSA_dampfac": 0.5},
     # Two-point step-size adaptation in place of CSA.
     "pycma-tpa": {"AdaptSigma": "CMAAdaptSigmaTPA"},
+    # Not an option of pycma's: each generation samples 3λ points and a
+    # Gaussian process of the evaluations so far picks the λ it predicts
+    # best (turbo.Preselection).
+    "pycma-gp": {"preselect": 3},
 }
 
 
@@ -158,15 +162,31 @@ def run_optuna(ev, x0, budget, seed, sampler_name):
 def run_pycma(ev, x0, budget, seed, variant):
     import cma
 
+    variant = dict(variant)
+    factor = variant.pop("preselect", 1)
     opts = {"bounds": [0.0, 1.0], "seed": seed, "verbose": -9, "maxfevals": budget}
     opts.update({k: pycma_option(cma, k, v) for k, v in variant.items()})
     es = cma.CMAEvolutionStrategy(x0, SIGMA0, opts)
-    ev(x0)
+    gp = None
+    if factor > 1:
+        from turbo import Preselection
+
+        gp = Preselection(len(x0))
+        gp.record(x0, ev(x0))
+    else:
+        ev(x0)
     used = 1
     while used < budget and not es.stop():
-        xs = es.ask()
+        if gp is not None and gp.ready():
+            cand = es.ask(factor * es.popsize)
+            xs = [cand[i] for i in gp.pick(cand, es.popsize)]
+        else:
+            xs = es.ask()
         left = budget - used
         fs = [ev(x) for x in xs[:left]]
+        if gp is not None:
+            for x, f in zip(xs, fs):
+                gp.record(x, f)
         used += len(fs)
         if len(fs) < len(xs):
             break
@@ -213,6 +233,11 @@ def run_peer(quadtune, objective, method, seed, budget, x0):
             run_optuna(ev, x0, budget, seed, "cma")
         elif method == "optuna-tpe":
             run_optuna(ev, x0, budget, seed, "tpe")
+        elif method in PYCMA_VARIANTS and "preselect" in PYCMA_VARIANTS[method]:
+            from threadpoolctl import threadpool_limits
+
+            with threadpool_limits(1):  # as for turbo, below
+                run_pycma(ev, x0, budget, seed, PYCMA_VARIANTS[method])
         elif method in PYCMA_VARIANTS:
             run_pycma(ev, x0, budget, seed, PYCMA_VARIANTS[method])
         elif method == "ngopt":

@@ -3,7 +3,9 @@ Bayesian Optimization*, NeurIPS), written for a screen: is Bayesian
 optimisation in a trust region a way to lower costs at small budgets,
 before quadtune builds it? Run through peers.py (`--methods turbo`,
 `turbo-rank`, `turbo-clip`); the findings are in docs/performance.md
-("Trust-region Bayesian optimisation").
+("Trust-region Bayesian optimisation"). Its Gaussian process also serves
+a second screen, pycma's generations pre-selected by it (`Preselection`,
+`--methods pycma-gp`).
 
 What it does, with TuRBO's published settings unless said otherwise:
 
@@ -201,3 +203,39 @@ def run_turbo(ev, x0, budget, seed, mode="log"):
             if len(ys) < budget:
                 evaluate(best)
             design(best)
+
+
+class Preselection:
+    """GP pre-selection inside CMA-ES, a second screen (`peers.py --methods
+    pycma-gp`): a GP of the last `window` evaluations (the log of the cost,
+    fitted as above, warm-started from its last fit) picks, of a larger
+    sample of the distribution, the `count` of lowest posterior mean, once
+    it has 2n evaluations to fit."""
+
+    def __init__(self, d, window=300):
+        self.d, self.window = d, window
+        self.xs, self.ys = [], []
+        self.theta = np.concatenate([np.full(d, math.log(0.5)), [0.0, math.log(1e-3)]])
+
+    def record(self, x, cost):
+        self.xs.append(np.clip(np.asarray(x, dtype=float), 0.0, 1.0))
+        self.ys.append(cost)
+
+    def ready(self):
+        return len(self.ys) >= 2 * self.d
+
+    def pick(self, cand, count):
+        """The indices of the `count` candidates the GP ranks best, best first."""
+        from scipy.linalg import cho_solve
+
+        x = np.array(self.xs[-self.window:])
+        y = transform(np.array(self.ys[-self.window:]), "log")
+        y = (y - y.mean()) / (y.std() + 1e-12)
+        self.theta = fit(x, y, self.theta)
+        d = self.d
+        lengths, signal = np.exp(self.theta[:d]), np.exp(self.theta[d])
+        noise = np.exp(self.theta[d + 1])
+        chol = np.linalg.cholesky(matern52(x, x, lengths, signal)[0] + (noise + 1e-8) * np.eye(len(x)))
+        c = np.clip(np.array(cand, dtype=float), 0.0, 1.0)
+        mean = matern52(c, x, lengths, signal)[0] @ cho_solve((chol, True), y)
+        return list(np.argsort(mean)[:count])
