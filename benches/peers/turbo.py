@@ -13,22 +13,26 @@ What it does, with TuRBO's published settings unless said otherwise:
   the trust region around it (TuRBO draws its first design in the whole box;
   here, as every method of the benchmark starts from the objective's start,
   the region starts there, with side 0.4 where TuRBO's is 0.8).
-* A Gaussian process, Matérn-5/2 with one length scale a coordinate, a
-  constant mean and noise, fitted to the region's points by maximum
-  marginal likelihood (L-BFGS-B, 50 iterations from the last fit; TuRBO's
-  bounds on the hyperparameters). The cost is transformed first: its log
+* A Gaussian process, Matérn-5/2 with one length scale a coordinate and
+  noise, fitted to the points since the region last started by maximum
+  marginal likelihood (TuRBO's bounds on the hyperparameters; L-BFGS-B, 50
+  iterations warm-started from the last fit, where TuRBO takes 50 steps of
+  Adam from fresh values). Its mean is 0 after the data are standardised
+  (TuRBO learns a constant). The cost is transformed first: its log
   (`turbo`), a Gaussian copula of its ranks (`turbo-rank`), or its log
   capped at the median + 2 (`turbo-clip`): a diverged flight's cost is
   1e10 times a good one's, which a GP on the cost itself cannot fit.
 * The trust region is a box around the best point, its sides the length
   scales' shape with geometric mean L. Each step draws min(100 n, 2000)
-  candidates
-  (Sobol points in the region, each coordinate kept at the centre's with
-  probability 1 − 20/n), and Thompson sampling picks 4 (the batch): the
-  minimisers of 4 joint posterior draws over the candidates.
+  candidates (Sobol points in the region, each coordinate moved with
+  probability min(20/n, 1), at least one), and Thompson sampling picks 4
+  (the batch): the minimisers of 4 joint posterior draws of the latent
+  cost (no observation noise) over the candidates.
 * L doubles (to at most 1.6) after 3 successes in a row and halves after
-  ⌈n/4⌉ failures in a row; below 2^-7 the region starts again around the
-  best point with its data dropped.
+  ⌈n/4⌉ failures in a row; below 2^-7 the region starts again, with its
+  data dropped, around the best point so far (evaluated again, then a
+  new design of 19 around it), where TuRBO starts afresh with a design
+  in the whole box.
 
 Everything draws from one numpy generator seeded with the run's seed, and
 BLAS runs on one thread (peers.py sets it), so a seed gives one run.
@@ -121,6 +125,8 @@ def thompson(x, y, theta, cand, q, rng):
             break
         except np.linalg.LinAlgError:
             continue
+    else:
+        raise np.linalg.LinAlgError("the posterior over the candidates is not positive definite")
     return mean[:, None] + lc @ rng.standard_normal((len(cand), q))
 
 
