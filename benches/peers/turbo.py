@@ -108,15 +108,29 @@ def fit(x, y, theta0):
     return res.x
 
 
-def thompson(x, y, theta, cand, q, rng):
-    """q joint posterior draws of the GP over the candidates (columns)."""
-    from scipy.linalg import cho_solve, solve_triangular
+def initial_theta(d):
+    """The hyperparameters a first fit starts from."""
+    return np.concatenate([np.full(d, math.log(0.5)), [0.0, math.log(1e-3)]])
+
+
+def conditioned(x, y, theta, cand):
+    """The GP's posterior mean at the candidates, with what a draw needs
+    next: the candidates' cross-covariance, the data's Cholesky factor, the
+    length scales and the signal."""
+    from scipy.linalg import cho_solve
 
     d = x.shape[1]
     lengths, signal, noise = np.exp(theta[:d]), np.exp(theta[d]), np.exp(theta[d + 1])
     chol = np.linalg.cholesky(matern52(x, x, lengths, signal)[0] + (noise + 1e-8) * np.eye(len(x)))
     k_cx = matern52(cand, x, lengths, signal)[0]
-    mean = k_cx @ cho_solve((chol, True), y)
+    return k_cx @ cho_solve((chol, True), y), k_cx, chol, lengths, signal
+
+
+def thompson(x, y, theta, cand, q, rng):
+    """q joint posterior draws of the GP over the candidates (columns)."""
+    from scipy.linalg import solve_triangular
+
+    mean, k_cx, chol, lengths, signal = conditioned(x, y, theta, cand)
     v = solve_triangular(chol, k_cx.T, lower=True)
     cov = matern52(cand, cand, lengths, signal)[0] - v.T @ v + 1e-6 * np.eye(len(cand))
     for jitter in (1e-6, 1e-5, 1e-4, 1e-3):
@@ -165,7 +179,7 @@ def run_turbo(ev, x0, budget, seed, mode="log"):
     design(x0)
     length, successes, failures = L_INIT, 0, 0
     failure_tol = math.ceil(max(4.0 / BATCH, d / BATCH))
-    theta = np.concatenate([np.full(d, math.log(0.5)), [0.0, math.log(1e-3)]])
+    theta = initial_theta(d)
     first = 0  # the first evaluation of the current trust region
     while len(ys) < budget:
         x = np.array(xs[first:])
@@ -221,7 +235,7 @@ class Preselection:
     def __init__(self, d, window=300):
         self.d, self.window = d, window
         self.xs, self.ys = [], []
-        self.theta = np.concatenate([np.full(d, math.log(0.5)), [0.0, math.log(1e-3)]])
+        self.theta = initial_theta(d)
 
     def record(self, x, cost):
         self.xs.append(np.clip(np.asarray(x, dtype=float), 0.0, 1.0))
@@ -232,16 +246,10 @@ class Preselection:
 
     def pick(self, cand, count):
         """The indices of the `count` candidates the GP ranks best, best first."""
-        from scipy.linalg import cho_solve
-
         x = np.array(self.xs[-self.window:])
         y = transform(np.array(self.ys[-self.window:]), "log")
         y = (y - y.mean()) / (y.std() + 1e-12)
         self.theta = fit(x, y, self.theta)
-        d = self.d
-        lengths, signal = np.exp(self.theta[:d]), np.exp(self.theta[d])
-        noise = np.exp(self.theta[d + 1])
-        chol = np.linalg.cholesky(matern52(x, x, lengths, signal)[0] + (noise + 1e-8) * np.eye(len(x)))
-        c = np.clip(np.array(cand, dtype=float), 0.0, 1.0)
-        mean = matern52(c, x, lengths, signal)[0] @ cho_solve((chol, True), y)
+        cand = np.clip(np.array(cand, dtype=float), 0.0, 1.0)
+        mean = conditioned(x, y, self.theta, cand)[0]
         return list(np.argsort(mean)[:count])
